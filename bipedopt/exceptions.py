@@ -1,0 +1,154 @@
+"""Exceptions raised by bipedopt.
+
+Every error a user can cause derives from :class:`BipedOptError`. Each subclass
+carries structured fields (the offending name, value, bound, file) and a
+message that says how to fix the problem. An infeasible walking speed is *not*
+an exception: it is a result with a status (see ``GaitSolution.status``).
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+def near_matches(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
+    """Return up to ``n`` names of ``choices`` that look like ``name``."""
+    choices = list(choices)
+    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.4)
+    if not close:
+        close = [c for c in choices if name.lower() in c.lower()][:n]
+    return close
+
+
+class BipedOptError(Exception):
+    """Base class of every error raised by bipedopt."""
+
+
+class URDFError(BipedOptError):
+    """A URDF file or string could not be read or parsed.
+
+    Attributes:
+        source: path of the file (or ``"<string>"``).
+        reason: what the parser reported.
+    """
+
+    def __init__(self, source: str, reason: str):
+        self.source = source
+        self.reason = reason
+        super().__init__(
+            f"cannot load URDF {source!r}: {reason}. Check that the file exists and is "
+            "valid URDF XML (e.g. `python -c \"import yourdfpy; yourdfpy.URDF.load(path)\"`)."
+        )
+
+
+class NameNotFoundError(BipedOptError):
+    """A joint or frame name is not in the model.
+
+    Attributes:
+        kind: ``"joint"`` or ``"frame"``.
+        name: the name that was asked for.
+        suggestions: names of the model that look like it.
+    """
+
+    def __init__(self, kind: str, name: str, available: Iterable[str]):
+        self.kind = kind
+        self.name = name
+        available = list(available)
+        self.suggestions = near_matches(name, available)
+        hint = (
+            f" Did you mean {', '.join(repr(s) for s in self.suggestions)}?"
+            if self.suggestions
+            else f" Available {kind}s: {', '.join(available[:12])}"
+            + (" ..." if len(available) > 12 else "")
+            + "."
+        )
+        super().__init__(f"{kind} {name!r} is not in the model.{hint}")
+
+
+class JointNotFoundError(NameNotFoundError):
+    """A joint name is not in the model."""
+
+    def __init__(self, name: str, available: Iterable[str]):
+        super().__init__("joint", name, available)
+
+
+class FrameNotFoundError(NameNotFoundError):
+    """A frame name is not in the model."""
+
+    def __init__(self, name: str, available: Iterable[str]):
+        super().__init__("frame", name, available)
+
+
+class DimensionError(BipedOptError):
+    """An array does not have the expected shape.
+
+    Attributes:
+        what: name of the argument (``"q"``, ``"v"``, ...).
+        expected: expected length or shape.
+        got: the shape received.
+    """
+
+    def __init__(self, what: str, expected: int | tuple, got: tuple, hint: str = ""):
+        self.what = what
+        self.expected = expected
+        self.got = got
+        super().__init__(
+            f"{what} has shape {got}, expected {expected}." + (f" {hint}" if hint else "")
+        )
+
+
+class ParameterError(BipedOptError, ValueError):
+    """A numeric parameter is out of its valid range.
+
+    Attributes:
+        name: the parameter.
+        value: the value received.
+        requirement: what a valid value satisfies (e.g. ``"> 0"``).
+    """
+
+    def __init__(self, name: str, value: object, requirement: str, hint: str = ""):
+        self.name = name
+        self.value = value
+        self.requirement = requirement
+        super().__init__(
+            f"{name} = {value!r} is invalid: it must be {requirement}." + (f" {hint}" if hint else "")
+        )
+
+
+class ChoiceError(BipedOptError, ValueError):
+    """A name is not one of the valid choices (gait name, contact kind, mode...).
+
+    Attributes:
+        what: what was being chosen.
+        value: the value received.
+        choices: the valid choices.
+    """
+
+    def __init__(self, what: str, value: object, choices: Iterable[str]):
+        self.what = what
+        self.value = value
+        self.choices = list(choices)
+        close = near_matches(str(value), self.choices)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        super().__init__(
+            f"unknown {what} {value!r}; valid choices: {', '.join(map(repr, self.choices))}.{hint}"
+        )
+
+
+class ModelStructureError(BipedOptError):
+    """The robot model does not have the structure bipedopt needs.
+
+    Raised for legs that are not planar hip-knee-ankle chains, unsupported
+    joint types, zero-mass links that make the dynamics singular, missing
+    limits.
+
+    Attributes:
+        item: the joint, link or leg concerned.
+        reason: what is wrong.
+    """
+
+    def __init__(self, item: str, reason: str, hint: str = ""):
+        self.item = item
+        self.reason = reason
+        super().__init__(f"{item}: {reason}." + (f" {hint}" if hint else ""))

@@ -1,0 +1,404 @@
+"""`Biped`: a Pinocchio model of a planar biped plus the roles of its joints and frames.
+
+Conventions (docs/model.md): x forward, z up, joints about +y; Pinocchio
+coordinates are *relative* joint angles. The paper's coordinates are absolute
+link angles, counter-clockwise positive in the (x right, z up) view, i.e.
+about -y::
+
+    q_paper = [qf1, qf2, q1, q2, q3, q4, q5, x, y]
+    leg 1 = left: qf1 foot, q1 shin, q2 thigh;  leg 2 = right: q3 thigh, q4 shin, qf2 foot
+    q5 trunk;  (x, y) hip position
+
+The map between the two is linear (:attr:`Biped.paper_to_model`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from bipedopt.exceptions import (
+    DimensionError,
+    FrameNotFoundError,
+    JointNotFoundError,
+    ModelStructureError,
+    ParameterError,
+    URDFError,
+)
+from bipedopt.robot.hydroid import HydroidParameters, hydroid_urdf
+
+SIDES = ("left", "right")
+PAPER_COORDINATES = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
+
+
+@dataclass(frozen=True)
+class LegSpec:
+    """Names of one leg's joints and foot frames.
+
+    Attributes:
+        hip, knee, ankle: revolute pitch joints, from the trunk down.
+        heel, toe, sole: frames on the foot at the back and front of the sole and
+            at the sole point under the ankle.
+    """
+
+    hip: str
+    knee: str
+    ankle: str
+    heel: str
+    toe: str
+    sole: str
+
+    @classmethod
+    def named(cls, side: str) -> LegSpec:
+        """The default names ``<side>_hip`` ... ``<side>_sole``."""
+        return cls(*(f"{side}_{role}" for role in ("hip", "knee", "ankle", "heel", "toe", "sole")))
+
+
+@dataclass(frozen=True)
+class BipedSpec:
+    """Roles of a planar biped's joints and frames, and limits not carried by URDF.
+
+    Attributes:
+        left, right: the legs.
+        base: the planar base joints (prismatic x, prismatic z, revolute pitch).
+        friction: Coulomb friction coefficient mu of the ground (> 0).
+        power_limits: maximum |torque * speed| per actuated joint [W].
+        torque_limits, velocity_limits: overrides of the URDF ``<limit>`` tags
+            per actuated joint ([N.m], [rad/s]); missing joints use the URDF.
+    """
+
+    left: LegSpec = field(default_factory=lambda: LegSpec.named("left"))
+    right: LegSpec = field(default_factory=lambda: LegSpec.named("right"))
+    base: tuple[str, str, str] = ("base_x", "base_z", "base_pitch")
+    friction: float = 0.7
+    power_limits: dict[str, float] = field(default_factory=dict)
+    torque_limits: dict[str, float] = field(default_factory=dict)
+    velocity_limits: dict[str, float] = field(default_factory=dict)
+
+    def leg(self, side: str) -> LegSpec:
+        """The leg of ``side`` (``"left"`` or ``"right"``)."""
+        return self.left if side == "left" else self.right
+
+    @classmethod
+    def hydroid(cls, params: HydroidParameters | None = None) -> BipedSpec:
+        """The spec of the generated Hydroid URDF (Table IV power limits)."""
+        p = params or HydroidParameters()
+        power = {}
+        for side in SIDES:
+            power[f"{side}_hip"] = p.hip.power
+            power[f"{side}_knee"] = p.knee.power
+            power[f"{side}_ankle"] = p.ankle.power
+        return cls(friction=p.friction, power_limits=power)
+
+
+@dataclass(frozen=True)
+class FootGeometry:
+    """Foot dimensions derived from the model's frames [m].
+
+    Attributes:
+        heel: l_f, horizontal distance from the sole point back to the heel.
+        toe: L_f - l_f, from the sole point forward to the toe.
+        height: H_f, from the ankle down to the sole.
+    """
+
+    heel: float
+    toe: float
+    height: float
+
+    @property
+    def length(self) -> float:
+        """L_f, heel to toe [m]."""
+        return self.heel + self.toe
+
+
+def _axis_sign(joint: pin.JointModel, joint_name: str) -> float:
+    """+1 for a joint about +y (or along its axis), -1 about -y; error otherwise."""
+    short = joint.shortname()
+    if short == "JointModelRY":
+        return 1.0
+    if short == "JointModelRevoluteUnaligned":
+        axis = np.asarray(joint.axis).ravel()
+        if np.allclose(np.abs(axis), [0.0, 1.0, 0.0], atol=1e-9):
+            return float(np.sign(axis[1]))
+    raise ModelStructureError(
+        joint_name, f"is a {short}, not a revolute joint about the y (pitch) axis",
+        "Every leg joint of a planar biped must rotate about y; reduce the model first "
+        "(bipedopt.robot.sagittal).",
+    )
+
+
+class Biped:
+    """A planar biped with feet: Pinocchio model, leg/foot roles, actuator limits.
+
+    Attributes:
+        model: the Pinocchio model (nq = nv = 9 for the planar robots bipedopt handles).
+        visual_model: Pinocchio geometry model for display (may be None).
+        spec: the joint and frame roles.
+        name: robot name.
+        friction: mu.
+        actuated_joint_names: joints whose torques form Gamma, in model order.
+        torque_limit, velocity_limit, power_limit: arrays in that order.
+        foot: foot geometry (same for both feet; checked).
+        thigh_length, shin_length: leg segment lengths [m].
+        paper_to_model: 9 x 9 matrix P with q = P @ q_paper.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        spec: BipedSpec,
+        visual_model: pin.GeometryModel | None = None,
+        name: str | None = None,
+        urdf: str | None = None,
+    ):
+        self.model = model
+        self.visual_model = visual_model
+        self.spec = spec
+        self.name = name or model.name
+        self.urdf = urdf
+        if not (isinstance(spec.friction, int | float) and math.isfinite(spec.friction)
+                and spec.friction > 0):
+            raise ParameterError("friction", spec.friction, "a finite number > 0",
+                                 "Set BipedSpec(friction=...) to the ground's Coulomb coefficient.")
+        self.friction = float(spec.friction)
+        joint_names = list(model.names)
+        frame_names = [f.name for f in model.frames]
+
+        def joint_id(name: str) -> int:
+            if not model.existJointName(name):
+                raise JointNotFoundError(name, joint_names[1:])
+            return model.getJointId(name)
+
+        def frame_id(name: str) -> int:
+            if not model.existFrame(name):
+                raise FrameNotFoundError(name, frame_names)
+            return model.getFrameId(name)
+
+        self.base_joint_ids = [joint_id(n) for n in spec.base]
+        self.joint_ids = {s: [joint_id(getattr(spec.leg(s), r)) for r in ("hip", "knee", "ankle")]
+                          for s in SIDES}
+        self.frame_ids = {s: {r: frame_id(getattr(spec.leg(s), r)) for r in ("heel", "toe", "sole")}
+                          for s in SIDES}
+        for jid in self.base_joint_ids + sum(self.joint_ids.values(), []):
+            if model.joints[jid].nq != 1 or model.joints[jid].nv != 1:
+                raise ModelStructureError(model.names[jid], "has more than one degree of freedom",
+                                          "Use separate one-DoF joints (no composite/planar joint).")
+        if model.nv != 9 or model.nq != 9:
+            raise ModelStructureError(
+                self.name, f"has nq={model.nq}, nv={model.nv}; a planar biped has 9 "
+                "(3 base + 2 legs x 3 joints)", "Lock extra joints (bipedopt.robot.sagittal).")
+        self._check_base(spec)
+        self.actuated_joint_ids = sorted(sum(self.joint_ids.values(), []))
+        self.actuated_joint_names = [model.names[j] for j in self.actuated_joint_ids]
+        self.actuated_v = np.array([model.joints[j].idx_v for j in self.actuated_joint_ids])
+        self.base_v = np.array([model.joints[j].idx_v for j in self.base_joint_ids])
+        self.S = np.zeros((len(self.actuated_v), model.nv))  # tau = S^T Gamma
+        self.S[np.arange(len(self.actuated_v)), self.actuated_v] = 1.0
+        self.torque_limit = self._limits(spec.torque_limits, model.effortLimit, "torque (effort)")
+        self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
+        missing = [n for n in self.actuated_joint_names if n not in spec.power_limits]
+        if missing:
+            raise ModelStructureError(
+                ", ".join(missing), "no power limit given",
+                "Power limits are not part of URDF: pass BipedSpec(power_limits={joint: watts}).")
+        self.power_limit = np.array([float(spec.power_limits[n]) for n in self.actuated_joint_names])
+        self._derive_geometry()
+        self.paper_to_model = self._paper_map()
+        self.model_to_paper = np.linalg.inv(self.paper_to_model)
+
+    # -- construction -------------------------------------------------------------------
+
+    @classmethod
+    def hydroid(cls, params: HydroidParameters | None = None) -> Biped:
+        """The planar Hydroid of Table I / Table IV (generated URDF, see urdf/hydroid_planar.urdf).
+
+        Args:
+            params: physical parameters; defaults to the paper's.
+        """
+        xml = hydroid_urdf(params)
+        model = pin.buildModelFromXML(xml)
+        visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+        return cls(model, BipedSpec.hydroid(params), visual, name="hydroid_planar", urdf=xml)
+
+    @classmethod
+    def from_urdf(
+        cls, path: str | Path, spec: BipedSpec | None = None, *, package_dirs=None
+    ) -> Biped:
+        """Load a planar biped from a URDF file whose roles are given by ``spec``.
+
+        Args:
+            path: the URDF file.
+            spec: joint/frame roles and limits; defaults to the Hydroid names.
+            package_dirs: directories searched for ``package://`` meshes.
+
+        Raises:
+            URDFError: the file does not exist or does not parse.
+            JointNotFoundError, FrameNotFoundError: a name of ``spec`` is not in the model.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise URDFError(str(path), "no such file")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (ValueError, RuntimeError) as err:
+            raise URDFError(str(path), str(err).splitlines()[0]) from err
+        dirs = [str(d) for d in (package_dirs or [path.parent])]
+        try:
+            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, dirs)
+        except (ValueError, RuntimeError):
+            visual = None
+        return cls(model, spec or BipedSpec.hydroid(), visual, urdf=path.read_text())
+
+    def _check_base(self, spec: BipedSpec) -> None:
+        kinds = [self.model.joints[j].shortname() for j in self.base_joint_ids]
+        expected = ("JointModelPX", "JointModelPZ", "JointModelRY")
+        if tuple(kinds) != expected:
+            raise ModelStructureError(
+                "base " + ", ".join(spec.base), f"joint types are {kinds}, expected {list(expected)}",
+                "The planar base is prismatic x, prismatic z, revolute y, in that order.")
+
+    def _limits(self, override: dict[str, float], urdf: np.ndarray, what: str) -> np.ndarray:
+        out = []
+        for jid, name in zip(self.actuated_joint_ids, self.actuated_joint_names, strict=True):
+            value = override.get(name, urdf[self.model.joints[jid].idx_v])
+            if not (math.isfinite(value) and value > 0):
+                raise ModelStructureError(
+                    name, f"has no usable {what} limit (got {value})",
+                    f"Add <limit {what.split()[-1].strip('()')}=...> to the URDF or override it "
+                    "in BipedSpec.")
+            out.append(float(value))
+        return np.array(out)
+
+    def _derive_geometry(self) -> None:
+        model, data = self.model, self.model.createData()
+        q0 = pin.neutral(model)
+        pin.forwardKinematics(model, data, q0)
+        pin.updateFramePlacements(model, data)
+        feet, thighs, shins = [], [], []
+        for side in SIDES:
+            hip, knee, ankle = (data.oMi[j].translation for j in self.joint_ids[side])
+            for name, jid in zip(("hip", "knee", "ankle"), self.joint_ids[side], strict=True):
+                self.joint_sign(jid, name)
+            thighs.append(np.hypot(*(knee - hip)[[0, 2]]))
+            shins.append(np.hypot(*(ankle - knee)[[0, 2]]))
+            f = {r: data.oMf[self.frame_ids[side][r]].translation - ankle for r in self.frame_ids[side]}
+            if abs(f["sole"][0]) > 1e-9 or abs(f["heel"][2] - f["sole"][2]) > 1e-9 \
+                    or abs(f["toe"][2] - f["sole"][2]) > 1e-9:
+                raise ModelStructureError(
+                    f"{side} foot", "heel, toe and sole frames must lie on one horizontal sole line "
+                    "with the sole frame under the ankle in the zero posture")
+            feet.append(FootGeometry(heel=-f["heel"][0], toe=f["toe"][0], height=-f["sole"][2]))
+        if not (np.allclose(thighs[0], thighs[1]) and np.allclose(shins[0], shins[1])
+                and np.allclose(feet[0].heel, feet[1].heel) and np.allclose(feet[0].toe, feet[1].toe)
+                and np.allclose(feet[0].height, feet[1].height)):
+            raise ModelStructureError(self.name, "the two legs differ; bipedopt assumes a "
+                                      "symmetric biped (periodic gait with leg swap)")
+        if feet[0].heel <= 0 or feet[0].toe <= 0:
+            raise ModelStructureError(f"{self.name} feet", "heel must be behind and toe ahead of "
+                                      "the sole point")
+        self.foot = feet[0]
+        self.thigh_length = float(thighs[0])
+        self.shin_length = float(shins[0])
+
+    def joint_sign(self, jid: int, name: str = "") -> float:
+        """+1 if joint ``jid`` rotates about +y, -1 about -y."""
+        return _axis_sign(self.model.joints[jid], name or self.model.names[jid])
+
+    def _paper_map(self) -> np.ndarray:
+        """P with q = P q_paper (absolute CCW angles -> relative Pinocchio angles)."""
+        P = np.zeros((9, 9))
+        idx = {n: i for i, n in enumerate(PAPER_COORDINATES)}
+        bx, bz, bp = (self.model.joints[j].idx_q for j in self.base_joint_ids)
+        P[bx, idx["x"]] = 1.0
+        P[bz, idx["y"]] = 1.0
+        # Pinocchio absolute pitch of a link = -(paper angle); relative = child - parent.
+        P[bp, idx["q5"]] = -1.0 * self.joint_sign(self.base_joint_ids[2])
+        chains = {"left": ("q5", "q2", "q1", "qf1"), "right": ("q5", "q3", "q4", "qf2")}
+        for side in SIDES:
+            links = chains[side]
+            for k, jid in enumerate(self.joint_ids[side]):
+                s = self.joint_sign(jid)
+                iq = self.model.joints[jid].idx_q
+                P[iq, idx[links[k + 1]]] += -s
+                P[iq, idx[links[k]]] += s
+        return P
+
+    # -- coordinates --------------------------------------------------------------------
+
+    def check_q(self, q, what: str = "q") -> np.ndarray:
+        """Return ``q`` as a float array of length nq, or raise a clear error."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.model.nq,):
+            raise DimensionError(what, (self.model.nq,), arr.shape,
+                                 f"Pinocchio coordinates of {self.name}: {self.coordinate_names}.")
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(what, arr.tolist(), "finite (no NaN or inf)")
+        return arr
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        """Names of the Pinocchio coordinates in q order."""
+        names = [""] * self.model.nq
+        for j in range(1, self.model.njoints):
+            names[self.model.joints[j].idx_q] = self.model.names[j]
+        return names
+
+    def from_paper(self, q_paper) -> np.ndarray:
+        """Pinocchio q (or v, a: the map is linear) from ``[qf1, qf2, q1, q2, q3, q4, q5, x, y]``."""
+        arr = np.asarray(q_paper, dtype=float)
+        if arr.shape != (9,):
+            raise DimensionError("q_paper", (9,), arr.shape,
+                                 f"Paper coordinates are {list(PAPER_COORDINATES)}.")
+        return self.paper_to_model @ arr
+
+    def to_paper(self, q) -> np.ndarray:
+        """Paper coordinates ``[qf1, qf2, q1, q2, q3, q4, q5, x, y]`` from Pinocchio q (or v, a)."""
+        return self.model_to_paper @ self.check_q(q)
+
+    # -- numeric helpers ----------------------------------------------------------------
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass [kg]."""
+        return float(sum(inertia.mass for inertia in self.model.inertias))
+
+    def com(self, q) -> np.ndarray:
+        """Centre of mass (x, y, z) [m] at configuration ``q``."""
+        data = self.model.createData()
+        return pin.centerOfMass(self.model, data, self.check_q(q)).copy()
+
+    def frame_position(self, q, frame: str) -> np.ndarray:
+        """World position [m] of ``frame`` at ``q``."""
+        if not self.model.existFrame(frame):
+            raise FrameNotFoundError(frame, [f.name for f in self.model.frames])
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, self.check_q(q))
+        return data.oMf[self.model.getFrameId(frame)].translation.copy()
+
+    def info(self) -> str:
+        """A human-readable summary: masses, lengths, limits, DoF."""
+        lines = [f"robot {self.name}: nq = {self.model.nq}, nv = {self.model.nv}, "
+                 f"{len(self.actuated_joint_names)} actuated joints",
+                 f"total mass {self.total_mass:.3f} kg; friction mu = {self.friction}",
+                 f"thigh {self.thigh_length:.3f} m, shin {self.shin_length:.3f} m; foot "
+                 f"L_f = {self.foot.length:.3f}, l_f = {self.foot.heel:.3f}, "
+                 f"H_f = {self.foot.height:.3f} m",
+                 "bodies (mass [kg], CoM in body frame [m], Iyy [kg.m^2]):"]
+        for j in range(1, self.model.njoints):
+            inertia = self.model.inertias[j]
+            if inertia.mass > 0:
+                c = inertia.lever
+                lines.append(f"  {self.model.names[j]:<12} {inertia.mass:7.3f}  "
+                             f"({c[0]:+.3f}, {c[2]:+.3f})  {inertia.inertia[1, 1]:.4f}")
+        lines.append("actuator limits (torque [N.m], velocity [rad/s], power [W]):")
+        for k, n in enumerate(self.actuated_joint_names):
+            lines.append(f"  {n:<12} {self.torque_limit[k]:7.1f} {self.velocity_limit[k]:7.1f} "
+                         f"{self.power_limit[k]:7.1f}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"Biped({self.name!r}, mass={self.total_mass:.2f} kg, nv={self.model.nv})"

@@ -15,6 +15,7 @@ The map between the two is linear (:attr:`Biped.paper_to_model`).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,6 +80,13 @@ class BipedSpec:
     torque_limits: dict[str, float] = field(default_factory=dict)
     velocity_limits: dict[str, float] = field(default_factory=dict)
 
+    def __post_init__(self):
+        mu = self.friction
+        if not (isinstance(mu, numbers.Real) and not isinstance(mu, bool)
+                and math.isfinite(mu) and mu > 0):
+            raise ParameterError("friction", mu, "a finite number > 0",
+                                 "Set BipedSpec(friction=...) to the ground's Coulomb coefficient.")
+
     def leg(self, side: str) -> LegSpec:
         """The leg of ``side`` (``"left"`` or ``"right"``)."""
         return self.left if side == "left" else self.right
@@ -121,7 +129,7 @@ def _axis_sign(joint: pin.JointModel, joint_name: str) -> float:
     if short == "JointModelRY":
         return 1.0
     if short == "JointModelRevoluteUnaligned":
-        axis = np.asarray(joint.axis).ravel()
+        axis = np.asarray(joint.extract().axis).ravel()
         if np.allclose(np.abs(axis), [0.0, 1.0, 0.0], atol=1e-9):
             return float(np.sign(axis[1]))
     raise ModelStructureError(
@@ -129,6 +137,16 @@ def _axis_sign(joint: pin.JointModel, joint_name: str) -> float:
         "Every leg joint of a planar biped must rotate about y; reduce the model first "
         "(bipedopt.robot.sagittal).",
     )
+
+
+def _check_finite(arr: np.ndarray, what: str, names) -> None:
+    """Raise :class:`ParameterError` naming the first NaN/inf entry of ``arr``."""
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        i = int(bad[0])
+        raise ParameterError(f"{what}[{i}] ({names[i]})", float(arr[i]), "finite (no NaN or inf)",
+                             f"{bad.size} non-finite entr{'y' if bad.size == 1 else 'ies'} "
+                             f"in {what}.")
 
 
 class Biped:
@@ -160,11 +178,7 @@ class Biped:
         self.spec = spec
         self.name = name or model.name
         self.urdf = urdf
-        if not (isinstance(spec.friction, int | float) and math.isfinite(spec.friction)
-                and spec.friction > 0):
-            raise ParameterError("friction", spec.friction, "a finite number > 0",
-                                 "Set BipedSpec(friction=...) to the ground's Coulomb coefficient.")
-        self.friction = float(spec.friction)
+        self.friction = float(spec.friction)  # validated by BipedSpec
         joint_names = list(model.names)
         frame_names = [f.name for f in model.frames]
 
@@ -335,8 +349,7 @@ class Biped:
         if arr.shape != (self.model.nq,):
             raise DimensionError(what, (self.model.nq,), arr.shape,
                                  f"Pinocchio coordinates of {self.name}: {self.coordinate_names}.")
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(what, arr.tolist(), "finite (no NaN or inf)")
+        _check_finite(arr, what, self.coordinate_names)
         return arr
 
     @property
@@ -353,6 +366,7 @@ class Biped:
         if arr.shape != (9,):
             raise DimensionError("q_paper", (9,), arr.shape,
                                  f"Paper coordinates are {list(PAPER_COORDINATES)}.")
+        _check_finite(arr, "q_paper", PAPER_COORDINATES)
         return self.paper_to_model @ arr
 
     def to_paper(self, q) -> np.ndarray:

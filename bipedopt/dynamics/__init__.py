@@ -1,0 +1,1 @@
+"""Dynamics: symbolic model, contacts and impacts, force distribution."""

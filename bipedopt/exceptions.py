@@ -112,7 +112,8 @@ class ParameterError(BipedOptError, ValueError):
         self.value = value
         self.requirement = requirement
         super().__init__(
-            f"{name} = {value!r} is invalid: it must be {requirement}." + (f" {hint}" if hint else "")
+            f"{name} = {value!r} is invalid: it must be {requirement}."
+            + (f" {hint}" if hint else "")
         )
 
 

@@ -1,0 +1,1 @@
+"""Robot models: the Hydroid (Table I / Table IV) and the `Biped` wrapper."""

@@ -199,8 +199,9 @@ class Biped:
                           for s in SIDES}
         for jid in self.base_joint_ids + sum(self.joint_ids.values(), []):
             if model.joints[jid].nq != 1 or model.joints[jid].nv != 1:
-                raise ModelStructureError(model.names[jid], "has more than one degree of freedom",
-                                          "Use separate one-DoF joints (no composite/planar joint).")
+                raise ModelStructureError(
+                    model.names[jid], "has more than one degree of freedom",
+                    "Use separate one-DoF joints (no composite/planar joint).")
         if model.nv != 9 or model.nq != 9:
             raise ModelStructureError(
                 self.name, f"has nq={model.nq}, nv={model.nv}; a planar biped has 9 "
@@ -219,7 +220,8 @@ class Biped:
             raise ModelStructureError(
                 ", ".join(missing), "no power limit given",
                 "Power limits are not part of URDF: pass BipedSpec(power_limits={joint: watts}).")
-        self.power_limit = np.array([float(spec.power_limits[n]) for n in self.actuated_joint_names])
+        self.power_limit = np.array(
+            [float(spec.power_limits[n]) for n in self.actuated_joint_names])
         self._derive_geometry()
         self.paper_to_model = self._paper_map()
         self.model_to_paper = np.linalg.inv(self.paper_to_model)
@@ -262,7 +264,8 @@ class Biped:
             raise URDFError(str(path), str(err).splitlines()[0]) from err
         dirs = [str(d) for d in (package_dirs or [path.parent])]
         try:
-            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, dirs)
+            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
+                                           package_dirs=dirs)
         except (ValueError, RuntimeError):
             visual = None
         return cls(model, spec or BipedSpec.hydroid(), visual, urdf=path.read_text())
@@ -272,7 +275,8 @@ class Biped:
         expected = ("JointModelPX", "JointModelPZ", "JointModelRY")
         if tuple(kinds) != expected:
             raise ModelStructureError(
-                "base " + ", ".join(spec.base), f"joint types are {kinds}, expected {list(expected)}",
+                "base " + ", ".join(spec.base),
+                f"joint types are {kinds}, expected {list(expected)}",
                 "The planar base is prismatic x, prismatic z, revolute y, in that order.")
 
     def _limits(self, override: dict[str, float], urdf: np.ndarray, what: str) -> np.ndarray:
@@ -299,15 +303,16 @@ class Biped:
                 self.joint_sign(jid, name)
             thighs.append(np.hypot(*(knee - hip)[[0, 2]]))
             shins.append(np.hypot(*(ankle - knee)[[0, 2]]))
-            f = {r: data.oMf[self.frame_ids[side][r]].translation - ankle for r in self.frame_ids[side]}
+            f = {r: data.oMf[i].translation - ankle for r, i in self.frame_ids[side].items()}
             if abs(f["sole"][0]) > 1e-9 or abs(f["heel"][2] - f["sole"][2]) > 1e-9 \
                     or abs(f["toe"][2] - f["sole"][2]) > 1e-9:
                 raise ModelStructureError(
-                    f"{side} foot", "heel, toe and sole frames must lie on one horizontal sole line "
-                    "with the sole frame under the ankle in the zero posture")
+                    f"{side} foot", "heel, toe and sole frames must lie on one horizontal sole "
+                    "line with the sole frame under the ankle in the zero posture")
             feet.append(FootGeometry(heel=-f["heel"][0], toe=f["toe"][0], height=-f["sole"][2]))
         if not (np.allclose(thighs[0], thighs[1]) and np.allclose(shins[0], shins[1])
-                and np.allclose(feet[0].heel, feet[1].heel) and np.allclose(feet[0].toe, feet[1].toe)
+                and np.allclose(feet[0].heel, feet[1].heel)
+                and np.allclose(feet[0].toe, feet[1].toe)
                 and np.allclose(feet[0].height, feet[1].height)):
             raise ModelStructureError(self.name, "the two legs differ; bipedopt assumes a "
                                       "symmetric biped (periodic gait with leg swap)")
@@ -361,7 +366,7 @@ class Biped:
         return names
 
     def from_paper(self, q_paper) -> np.ndarray:
-        """Pinocchio q (or v, a: the map is linear) from ``[qf1, qf2, q1, q2, q3, q4, q5, x, y]``."""
+        """Pinocchio q (or v, a: the map is linear) from ``[qf1, qf2, q1, ..., q5, x, y]``."""
         arr = np.asarray(q_paper, dtype=float)
         if arr.shape != (9,):
             raise DimensionError("q_paper", (9,), arr.shape,

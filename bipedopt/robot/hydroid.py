@@ -168,7 +168,8 @@ def hydroid_urdf(params: HydroidParameters | None = None) -> str:
     out.append("       python -m bipedopt.robot.hydroid urdf/hydroid_planar.urdf -->\n")
     for name, rgba in _COLOURS.values():
         out.append(f'  <material name="{name}"><color rgba="{rgba}"/></material>\n')
-    out.append('  <link name="world"/>\n  <link name="base_x_link"/>\n  <link name="base_z_link"/>\n')
+    out.append('  <link name="world"/>\n  <link name="base_x_link"/>\n'
+               '  <link name="base_z_link"/>\n')
     out.append(_joint("base_x", "prismatic", "world", "base_x_link", axis="1 0 0",
                       limits=(-big, big, big, big)))
     out.append(_joint("base_z", "prismatic", "base_x_link", "base_z_link", axis="0 0 1",

@@ -1,0 +1,18 @@
+"""Shared fixtures. Models are vendored (urdf/) or generated, so tests run offline."""
+
+import numpy as np
+import pytest
+
+from bipedopt.robot.biped import Biped
+
+
+@pytest.fixture(scope="session")
+def hydroid() -> Biped:
+    """The planar Hydroid of Table I / Table IV (shared: do not mutate)."""
+    return Biped.hydroid()
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A fresh generator with a fixed seed for each test."""
+    return np.random.default_rng(20211)

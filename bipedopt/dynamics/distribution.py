@@ -1,0 +1,611 @@
+r"""Contact-wrench distribution in double support: the per-sample torque QP (paper §4.3).
+
+In double support the biped is a closed chain and over-actuated: many torque vectors
+Gamma produce the same motion (q, v, a). The paper picks, per sample, the one that
+minimizes Gamma^T Gamma (eq. (17)). With ``h = rnea(q, v, a) = D a + N + Q`` split
+into its actuated and base rows (``B = S^T``, ``B^+ = S``, ``B^perp`` = base rows),
+eq. (1) reads
+
+.. math::
+
+    \Gamma = h_a - J_a^\top \lambda \quad \text{(eq. (12))}, \qquad
+    J_b^\top \lambda = h_b \quad \text{(eq. (11))},
+
+so the contact wrenches lambda are the only unknowns:
+
+.. math::
+
+    \min_\lambda \tfrac12 \| h_a - J_a^\top \lambda \|^2 \;\;
+    \text{s.t.}\;\; J_b^\top \lambda = h_b,\;
+    f_z \ge 0,\; |f_x| \le \mu f_z \;\text{(eq. (29))},\;
+    -l_f f_z \le -m_y \le (L_f - l_f) f_z \;\text{(eq. (31))}.
+
+The last (centre of pressure inside the sole) applies to flat feet, whose wrench
+``(f_x, f_z, m_y)`` is taken at the sole point: the CoP lies ``-m_y / f_z`` ahead of it.
+
+:func:`distribute` solves this with ProxSuite (dense ProxQP), :func:`distribute_batch`
+solves many samples in parallel, :func:`distribution_qp` exposes the QP matrices and
+:func:`paper_distribution` evaluates the paper's closed forms (eqs. (14)-(19) for gait 1,
+(21)-(26) for gait 2), which ignore the inequalities. In single support the equality
+has a unique solution (eq. (28)) and the same functions return it with its status.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import proxsuite
+
+from bipedopt.dynamics.contact import (
+    ContactSet,
+    _jacobian_from_data,
+    check_vector,
+    contact_set,
+    contact_slices,
+    sole_levers,
+    split_by_foot,
+    transfer_with_levers,
+)
+from bipedopt.exceptions import ChoiceError, DimensionError, ParameterError
+from bipedopt.robot.biped import SIDES, Biped
+
+FAMILIES = ("unilateral", "friction", "cop")
+"""Inequality families: f_z >= 0; |f_x| <= mu f_z; CoP inside the sole (flat feet)."""
+
+_dense = proxsuite.proxqp.dense
+_SOLVED = proxsuite.proxqp.PROXQP_SOLVED
+_EPS_ABS = 1e-10  # ProxQP absolute accuracy [N]
+
+
+def _check_mu(robot: Biped, mu: float | None) -> float:
+    mu = robot.friction if mu is None else mu
+    if not (isinstance(mu, int | float | np.floating) and math.isfinite(mu) and mu > 0):
+        raise ParameterError("mu", mu, "a finite number > 0",
+                             "mu is the Coulomb friction coefficient (the paper uses 0.7).")
+    return float(mu)
+
+
+# -- the QP -------------------------------------------------------------------------------
+
+
+def distribution_constraints(robot: Biped, contacts, mu: float | None = None):
+    r"""Inequality rows ``C lambda >= 0`` of the distribution QP (constant in the state).
+
+    Per contact, in set order: ``f_z`` (unilateral); ``mu f_z - f_x`` and ``mu f_z + f_x``
+    (friction pyramid, eq. (29)); for a flat foot also ``l_f f_z - m_y`` and
+    ``(L_f - l_f) f_z + m_y`` (CoP inside the sole, eq. (31)).
+
+    Args:
+        robot: the biped (foot geometry, default mu).
+        contacts: contact set.
+        mu: friction coefficient; defaults to ``robot.friction``.
+
+    Returns:
+        ``(C, families, sides)``: C (m x nc) and, for each row, its family and foot.
+        The bounds are ``0 <= C lambda <= +inf``; every row is a margin (>= 0 when met)
+        in [N] (unilateral, friction) or [N.m] (cop).
+    """
+    contacts = contact_set(contacts)
+    mu = _check_mu(robot, mu)
+    nc = sum(c.dim for c in contacts)
+    rows, families, sides = [], [], []
+    for c, sl in zip(contacts, contact_slices(contacts).values(), strict=True):
+        ix, iz = sl.start, sl.start + 1
+
+        def row(coeffs, family, c=c):
+            r = np.zeros(nc)
+            for i, value in coeffs:
+                r[i] = value
+            rows.append(r)
+            families.append(family)
+            sides.append(c.side)
+
+        row([(iz, 1.0)], "unilateral")  # f_z >= 0, eq. (29)
+        row([(iz, mu), (ix, -1.0)], "friction")  # f_x <= mu f_z
+        row([(iz, mu), (ix, 1.0)], "friction")  # -f_x <= mu f_z
+        if c.kind == "flat":
+            im = sl.start + 2
+            row([(iz, robot.foot.heel), (im, -1.0)], "cop")  # -l_f f_z <= -m_y, eq. (31)
+            row([(iz, robot.foot.toe), (im, 1.0)], "cop")  # -m_y <= (L_f - l_f) f_z
+    C = np.vstack(rows) if rows else np.zeros((0, nc))
+    return C, tuple(families), tuple(sides)
+
+
+def distribution_terms(robot: Biped, J, h):
+    r"""Cost and equality terms of the distribution QP from J and h = rnea(q, v, a).
+
+    Works on NumPy arrays and on CasADi expressions (for use inside an NLP):
+
+    .. math::
+
+        H = J_a J_a^\top,\quad g = -J_a h_a,\quad A = J_b^\top,\quad b = h_b,
+
+    so that ``1/2 lambda^T H lambda + g^T lambda = 1/2 ||Gamma||^2 - 1/2 ||h_a||^2``.
+
+    Args:
+        robot: the biped (``actuated_v``, ``base_v``).
+        J: contact Jacobian (nc x nv).
+        h: inverse dynamics without contact forces (nv,) [N, N.m].
+
+    Returns:
+        ``(H, g, A, b)``.
+    """
+    act, base = [int(i) for i in robot.actuated_v], [int(i) for i in robot.base_v]
+    if isinstance(J, ca.SX | ca.MX | ca.DM) or isinstance(h, ca.SX | ca.MX | ca.DM):
+        Ja, Jb, ha, hb = J[:, act], J[:, base], h[act], h[base]
+        return ca.mtimes(Ja, Ja.T), -ca.mtimes(Ja, ha), Jb.T, hb
+    J, h = np.asarray(J, dtype=float), np.asarray(h, dtype=float)
+    Ja, Jb = J[:, act], J[:, base]
+    return Ja @ Ja.T, -Ja @ h[act], Jb.T.copy(), h[base].copy()
+
+
+@dataclass(frozen=True)
+class DistributionQP:
+    r"""The per-sample QP ``min 1/2 x^T H x + g^T x  s.t.  A x = b,  l <= C x <= u``.
+
+    The variable x is the stacked contact wrench lambda (nc,), laid out contact by
+    contact (``slices``); each flat contact is ``(f_x, f_z, m_y)``, heel/toe ``(f_x, f_z)``.
+
+    Attributes:
+        H, g: cost (nc x nc, nc); ``1/2 x^T H x + g^T x = 1/2 Gamma^T Gamma + const``.
+        A, b: base equations (3 x nc, 3), eq. (11).
+        C, l, u: inequalities (m x nc, m, m), l = 0, u = +inf.
+        contacts: the contact set.
+        slices: side -> slice of that foot's components in x.
+        row_families, row_sides: family and foot of each row of C.
+        J: contact Jacobian (nc x nv); h: rnea(q, v, a) (nv,).
+        mu: friction coefficient used.
+        levers: side -> world vector from the sole frame to the contact point [m].
+    """
+
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    C: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    contacts: ContactSet
+    slices: dict[str, slice]
+    row_families: tuple[str, ...]
+    row_sides: tuple[str, ...]
+    J: np.ndarray
+    h: np.ndarray
+    mu: float
+    levers: dict[str, np.ndarray] = field(repr=False)
+    actuated_v: np.ndarray = field(repr=False)
+
+    @property
+    def n(self) -> int:
+        """Number of variables nc."""
+        return self.H.shape[0]
+
+    def rows(self, family: str) -> np.ndarray:
+        """Indices of the rows of C in ``family``."""
+        return np.array([i for i, f in enumerate(self.row_families) if f == family], dtype=int)
+
+    def torque(self, lam) -> np.ndarray:
+        """Gamma = h_a - J_a^T lambda (eq. (12)) [N.m], in actuated-joint order."""
+        return self.h[self.actuated_v] - self.J[:, self.actuated_v].T @ np.asarray(lam)
+
+
+def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None) -> DistributionQP:
+    """Build the distribution QP of one motion sample.
+
+    Args:
+        robot: the biped.
+        q: configuration (nq,) [m, rad].
+        v: velocity (nv,) [m/s, rad/s].
+        a: acceleration (nv,) [m/s^2, rad/s^2]; (q, v, a) should satisfy the contact
+            constraints (J v = 0, J a + J̇ v = 0), which this function does not check.
+        contacts: contact set (see :func:`bipedopt.dynamics.contact.contact_set`).
+        mu: friction coefficient; defaults to ``robot.friction``.
+
+    Returns:
+        The :class:`DistributionQP`.
+    """
+    contacts = contact_set(contacts)
+    mu = _check_mu(robot, mu)
+    return _build_qp(robot, q, v, a, contacts, mu, distribution_constraints(robot, contacts, mu))
+
+
+def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraints
+              ) -> DistributionQP:
+    q = robot.check_q(q)
+    v, a = check_vector(robot, v, "v"), check_vector(robot, a, "a")
+    data = robot.model.createData()
+    h = pin.rnea(robot.model, data, q, v, a).copy()
+    pin.computeJointJacobians(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    J = _jacobian_from_data(robot, data, contacts)
+    H, g, A, b = distribution_terms(robot, J, h)
+    C, families, sides = constraints
+    m = C.shape[0]
+    return DistributionQP(H, g, A, b, C, np.zeros(m), np.full(m, np.inf), contacts,
+                          contact_slices(contacts), families, sides, J, h, mu,
+                          sole_levers(robot, data, contacts), np.asarray(robot.actuated_v))
+
+
+# -- the result ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """Torques and contact wrenches of one motion sample.
+
+    Attributes:
+        contacts: the contact set.
+        tau: Gamma (6,) [N.m], in ``robot.actuated_joint_names`` order.
+        lam: stacked contact wrenches (nc,) in contact coordinates (``(f_x, f_z, m_y)``
+            at the sole point for a flat foot, ``(f_x, f_z)`` at heel/toe) [N, N.m].
+        wrenches: side -> ``(f_x, f_z, m_y)`` at the ``<side>_sole`` frame, world axes
+            (a heel/toe force is transferred there; zeros off the ground) [N, N, N.m].
+        cop: side -> centre of pressure, signed distance ahead of the sole point along
+            the sole [m] (l_ZMP of eq. (31); ``-l_f`` for a heel and ``L_f - l_f`` for a
+            toe contact; NaN off the ground or when a flat foot carries no load).
+        status: ``"ok"`` (every constraint met) or ``"infeasible"``.
+        failing: the families that cannot be met (empty when ``"ok"``): ``"dynamics"``
+            (the contacts cannot produce the base's motion), ``"unilateral"``,
+            ``"friction"``, ``"cop"``.
+        margins: family -> margins of its rows (>= 0 when met; [N] unilateral and
+            friction, [N.m] cop). See :func:`distribution_constraints` for the rows.
+        residual: max |J_b^T lambda - h_b| [N, N.m] (base dynamics, eq. (11)).
+        solver: how lambda was obtained (``"proxqp"``, ``"least-violation"``,
+            ``"paper"``, ``"least-squares"``, ...), with the backend status.
+        iterations: solver iterations (0 for closed forms).
+    """
+
+    contacts: ContactSet
+    tau: np.ndarray
+    lam: np.ndarray
+    wrenches: dict[str, np.ndarray]
+    cop: dict[str, float]
+    status: str
+    failing: tuple[str, ...]
+    margins: dict[str, np.ndarray]
+    residual: float
+    solver: str
+    iterations: int = 0
+
+    @property
+    def cost(self) -> float:
+        """Gamma^T Gamma [N^2.m^2] (the integrand of criterion (8))."""
+        return float(self.tau @ self.tau)
+
+    @property
+    def forces(self) -> dict[str, np.ndarray]:
+        """Each foot's wrench (side -> array) in contact coordinates, feet on the ground only."""
+        return split_by_foot(self.contacts, self.lam)
+
+    def min_margin(self, family: str | None = None) -> float:
+        """Smallest margin of ``family`` (or of all families); +inf if it has no rows."""
+        if family is not None and family not in FAMILIES:
+            raise ChoiceError("constraint family", family, FAMILIES)
+        values = [self.margins[f] for f in ([family] if family else FAMILIES)]
+        values = np.concatenate(values)
+        return float(values.min()) if values.size else math.inf
+
+
+def _centre_of_pressure(robot: Biped, contacts: ContactSet, lam: np.ndarray) -> dict[str, float]:
+    cop = {side: math.nan for side in SIDES}
+    for c, sl in zip(contacts, contact_slices(contacts).values(), strict=True):
+        if c.kind == "heel":
+            cop[c.side] = -robot.foot.heel
+        elif c.kind == "toe":
+            cop[c.side] = robot.foot.toe
+        elif abs(lam[sl][1]) > 1e-9:
+            cop[c.side] = -lam[sl][2] / lam[sl][1]  # eq. (31): l_ZMP = -m_y / f_z
+    return cop
+
+
+def _result(robot: Biped, qp: DistributionQP, lam, *, tol: float, solver: str,
+            iterations: int = 0, failing: tuple[str, ...] | None = None) -> Distribution:
+    lam = np.asarray(lam, dtype=float).ravel()
+    margin_rows = qp.C @ lam
+    margins = {f: margin_rows[qp.rows(f)] for f in FAMILIES}
+    residual = float(np.max(np.abs(qp.A @ lam - qp.b))) if qp.b.size else 0.0
+    violated = tuple(f for f in FAMILIES if margins[f].size and margins[f].min() < -tol)
+    if failing is None:
+        failing = violated + (("dynamics",) if residual > tol * max(1.0, _inf(qp.b)) else ())
+    status = "ok" if not failing and not violated else "infeasible"
+    return Distribution(qp.contacts, qp.torque(lam), lam,
+                        transfer_with_levers(qp.contacts, lam, qp.levers),
+                        _centre_of_pressure(robot, qp.contacts, lam), status, tuple(failing),
+                        margins, residual, solver, int(iterations))
+
+
+def _inf(x: np.ndarray) -> float:
+    return float(np.max(np.abs(x))) if x.size else 0.0
+
+
+# -- solving ------------------------------------------------------------------------------
+
+
+def _configure(qp_solver, max_iter: int = 10000) -> None:
+    s = qp_solver.settings
+    s.eps_abs = _EPS_ABS
+    s.eps_rel = 0.0
+    s.max_iter = max_iter
+    s.verbose = False
+
+
+def _init(qp_solver, H, g, A, b, C, l, u) -> None:
+    has_in = C.shape[0] > 0
+    qp_solver.init(H, g, A, b, C if has_in else None, l if has_in else None,
+                   u if has_in else None)
+
+
+def _least_violation(qp: DistributionQP) -> tuple[np.ndarray, float]:
+    """Phase-1 QP: the lambda that meets the dynamics with the least inequality violation.
+
+    Variables (lambda, s): min 1/2 |s|^2 + eps (1/2 lambda^T H lambda + g^T lambda)
+    s.t. A lambda = b, C lambda + s >= 0 -- always feasible when A lambda = b is; the
+    small torque weight eps makes lambda unique. Returns lambda and the largest
+    violation max(0, -C lambda).
+    """
+    n, m = qp.n, qp.C.shape[0]
+    eps = 1e-6 / max(1.0, float(np.max(np.abs(qp.H))))
+    H = np.zeros((n + m, n + m))
+    H[:n, :n] = eps * qp.H
+    H[n:, n:] = np.eye(m)
+    g = np.concatenate([eps * qp.g, np.zeros(m)])
+    A = np.hstack([qp.A, np.zeros((qp.A.shape[0], m))])
+    C = np.hstack([qp.C, np.eye(m)])
+    solver = _dense.QP(n + m, A.shape[0], m)
+    _configure(solver)
+    _init(solver, H, g, A, qp.b, C, np.zeros(m), np.full(m, np.inf))
+    solver.solve()
+    lam = np.array(solver.results.x[:n])
+    violation = float(np.max(np.maximum(0.0, -qp.C @ lam))) if m else 0.0
+    return lam, violation
+
+
+def _feasible(qp: DistributionQP, rows: np.ndarray, tol: float) -> bool:
+    """Whether the dynamics and the inequality rows ``rows`` of C can be met together."""
+    solver = _dense.QP(qp.n, qp.A.shape[0], len(rows))
+    _configure(solver)
+    _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C[rows], qp.l[rows], qp.u[rows])
+    solver.solve()
+    if solver.results.info.status != _SOLVED:
+        return False
+    x = np.array(solver.results.x)
+    scale = max(1.0, _inf(qp.b))
+    return bool(_inf(qp.A @ x - qp.b) <= tol * scale
+                and (not len(rows) or np.min(qp.C[rows] @ x) >= -tol * scale))
+
+
+def _diagnose(robot: Biped, qp: DistributionQP, tol: float, solver: str,
+              iterations: int) -> Distribution:
+    """The QP has no solution: find which families fail and the least-violating lambda.
+
+    A family fails if it cannot be met together with the dynamics on its own; when
+    each can, the families whose removal makes the QP feasible are named (all present
+    families if none does). Feasibility is decided by ProxSuite on the QP restricted
+    to those rows.
+    """
+    scale = max(1.0, _inf(qp.b))
+    lam_ls = np.linalg.lstsq(qp.A, qp.b, rcond=None)[0]
+    if _inf(qp.A @ lam_ls - qp.b) > tol * scale:  # eq. (11) has no solution at all
+        return _result(robot, qp, lam_ls, tol=tol, solver="least-squares:" + solver,
+                       iterations=iterations, failing=("dynamics",))
+    lam, violation = _least_violation(qp)
+    if violation <= 1e-6 * scale:  # the main QP failed on a feasible problem
+        return _result(robot, qp, lam, tol=max(tol, 1e-6 * scale),
+                       solver="least-violation:" + solver, iterations=iterations)
+    all_rows = np.arange(qp.C.shape[0])
+    present = [f for f in FAMILIES if qp.rows(f).size]
+    failing = [f for f in present if not _feasible(qp, qp.rows(f), tol)]
+    if not failing:
+        failing = [f for f in present
+                   if _feasible(qp, np.setdiff1d(all_rows, qp.rows(f)), tol)]
+    return _result(robot, qp, lam, tol=tol, solver="least-violation:" + solver,
+                   iterations=iterations, failing=tuple(failing or present))
+
+
+def _unconstrained_contacts(robot: Biped, qp: DistributionQP, tol: float) -> Distribution:
+    """Flight (no contact): Gamma = h_a, feasible iff h_b = 0."""
+    return _result(robot, qp, np.zeros(0), tol=tol, solver="no-contact")
+
+
+def solve_distribution(robot: Biped, qp: DistributionQP, *, tol: float = 1e-8) -> Distribution:
+    """Solve a :class:`DistributionQP` (see :func:`distribution_qp`) with ProxSuite.
+
+    Args:
+        robot: the biped the QP was built for.
+        qp: the QP.
+        tol: constraint tolerance for ``status == "ok"`` [N, N.m].
+    """
+    if qp.n == 0:
+        return _unconstrained_contacts(robot, qp, tol)
+    solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
+    _configure(solver)
+    _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+    solver.solve()
+    return _from_solver(robot, qp, solver, tol)
+
+
+def _from_solver(robot: Biped, qp: DistributionQP, solver, tol: float) -> Distribution:
+    info = solver.results.info
+    name = f"proxqp:{info.status.name}"
+    if info.status == _SOLVED:
+        out = _result(robot, qp, np.array(solver.results.x), tol=tol, solver=name,
+                      iterations=info.iter)
+        if out.status == "ok":
+            return out
+    return _diagnose(robot, qp, tol, name, info.iter)
+
+
+def distribute(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
+               tol: float = 1e-8) -> Distribution:
+    """Minimum-torque contact wrenches and torques of one motion sample (paper §4.3).
+
+    Solves the QP of :func:`distribution_qp` with ProxSuite. When it has no solution
+    the result has ``status == "infeasible"``, ``failing`` names the constraint
+    families that cannot be met (each family is tested alone with the dynamics; if
+    each alone is feasible, those whose removal restores feasibility are named) and
+    lambda is the wrench that meets the dynamics with the least violation.
+
+    Args:
+        robot: the biped.
+        q: configuration (nq,) [m, rad].
+        v: velocity (nv,) [m/s, rad/s].
+        a: acceleration (nv,) [m/s^2, rad/s^2], consistent with the contacts.
+        contacts: contact set, e.g. ``{"left": "flat", "right": "toe"}``.
+        mu: friction coefficient; defaults to ``robot.friction``.
+        tol: constraint tolerance for ``status == "ok"`` [N, N.m].
+
+    Returns:
+        The :class:`Distribution`.
+
+    Raises:
+        DimensionError: q, v or a has the wrong length.
+        ChoiceError: unknown contact kind.
+        ParameterError: mu <= 0.
+    """
+    qp = distribution_qp(robot, q, v, a, contacts, mu)
+    return solve_distribution(robot, qp, tol=tol)
+
+
+def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = None, *,
+                     tol: float = 1e-8, num_threads: int | None = None) -> list[Distribution]:
+    """:func:`distribute` for N samples of one phase, solved in parallel by ProxSuite.
+
+    Uses ``proxsuite.proxqp.dense.BatchQP`` and ``solve_in_parallel``; samples whose QP
+    has no solution are then diagnosed one by one as in :func:`distribute`.
+
+    Args:
+        robot: the biped.
+        qs: (N, nq) configurations [m, rad].
+        vs: (N, nv) velocities [m/s, rad/s].
+        accs: (N, nv) accelerations [m/s^2, rad/s^2].
+        contacts: the contact set shared by all samples.
+        mu: friction coefficient; defaults to ``robot.friction``.
+        tol: constraint tolerance for ``status == "ok"``.
+        num_threads: OpenMP threads (ProxSuite's default: half the cores).
+
+    Returns:
+        One :class:`Distribution` per sample.
+    """
+    qs, vs, accs = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (qs, vs, accs))
+    if not (qs.shape[0] == vs.shape[0] == accs.shape[0]):
+        raise DimensionError("qs, vs, accs", (qs.shape[0],), (qs.shape[0], vs.shape[0],
+                             accs.shape[0]), "Give the same number of samples (rows) in each.")
+    contacts = contact_set(contacts)
+    mu = _check_mu(robot, mu)
+    constraints = distribution_constraints(robot, contacts, mu)
+    qps = [_build_qp(robot, q, v, a, contacts, mu, constraints)
+           for q, v, a in zip(qs, vs, accs, strict=True)]
+    if not qps:
+        return []
+    if qps[0].n == 0:
+        return [_unconstrained_contacts(robot, qp, tol) for qp in qps]
+    batch = _dense.BatchQP(len(qps))
+    for qp in qps:
+        solver = batch.init_qp_in_place(qp.n, qp.A.shape[0], qp.C.shape[0])
+        _configure(solver)
+        _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+    if num_threads is None:
+        _dense.solve_in_parallel(batch)
+    else:
+        _dense.solve_in_parallel(batch, num_threads)
+    return [_from_solver(robot, qp, batch.get(i), tol) for i, qp in enumerate(qps)]
+
+
+# -- the paper's closed forms -------------------------------------------------------------
+
+
+def paper_distribution(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
+                       tol: float = 1e-8) -> Distribution:
+    r"""The paper's unconstrained minimum-torque distribution (eqs. (14)-(26), (28)).
+
+    In Pinocchio coordinates ``B = S^T`` (9 x 6), ``B^+ = S`` and ``B^perp`` selects the
+    3 base rows; ``h = D a + N + Q = rnea(q, v, a)``.
+
+    * gait 1, one ``flat`` foot (r1) and one ``toe`` (r2):
+
+      .. math::
+
+          P = I - J_1^\top (B^\perp J_1^\top)^{-1} B^\perp,\;
+          M = B^+ P h,\; K = B^+ P J_2^\top \;\text{(eq. (16))},\;
+          r_2 = K^+ M \;\text{(eq. (19))},\;
+          r_1 = (B^\perp J_1^\top)^{-1} B^\perp (h - J_2^\top r_2) \;\text{(eq. (14))}.
+
+    * gait 2, one ``heel`` (r1) and one ``toe`` (r2 = (r2x, r2y)): the same with
+      ``J_1' = [J_1^T, J_22^T]`` in place of ``J_1^T`` and ``J_21^T`` (the toe's x row)
+      in place of ``J_2^T`` (eqs. (21)-(25)); ``r2x = K_1^+ M_1`` (eq. (26)).
+    * single support on one ``flat`` foot: the unique solution of eq. (28).
+
+    The inequalities are not imposed, only evaluated (``status``, ``margins``; here
+    ``failing`` lists the families that the closed form violates).
+
+    Args:
+        robot: the biped.
+        q: configuration (nq,) [m, rad].
+        v: velocity (nv,) [m/s, rad/s].
+        a: acceleration (nv,) [m/s^2, rad/s^2], consistent with the contacts.
+        contacts: one of the contact sets above.
+        mu: friction coefficient for the margins; defaults to ``robot.friction``.
+        tol: constraint tolerance for ``status == "ok"`` [N, N.m].
+
+    Returns:
+        The :class:`Distribution` (``solver == "paper"``).
+
+    Raises:
+        ChoiceError: the contact set is none of the above.
+    """
+    qp = distribution_qp(robot, q, v, a, contacts, mu)
+    kinds = sorted(c.kind for c in qp.contacts)
+    h, J, S = qp.h, qp.J, robot.S
+    base = np.asarray(robot.base_v)
+    Bp = np.eye(robot.model.nv)[base]  # B^perp: base rows
+    sl = list(qp.slices.values())
+
+    def row_of(kind: str) -> slice:
+        return sl[[c.kind for c in qp.contacts].index(kind)]
+
+    lam = np.zeros(qp.n)
+    if kinds == ["flat"]:
+        lam = np.linalg.solve(Bp @ J.T, Bp @ h)  # eq. (28): B^perp (h - J_1^T r_1) = 0
+    elif kinds in (["flat", "toe"], ["heel", "toe"]):
+        i1, i2 = row_of("flat" if "flat" in kinds else "heel"), row_of("toe")
+        if kinds == ["flat", "toe"]:  # gait 1: r_1 = (r1x, r1y, M), r_2 = (r2x, r2y)
+            J1T = J[i1].T
+            J2T = J[i2].T
+            idx1 = np.r_[i1]
+            idx2 = np.r_[i2]
+        else:  # gait 2: unknowns (r1x, r1y, r2y) eliminated, r2x optimized
+            J1T = np.column_stack([J[i1].T, J[i2.start + 1]])  # J_1' = [J_1^T J_22^T], eq. (21)
+            J2T = J[i2.start][:, None]  # J_21^T
+            idx1 = np.r_[i1, i2.start + 1]
+            idx2 = np.r_[i2.start]
+        G = np.linalg.inv(Bp @ J1T)  # (B^perp J_1^T)^{-1}, eq. (14) / (22)
+        P = np.eye(robot.model.nv) - J1T @ G @ Bp
+        M = S @ P @ h  # eq. (16) / (25)
+        K = S @ P @ J2T
+        r2 = np.linalg.lstsq(K, M, rcond=None)[0]  # r_2 = K^+ M, eq. (19) / (26)
+        r1 = G @ Bp @ (h - J2T @ r2)  # eq. (14) / (22)
+        lam[idx1] = r1
+        lam[idx2] = r2
+    else:
+        raise ChoiceError("contact set for the paper's closed form",
+                          "+".join(str(c) for c in qp.contacts),
+                          ["flat + toe (gait 1)", "heel + toe (gait 2)", "flat (single support)"])
+    return _result(robot, qp, lam, tol=tol, solver="paper")
+
+
+__all__ = [
+    "FAMILIES",
+    "Distribution",
+    "DistributionQP",
+    "distribute",
+    "distribute_batch",
+    "distribution_constraints",
+    "distribution_qp",
+    "distribution_terms",
+    "paper_distribution",
+    "solve_distribution",
+]

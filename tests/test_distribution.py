@@ -1,0 +1,246 @@
+"""Double-support force distribution (paper §4.3): ProxSuite QP vs closed forms and qrqp."""
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+from states import (
+    consistent_motion,
+    double_support_posture,
+    motion_with_base_acceleration,
+    single_support_posture,
+)
+
+from bipedopt.dynamics.contact import contact_jacobian, contact_jacobian_function
+from bipedopt.dynamics.distribution import (
+    FAMILIES,
+    distribute,
+    distribute_batch,
+    distribution_qp,
+    distribution_terms,
+    paper_distribution,
+)
+from bipedopt.dynamics.symbolic import SymbolicModel
+from bipedopt.exceptions import ChoiceError, DimensionError, ParameterError
+
+GAIT1 = {"left": "flat", "right": "toe"}
+GAIT2 = {"left": "heel", "right": "toe"}
+G = 9.81
+
+
+def _posture(robot, contacts):
+    if contacts == GAIT1:
+        return double_support_posture(robot, "flat")
+    return double_support_posture(robot, "heel", step=0.35, q1=0.1, q2=0.45, qf2=-0.5)
+
+
+def _dynamics_residual(robot, q, v, a, d):
+    """|rnea(q, v, a) - S^T Gamma - J^T lambda| (eq. (1))."""
+    h = pin.rnea(robot.model, robot.model.createData(), q, v, a)
+    J = contact_jacobian(robot, q, d.contacts)
+    return np.max(np.abs(h - robot.S.T @ d.tau - J.T @ d.lam))
+
+
+def _qrqp(qp):
+    """Reference solution by CasADi's active-set qrqp (independent of ProxSuite)."""
+    A = np.vstack([qp.A, qp.C])
+    solver = ca.conic("ref", "qrqp", {"h": ca.DM(qp.H).sparsity(), "a": ca.DM(A).sparsity()},
+                      {"print_iter": False, "print_header": False, "print_info": False,
+                       "error_on_fail": False})
+    sol = solver(h=qp.H, g=qp.g, a=A, lba=np.r_[qp.b, qp.l], uba=np.r_[qp.b, qp.u])
+    assert solver.stats()["success"]
+    return np.array(sol["x"]).ravel()
+
+
+def _random_samples(robot, contacts, rng, n, **scales):
+    q = _posture(robot, contacts)
+    for _ in range(n):
+        qk = q.copy()
+        v, a = consistent_motion(robot, qk, contacts, rng, **scales)
+        yield qk, v, a
+
+
+# (a) no active inequality: the QP is the paper's closed form -----------------------------
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_qp_equals_closed_form_when_no_inequality_is_active(hydroid, rng, contacts):
+    q = _posture(hydroid, contacts)
+    samples = [(np.zeros(9), np.zeros(9))]  # at rest
+    samples += [consistent_motion(hydroid, q, contacts, rng, v_scale=0.2, a_scale=0.2)
+                for _ in range(20)]
+    worst = 0.0
+    for v, a in samples:
+        d = distribute(hydroid, q, v, a, contacts)
+        p = paper_distribution(hydroid, q, v, a, contacts)
+        assert d.status == "ok" and p.status == "ok"
+        assert d.min_margin() > 1.0  # [N], [N.m]: every inequality strictly inactive
+        worst = max(worst, np.max(np.abs(d.lam - p.lam)), np.max(np.abs(d.tau - p.tau)))
+        assert _dynamics_residual(hydroid, q, v, a, d) < 1e-8
+    assert worst < 1e-8
+
+
+# (b) active inequalities: compare with an independent QP solver --------------------------
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_qp_with_active_constraints_matches_qrqp(hydroid, contacts):
+    rng = np.random.default_rng(2)
+    violated_by_paper = {f: 0 for f in FAMILIES}
+    worst_x, worst_violation = 0.0, 0.0
+    for q, v, a in _random_samples(hydroid, contacts, rng, 300, v_scale=1.0, a_scale=4.0):
+        d = distribute(hydroid, q, v, a, contacts)
+        p = paper_distribution(hydroid, q, v, a, contacts)
+        if d.status != "ok" or p.status == "ok":
+            continue
+        for f in p.failing:
+            violated_by_paper[f] += 1
+            assert d.min_margin(f) < 1e-6  # the QP pushed that family onto its bound
+        qp = distribution_qp(hydroid, q, v, a, contacts)
+        worst_x = max(worst_x, np.max(np.abs(d.lam - _qrqp(qp))))
+        worst_violation = max(worst_violation, -d.min_margin(), d.residual)
+        assert d.cost >= p.cost - 1e-9  # the constrained optimum costs more
+        assert _dynamics_residual(hydroid, q, v, a, d) < 1e-8
+    assert violated_by_paper["friction"] >= 3
+    if contacts == GAIT1:
+        assert violated_by_paper["unilateral"] >= 3 and violated_by_paper["cop"] >= 3
+    assert worst_x <= 1e-6
+    assert worst_violation <= 1e-8
+
+
+# (c) batch == loop -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_batch_equals_loop(hydroid, rng, contacts):
+    samples = list(_random_samples(hydroid, contacts, rng, 200, v_scale=1.0, a_scale=4.0))
+    qs, vs, accs = (np.array(x) for x in zip(*samples, strict=True))
+    batch = distribute_batch(hydroid, qs, vs, accs, contacts)
+    loop = [distribute(hydroid, q, v, a, contacts) for q, v, a in samples]
+    assert {d.status for d in loop} == {"ok", "infeasible"}  # both paths are exercised
+    for b, s in zip(batch, loop, strict=True):
+        assert (b.status, b.failing) == (s.status, s.failing)
+        np.testing.assert_allclose(b.lam, s.lam, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(b.tau, s.tau, rtol=0, atol=1e-10)
+
+
+# (d) single support: the unique solution ------------------------------------------------
+
+
+def test_single_support_unique_solution(hydroid, rng):
+    contacts = {"left": "flat"}
+    q = single_support_posture(hydroid)
+    statuses = set()
+    for scale in (0.5, 0.5, 0.5, 8.0, 8.0, 8.0):
+        v, a = consistent_motion(hydroid, q, contacts, rng, v_scale=scale, a_scale=scale)
+        d = distribute(hydroid, q, v, a, contacts)
+        h = pin.rnea(hydroid.model, hydroid.model.createData(), q, v, a)
+        J = contact_jacobian(hydroid, q, contacts)
+        base = hydroid.base_v
+        lam = np.linalg.solve(J[:, base].T, h[base])  # eq. (28), base rows
+        np.testing.assert_allclose(d.lam, lam, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(paper_distribution(hydroid, q, v, a, contacts).lam, lam,
+                                   rtol=0, atol=1e-9)
+        assert _dynamics_residual(hydroid, q, v, a, d) < 1e-8
+        violated = tuple(f for f in FAMILIES if d.min_margin(f) < -1e-8)
+        assert d.status == ("infeasible" if violated else "ok")
+        assert d.failing == violated
+        statuses.add(d.status)
+    assert statuses == {"ok", "infeasible"}
+
+
+def test_point_contact_cannot_drive_every_base_motion(hydroid, rng):
+    """A single heel (2 wrench components) cannot balance 3 base equations in general."""
+    q = single_support_posture(hydroid)
+    v, a = rng.standard_normal(9), rng.standard_normal(9)
+    d = distribute(hydroid, q, v, a, {"left": "heel"})
+    assert d.status == "infeasible" and d.failing == ("dynamics",)
+    assert d.residual > 1.0
+
+
+# (e) pulling on the ground is infeasible ----------------------------------------------
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_downward_acceleration_beyond_gravity_is_infeasible(hydroid, contacts):
+    q = _posture(hydroid, contacts)
+    v = np.zeros(9)
+    a = motion_with_base_acceleration(hydroid, q, v, contacts, [0.0, -2.0 * G, 0.0])
+    qp = distribution_qp(hydroid, q, v, a, contacts)
+    assert qp.b[1] < 0  # base z row: the total vertical ground force m (a_Gz + g) < 0
+    d = distribute(hydroid, q, v, a, contacts)
+    assert d.status == "infeasible"
+    assert "unilateral" in d.failing
+    assert d.residual < 1e-8  # the reported wrench still satisfies the dynamics
+    assert d.min_margin("unilateral") < 0
+
+
+def test_infeasible_names_only_failing_family(hydroid):
+    """Forward acceleration of the whole robot above mu g: only friction fails."""
+    contacts = GAIT1
+    q = _posture(hydroid, contacts)
+    v = np.zeros(9)
+    a = motion_with_base_acceleration(hydroid, q, v, contacts, [-9.0, 0.0, 0.0])
+    qp = distribution_qp(hydroid, q, v, a, contacts)
+    assert abs(qp.b[0]) > qp.mu * qp.b[1] > 0  # |sum f_x| > mu sum f_z
+    d = distribute(hydroid, q, v, a, contacts)
+    assert d.status == "infeasible" and "friction" in d.failing
+
+
+# (f) bad input ------------------------------------------------------------------------
+
+
+def test_bad_input(hydroid):
+    q = _posture(hydroid, GAIT1)
+    z = np.zeros(9)
+    with pytest.raises(ParameterError, match=r"mu = 0.0 is invalid: it must be a finite number"):
+        distribute(hydroid, q, z, z, GAIT1, mu=0.0)
+    with pytest.raises(ParameterError, match="mu = -0.5"):
+        distribute(hydroid, q, z, z, GAIT1, mu=-0.5)
+    with pytest.raises(ChoiceError, match="unknown contact kind 'sole'.*'flat', 'heel', 'toe'"):
+        distribute(hydroid, q, z, z, {"left": "sole"})
+    with pytest.raises(DimensionError, match=r"q has shape \(8,\), expected \(9,\)"):
+        distribute(hydroid, q[:8], z, z, GAIT1)
+    with pytest.raises(DimensionError, match=r"a has shape \(10,\)"):
+        distribute(hydroid, q, z, np.zeros(10), GAIT1)
+    with pytest.raises(ChoiceError, match="contact set for the paper's closed form"):
+        paper_distribution(hydroid, q, z, z, {"left": "flat", "right": "flat"})
+
+
+# -- result fields and symbolic terms -------------------------------------------------------
+
+
+def test_result_fields(hydroid):
+    q = _posture(hydroid, GAIT2)
+    d = distribute(hydroid, q, np.zeros(9), np.zeros(9), GAIT2)
+    assert d.tau.shape == (6,) and d.lam.shape == (4,)
+    assert d.cop == {"left": pytest.approx(-hydroid.foot.heel),
+                     "right": pytest.approx(hydroid.foot.toe)}
+    for side in ("left", "right"):
+        np.testing.assert_allclose(d.wrenches[side][:2], d.forces[side], atol=0)
+    # the moment at the sole frame reproduces the generalized force of the point force
+    J_flat = contact_jacobian(hydroid, q, {"left": "flat", "right": "flat"})
+    J = contact_jacobian(hydroid, q, GAIT2)
+    np.testing.assert_allclose(J_flat.T @ np.r_[d.wrenches["left"], d.wrenches["right"]],
+                               J.T @ d.lam, atol=1e-9)
+    q = single_support_posture(hydroid)
+    single = distribute(hydroid, q, np.zeros(9), np.zeros(9), {"left": "flat"})
+    assert single.status == "ok"
+    assert np.isnan(single.cop["right"]) and not single.wrenches["right"].any()
+    # at rest the CoP is under the centre of mass (the left sole point is at x = 0)
+    assert single.cop["left"] == pytest.approx(hydroid.com(q)[0], abs=1e-12)
+
+
+def test_symbolic_terms_match_numeric(hydroid, rng):
+    sym = SymbolicModel(hydroid)
+    J_fun = contact_jacobian_function(hydroid, GAIT1, sym)
+    qs, vs, as_ = ca.SX.sym("q", 9), ca.SX.sym("v", 9), ca.SX.sym("a", 9)
+    terms = ca.Function("terms", [qs, vs, as_],
+                        list(distribution_terms(hydroid, J_fun(qs), sym.rnea(qs, vs, as_))))
+    q = _posture(hydroid, GAIT1)
+    for _ in range(5):
+        v, a = consistent_motion(hydroid, q, GAIT1, rng)
+        qp = distribution_qp(hydroid, q, v, a, GAIT1)
+        for got, ref in zip(terms(q, v, a), (qp.H, qp.g, qp.A, qp.b), strict=True):
+            np.testing.assert_allclose(np.array(got).reshape(ref.shape), ref, rtol=0,
+                                       atol=1e-10 * (1 + np.max(np.abs(ref))))

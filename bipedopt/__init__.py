@@ -6,12 +6,20 @@ for Two Optimal Periodic Walking Gaits of a Planar Biped Robot*, Robotica 2021.
 
 from importlib.metadata import PackageNotFoundError, version
 
+from bipedopt.optimize.problem import Knots, ProblemOptions, build_problem
+from bipedopt.optimize.solve import SolveOptions, optimize_gait
 from bipedopt.robot.biped import Biped, BipedSpec, LegSpec
 from bipedopt.robot.hydroid import HydroidParameters
+from bipedopt.solution import GaitSolution, load_solution
+from bipedopt.verify import VerificationReport, verify
 
 try:
     __version__ = version("bipedopt")
 except PackageNotFoundError:  # imported from a source tree that was not installed
     __version__ = "0+unknown"
 
-__all__ = ["Biped", "BipedSpec", "HydroidParameters", "LegSpec", "__version__"]
+__all__ = [
+    "Biped", "BipedSpec", "GaitSolution", "HydroidParameters", "Knots", "LegSpec",
+    "ProblemOptions", "SolveOptions", "VerificationReport", "__version__", "build_problem",
+    "load_solution", "optimize_gait", "verify",
+]

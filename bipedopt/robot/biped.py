@@ -270,6 +270,24 @@ class Biped:
             visual = None
         return cls(model, spec or BipedSpec.hydroid(), visual, urdf=path.read_text())
 
+    @classmethod
+    def from_urdf_string(cls, xml: str, spec: BipedSpec | None = None, *,
+                         name: str | None = None) -> Biped:
+        """Load a planar biped from URDF text (e.g. one stored in a saved solution).
+
+        Raises:
+            URDFError: the text does not parse.
+        """
+        try:
+            model = pin.buildModelFromXML(xml)
+        except (ValueError, RuntimeError) as err:
+            raise URDFError("<string>", str(err).splitlines()[0]) from err
+        try:
+            visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+        except (ValueError, RuntimeError):
+            visual = None
+        return cls(model, spec or BipedSpec.hydroid(), visual, name=name, urdf=xml)
+
     def _check_base(self, spec: BipedSpec) -> None:
         kinds = [self.model.joints[j].shortname() for j in self.base_joint_ids]
         expected = ("JointModelPX", "JointModelPZ", "JointModelRY")

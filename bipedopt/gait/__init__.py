@@ -1,0 +1,1 @@
+"""Gaits: catalog of phase sequences, splines and the closed-chain parametrization."""

@@ -1,0 +1,222 @@
+"""The gait catalog: each gait is data -- phases, footholds, impacts -- not code paths.
+
+One step runs from t = 0 (just after the landing impact) to t = T (the next
+landing). The ``left`` leg lands at t = 0 and is the stance leg in single
+support; the ``right`` leg is the rear leg, which lands at t = T. Footprints are
+numbered by step: the left foot's flat footprint has its sole point at x = 0
+(``step=0``), the right foot's previous footprint at x = -d (``step=-1``) and its
+next at x = +d (``step=+1``), d being the step length.
+
+A leg in a phase is either *supported* (a :class:`Foothold`: one point of the
+foot fixed on its footprint, or the whole sole) or *swinging*. Exactly one
+supported leg may *carry the hip*: its shin and thigh angles are independent
+coordinates and place the hip; every other supported leg closes the chain by
+2-link inverse kinematics from the hip (knee direction fixed). A configuration
+with no hip-carrying leg (the landing instant) has the hip position among its
+coordinates.
+
+Adding a gait is adding an entry to :data:`GAITS`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from bipedopt.exceptions import ChoiceError
+
+SIDES = ("left", "right")
+POINTS = ("sole", "heel", "toe")
+# Paper coordinate names per side: foot, shin, thigh.
+LEG_COORDINATES = {"left": ("qf1", "q1", "q2"), "right": ("qf2", "q4", "q3")}
+PAPER_ORDER = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
+
+
+@dataclass(frozen=True)
+class Foothold:
+    """A foot's contact with the ground.
+
+    Attributes:
+        point: ``"sole"`` (flat foot: the whole sole on the ground, 3 constraints),
+            ``"heel"`` or ``"toe"`` (the foot pivots about that point, 2 constraints).
+        step: footprint index (0: x = 0, -1: x = -d, +1: x = +d for the sole point).
+    """
+
+    point: str
+    step: int
+
+    def __post_init__(self):
+        if self.point not in POINTS:
+            raise ChoiceError("foothold point", self.point, POINTS)
+
+    @property
+    def kind(self) -> str:
+        """Contact kind: ``"flat"``, ``"heel"`` or ``"toe"``."""
+        return "flat" if self.point == "sole" else self.point
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """How a phase's configuration follows from its independent coordinates.
+
+    Attributes:
+        support: foothold of each supported side (missing side = swinging).
+        hip_leg: the supported side whose angles place the hip, or None (then the hip
+            position x, y is independent).
+    """
+
+    support: dict[str, Foothold]
+    hip_leg: str | None = None
+
+    def independent(self) -> tuple[str, ...]:
+        """The independent paper coordinates, in the paper's order (§4.2)."""
+        names = {"q5"}
+        for side in SIDES:
+            foot, shin, thigh = LEG_COORDINATES[side]
+            hold = self.support.get(side)
+            if hold is None:
+                names |= {foot, shin, thigh}
+                continue
+            if hold.point != "sole":
+                names.add(foot)
+            if side == self.hip_leg:
+                names |= {shin, thigh}
+        if self.hip_leg is None:
+            names |= {"x", "y"}
+        return tuple(n for n in PAPER_ORDER if n in names)
+
+    def contacts(self) -> dict[str, str]:
+        """Contact kind per supported side."""
+        return {side: hold.kind for side, hold in self.support.items()}
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A continuous phase of the step.
+
+    Attributes:
+        name: ``"double support"`` or ``"single support"``.
+        key: which knot count applies (``"ds"`` or ``"ss"``).
+        configuration: support and closed-chain structure.
+        end: optional fixed values of coordinates at the end of the phase
+            (e.g. ``{"qf1": 0.0}``: the front foot is flat when its toe lands).
+    """
+
+    name: str
+    key: str
+    configuration: Configuration
+    end: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """What happens at the end of a phase.
+
+    Attributes:
+        impact: contact kind per side just after an impact (eqs. 3-6), or None for a
+            smooth transition (take-off without impact).
+        takeoff: (side, point) pairs whose vertical velocity must be >= 0 just after
+            the transition (the foot or foot part that leaves the ground).
+        at: configuration at the transition instant when it has more contacts than
+            the phase before (the landing), else None.
+        swap: True for the landing that ends the step (legs swap, eq. 7).
+    """
+
+    impact: dict[str, str] | None
+    takeoff: tuple[tuple[str, str], ...] = ()
+    at: Configuration | None = None
+    swap: bool = False
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A periodic gait: phases in time order, each followed by its transition.
+
+    Attributes:
+        name: canonical name.
+        description: one line.
+        phases: phases from t = 0.
+        transitions: ``transitions[i]`` ends ``phases[i]``; the last one is the
+            landing with leg swap.
+        default_knots: knot count per phase key (the paper's).
+    """
+
+    name: str
+    description: str
+    phases: tuple[Phase, ...]
+    transitions: tuple[Transition, ...]
+    default_knots: dict[str, int]
+
+    @property
+    def landing(self) -> Transition:
+        """The final transition (landing impact with leg swap)."""
+        return self.transitions[-1]
+
+
+_SS = Phase("single support", "ss",
+            Configuration({"left": Foothold("sole", 0)}, hip_leg="left"))
+
+FLAT_FOOT = Gait(
+    name="flat-foot",
+    description="gait 1: flat-foot landing, double support with the rear foot on its toe",
+    phases=(
+        Phase("double support", "ds",
+              Configuration({"left": Foothold("sole", 0), "right": Foothold("toe", -1)},
+                            hip_leg="left")),
+        _SS,
+    ),
+    transitions=(
+        Transition(impact=None),  # rear toe take-off without impact
+        Transition(  # eq. (4): right lands flat, left keeps its toe
+            impact={"right": "flat", "left": "toe"},
+            takeoff=(("left", "heel"),),
+            at=Configuration({"left": Foothold("sole", 0), "right": Foothold("sole", 1)}),
+            swap=True,
+        ),
+    ),
+    default_knots={"ss": 4, "ds": 2},
+)
+
+HEEL_TOE = Gait(
+    name="heel-toe",
+    description="gait 2: heel landing, double support on front heel and rear toe, toe impact",
+    phases=(
+        Phase("double support", "ds",
+              Configuration({"left": Foothold("heel", 0), "right": Foothold("toe", -1)},
+                            hip_leg="left"),
+              end={"qf1": 0.0}),
+        _SS,
+    ),
+    transitions=(
+        Transition(  # eq. (6): front toe lands (foot flat), rear foot takes off
+            impact={"left": "flat"},
+            takeoff=(("right", "toe"),),
+        ),
+        Transition(  # eq. (5): right heel lands, left keeps its toe
+            impact={"right": "heel", "left": "toe"},
+            takeoff=(("left", "heel"),),
+            at=Configuration({"left": Foothold("sole", 0), "right": Foothold("heel", 1)}),
+            swap=True,
+        ),
+    ),
+    default_knots={"ss": 3, "ds": 3},
+)
+
+GAITS: dict[str, Gait] = {g.name: g for g in (FLAT_FOOT, HEEL_TOE)}
+ALIASES = {"gait1": "flat-foot", "gait2": "heel-toe", "flat_foot": "flat-foot",
+           "heel_toe": "heel-toe"}
+
+
+def get_gait(gait: str | Gait) -> Gait:
+    """Return the catalog gait named ``gait`` (or an alias, or a Gait itself).
+
+    Raises:
+        ChoiceError: unknown name; the message lists the valid names.
+    """
+    if isinstance(gait, Gait):
+        return gait
+    if not isinstance(gait, str):
+        raise ChoiceError("gait", gait, [*GAITS, *ALIASES])
+    name = ALIASES.get(gait.lower(), gait.lower())
+    if name not in GAITS:
+        raise ChoiceError("gait", gait, [*GAITS, *ALIASES])
+    return GAITS[name]

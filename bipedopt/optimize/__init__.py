@@ -1,0 +1,1 @@
+"""Optimization: problem building, solving, speed sweeps."""

@@ -1,0 +1,125 @@
+"""The built-in initial guess: a kinematically plausible step at speed v.
+
+How it is made (documented in docs/results.md):
+
+1. step length ``d = 0.30 + 0.25 v`` [m] and step duration ``T = d / v``; the double
+   support lasts 12 % (flat-foot) or 8 % (heel-toe) of the step;
+2. the hip moves at constant speed v and height 0.78 m from ``x = -d/2`` (t = 0) to
+   ``x = d/2`` (t = T), trunk upright;
+3. the feet: the front foot is flat (gait 1) or rotates about its heel from 0.15 rad to
+   flat (gait 2) during double support; the rear foot rotates about its toe by up to
+   -0.35 rad, then swings to its next footprint along a smooth path 5 cm above the
+   straight line, landing flat (gait 1) or on its heel at 0.15 rad (gait 2);
+4. every leg is placed by 2-link inverse kinematics from the hip; the spline knot
+   values are this reference at the knots and the end velocities its time derivatives
+   (central differences).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bipedopt.gait.catalog import PAPER_ORDER
+
+_HIP_HEIGHT = 0.78  # [m]
+_REAR_ROLL = -0.35  # [rad] rear foot angle at toe-off
+_HEEL_ANGLE = 0.15  # [rad] front foot angle at heel strike (gait 2)
+_CLEARANCE = 0.05  # [m]
+
+
+def _smooth(s):
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3 - 2 * s)
+
+
+class _Reference:
+    """Reference whole-body motion of one step in paper coordinates."""
+
+    def __init__(self, problem, v: float):
+        self.problem = problem
+        self.kin = problem.kinematics
+        self.heel_gait = "heel" in {c.kind for c in problem.phases[0].contacts}
+        self.v = v
+        self.d = 0.30 + 0.25 * v
+        self.T = self.d / v
+        self.T_ds = (0.08 if self.heel_gait else 0.12) * self.T
+        self.land_angle = _HEEL_ANGLE if self.heel_gait else 0.0
+
+    def _ankle(self, point, step, qf):
+        return np.array(self.kin.ankle(point, step, qf, self.d)).ravel()
+
+    def feet(self, t):
+        """(left ankle, left foot angle, right ankle, right foot angle) at time t."""
+        d, T, T_ds = self.d, self.T, self.T_ds
+        if t <= T_ds:
+            s = t / T_ds
+            if self.heel_gait:
+                qf1 = self.land_angle * (1 - _smooth(s))
+                left = self._ankle("heel", 0, qf1)
+            else:
+                qf1, left = 0.0, self._ankle("sole", 0, 0.0)
+            qf2 = _REAR_ROLL * _smooth(s)
+            right = self._ankle("toe", -1, qf2)
+            return left, qf1, right, qf2
+        s = (t - T_ds) / (T - T_ds)
+        left = self._ankle("sole", 0, 0.0)
+        start = self._ankle("toe", -1, _REAR_ROLL)
+        if self.heel_gait:
+            end = self._ankle("heel", 1, self.land_angle)
+        else:
+            end = self._ankle("sole", 1, 0.0)
+        w = _smooth(s)
+        right = (1 - w) * start + w * end
+        right[1] += _CLEARANCE * np.sin(np.pi * s)
+        qf2 = _REAR_ROLL + (self.land_angle - _REAR_ROLL) * _smooth(1.6 * s)
+        return left, 0.0, right, qf2
+
+    def q(self, t) -> np.ndarray:
+        """Full paper configuration at time t."""
+        hip = np.array([-self.d / 2 + self.v * t, _HIP_HEIGHT])
+        left, qf1, right, qf2 = self.feet(t)
+        q1, q2, _ = (float(x) for x in self.kin.leg_ik(hip, left))
+        q4, q3, _ = (float(x) for x in self.kin.leg_ik(hip, right))
+        values = dict(qf1=qf1, qf2=qf2, q1=q1, q2=q2, q3=q3, q4=q4, q5=0.0, x=hip[0], y=hip[1])
+        return np.array([values[n] for n in PAPER_ORDER])
+
+    def qdot(self, t, side: int = 0) -> np.ndarray:
+        """Time derivative; ``side`` -1/+1 for one-sided differences at a phase boundary."""
+        h = 1e-5
+        if side < 0:
+            return (self.q(t) - self.q(t - h)) / h
+        if side > 0:
+            return (self.q(t + h) - self.q(t)) / h
+        return (self.q(t + h) - self.q(t - h)) / (2 * h)
+
+
+def initial_guess(problem, v: float) -> np.ndarray:
+    """The built-in initial guess of ``problem``'s decision vector at speed ``v`` [m/s]."""
+    ref = _Reference(problem, v)
+    x = np.zeros(problem.nx)
+    x[problem.block("d").slice] = ref.d
+    x[problem.block("T_ds").slice] = ref.T_ds
+    q_T = ref.q(ref.T - 1e-9)
+    for k, label in enumerate(problem.block("landing.q").labels):
+        x[problem.block("landing.q").start + k] = q_T[PAPER_ORDER.index(label.split("(")[0])]
+    bounds = [(0.0, ref.T_ds), (ref.T_ds, ref.T)]
+    for lay, (t0, t1) in zip(problem.phases, bounds, strict=True):
+        idx = [PAPER_ORDER.index(n) for n in lay.independent]
+        key = lay.key
+        x[problem.block(f"{key}.end_velocity").slice] = ref.qdot(t1 - 1e-7, side=-1)[idx]
+        names = [n for n in problem.block(f"{key}.end").labels] if _has(problem, f"{key}.end") \
+            else []
+        for k, label in enumerate(names):
+            x[problem.block(f"{key}.end").start + k] = ref.q(t1 - 1e-9)[
+                PAPER_ORDER.index(label.split("(")[0])]
+        if _has(problem, f"{key}.knots"):
+            n = lay.n_knots
+            values = [ref.q(t0 + (t1 - t0) * j / (n - 1))[idx] for j in range(1, n - 1)]
+            x[problem.block(f"{key}.knots").slice] = np.concatenate(values)
+    from bipedopt.optimize.refine import fill_wrenches
+
+    return fill_wrenches(problem, np.clip(x, problem.lbx, problem.ubx), v)
+
+
+def _has(problem, name: str) -> bool:
+    return any(b.name == name for b in problem.blocks)

@@ -1,0 +1,585 @@
+"""Build the parametric optimization problem of one gait (paper §4, eqs. (8), (27)-(32)).
+
+:func:`build_problem` returns a :class:`GaitProblem`: the CasADi NLP (motion
+variables of Tables II/III, plus the double-support contact wrenches), its
+variable layout, its constraint rows by family, and the Functions needed to
+re-evaluate a solution. The walking speed v and the limit scale are NLP
+*parameters*, so one built problem serves a whole sweep.
+
+Per step (t = 0 just after the landing impact, :mod:`bipedopt.gait.catalog`):
+
+* each phase's independent coordinates are clamped cubic splines on uniform
+  knots (start state from the previous transition, end positions and velocities,
+  intermediate knot positions are variables);
+* the closed chain is eliminated by 2-link IK (:mod:`bipedopt.gait.parametrization`);
+* impacts (eqs. 3-6) and the leg swap (eq. 7) connect the phases, so
+  periodicity holds by construction;
+* constraints are imposed at the composite Gauss-Lobatto nodes of each knot
+  interval, which are also the quadrature nodes of the cost (8).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from bipedopt.dynamics.contact import contact_jacobian_function, contact_set, impact_function
+from bipedopt.dynamics.distribution import distribution_constraints, distribution_terms
+from bipedopt.dynamics.symbolic import SymbolicModel
+from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.gait.catalog import LEG_COORDINATES, PAPER_ORDER, SIDES, Configuration, Gait, get_gait
+from bipedopt.gait.parametrization import REACH_LIMIT, ChainKinematics
+from bipedopt.gait.splines import basis, lobatto
+
+DISTRIBUTIONS = ("qp", "paper")
+FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "impulse",
+            "takeoff", "clearance", "knee", "reach", "duration")
+_FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
+
+
+@dataclass(frozen=True)
+class Knots:
+    """Number of spline knots per phase kind (>= 2 each).
+
+    Attributes:
+        ss: knots of the single-support phase (paper: 4 for gait 1, 3 for gait 2).
+        ds: knots of the double-support phase (paper: 2 for gait 1, 3 for gait 2).
+    """
+
+    ss: int
+    ds: int
+
+    def __post_init__(self):
+        for name in ("ss", "ds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 2:
+                raise ParameterError(f"knots.{name}", value, "an integer >= 2",
+                                     "A clamped cubic spline needs at least its two end knots.")
+
+    def __getitem__(self, key: str) -> int:
+        return getattr(self, key)
+
+    def refined(self) -> Knots:
+        """Nested refinement: every knot interval halved (n -> 2 n - 1)."""
+        return Knots(2 * self.ss - 1, 2 * self.ds - 1)
+
+    @classmethod
+    def parse(cls, knots, gait: Gait) -> Knots:
+        """Knots from None (the paper's), a Knots, a dict or an (ss, ds) pair."""
+        if knots is None:
+            return cls(**gait.default_knots)
+        if isinstance(knots, Knots):
+            return knots
+        if isinstance(knots, dict):
+            unknown = set(knots) - {"ss", "ds"}
+            if unknown:
+                raise ChoiceError("knots key", sorted(unknown)[0], ("ss", "ds"))
+            return cls(**{**gait.default_knots, **knots})
+        try:
+            ss, ds = knots
+        except (TypeError, ValueError) as err:
+            raise ParameterError("knots", knots, "None, Knots(ss, ds), {'ss': n, 'ds': m} "
+                                 "or an (ss, ds) pair") from err
+        return cls(ss, ds)
+
+
+@dataclass(frozen=True)
+class ProblemOptions:
+    """Options of the NLP transcription.
+
+    Attributes:
+        nodes_per_interval: Gauss-Lobatto nodes per knot interval (constraint samples
+            and quadrature nodes; 5 integrates degree-7 polynomials exactly).
+        limit_margin: fraction of each Table IV limit kept free at the samples, to
+            cover overshoot between samples (certification checks a dense grid).
+        min_ds_duration: lower bound of T_DS [s].
+        min_ss_duration: lower bound of T_SS [s].
+        distribution: ``"qp"`` (DS wrenches are NLP variables; at the optimum each
+            sample's wrench solves the distribution QP) or ``"paper"`` (closed form
+            r2 = K^+ M, eqs. (19), (26), inside the NLP).
+        rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
+            impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
+            keeps the inequality form (degenerate: no interior).
+    """
+
+    nodes_per_interval: int = 5
+    limit_margin: float = 0.01
+    min_ds_duration: float = 0.01
+    min_ss_duration: float = 0.1
+    distribution: str = "qp"
+    rear_toe_impulse: str = "cone"
+
+    def __post_init__(self):
+        if self.rear_toe_impulse not in ("zero", "cone"):
+            raise ChoiceError("rear_toe_impulse", self.rear_toe_impulse, ("zero", "cone"))
+        if self.distribution not in DISTRIBUTIONS:
+            raise ChoiceError("distribution", self.distribution, DISTRIBUTIONS)
+        if not 0.0 <= self.limit_margin < 0.5:
+            raise ParameterError("limit_margin", self.limit_margin, "in [0, 0.5)")
+
+
+@dataclass
+class Block:
+    """A named slice of the decision vector.
+
+    Attributes:
+        name: e.g. ``"ss.knots"``.
+        start, size: position in x.
+        labels: one label per entry.
+    """
+
+    name: str
+    start: int
+    size: int
+    labels: list[str]
+
+    @property
+    def slice(self) -> slice:
+        """The block's slice of x."""
+        return slice(self.start, self.start + self.size)
+
+
+@dataclass
+class PhaseLayout:
+    """Where a phase's spline parameters come from.
+
+    Attributes:
+        name, key: phase name and knot key.
+        configuration: its closed-chain structure.
+        independent: names of its independent coordinates.
+        n_knots: knot count.
+        quadrature_tau, quadrature_w: Lobatto nodes/weights on [0, 1].
+        contacts: contact set of the phase.
+    """
+
+    name: str
+    key: str
+    configuration: Configuration
+    independent: tuple[str, ...]
+    n_knots: int
+    quadrature_tau: np.ndarray
+    quadrature_w: np.ndarray
+    contacts: tuple
+
+
+@dataclass
+class Row:
+    """A group of constraint rows ``lb <= g <= ub`` with one family and label."""
+
+    family: str
+    label: str
+    start: int
+    size: int
+    lb: np.ndarray
+    ub: np.ndarray
+
+
+@dataclass
+class GaitProblem:
+    """An inspectable, solvable NLP for one (robot, gait, knots, options).
+
+    Attributes:
+        robot, gait, knots, options: what it was built for.
+        blocks: decision-vector blocks, in order.
+        n_motion: number of motion variables (Tables II/III).
+        nx: total number of variables (motion + contact wrenches).
+        rows: constraint groups (family, label, slice, bounds).
+        lbx, ubx: variable bounds.
+        phases: per-phase layout.
+        nlp: dict ``{x, p, f, g}`` of SX expressions; p = [v, limit_scale].
+        functions: CasADi Functions of (x, p): ``cost``, ``g``, ``phase_params``.
+        build_seconds: time spent building.
+    """
+
+    robot: object
+    gait: Gait
+    knots: Knots
+    options: ProblemOptions
+    blocks: list[Block]
+    n_motion: int
+    nx: int
+    rows: list[Row]
+    lbx: np.ndarray
+    ubx: np.ndarray
+    phases: list[PhaseLayout]
+    nlp: dict
+    functions: dict[str, ca.Function]
+    build_seconds: float
+    kinematics: ChainKinematics = field(repr=False)
+    _solvers: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def ng(self) -> int:
+        """Number of constraint rows."""
+        return sum(r.size for r in self.rows)
+
+    @property
+    def lbg(self) -> np.ndarray:
+        """Lower bounds of g."""
+        return np.concatenate([r.lb for r in self.rows])
+
+    @property
+    def ubg(self) -> np.ndarray:
+        """Upper bounds of g."""
+        return np.concatenate([r.ub for r in self.rows])
+
+    def block(self, name: str) -> Block:
+        """The block called ``name``."""
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise ChoiceError("variable block", name, [b.name for b in self.blocks])
+
+    def families(self) -> list[str]:
+        """Constraint families present, in :data:`FAMILIES` order."""
+        present = {r.family for r in self.rows}
+        return [f for f in (*FAMILIES, "dynamics") if f in present]
+
+    def margins(self, g: np.ndarray) -> dict[str, tuple[float, str]]:
+        """Smallest margin per family (> 0 satisfied) and the label where it occurs."""
+        out: dict[str, tuple[float, str]] = {}
+        for r in self.rows:
+            vals = g[r.start:r.start + r.size]
+            if r.family == "dynamics":
+                m = -np.abs(vals - r.lb)
+            else:
+                lo = np.where(np.isfinite(r.lb), vals - r.lb, np.inf)
+                hi = np.where(np.isfinite(r.ub), r.ub - vals, np.inf)
+                m = np.minimum(lo, hi)
+            k = int(np.argmin(m))
+            if r.family not in out or m[k] < out[r.family][0]:
+                out[r.family] = (float(m[k]), f"{r.label}[{k}]")
+        return out
+
+
+# -- building ---------------------------------------------------------------------------
+
+
+class _Builder:
+    """Assemble variables, expressions and constraints (internal)."""
+
+    def __init__(self, robot, gait: Gait, knots: Knots, options: ProblemOptions):
+        self.robot, self.gait, self.knots, self.options = robot, gait, knots, options
+        self.sym = SymbolicModel(robot)
+        self.kin = ChainKinematics(robot)
+        self.blocks: list[Block] = []
+        self.xs: list[ca.SX] = []
+        self.lbx: list[float] = []
+        self.ubx: list[float] = []
+        self.x0_hint: list[float] = []
+        self.g: list[ca.SX] = []
+        self.rows: list[Row] = []
+        self.ng = 0
+        self.v = ca.SX.sym("v")
+        self.scale = ca.SX.sym("limit_scale")
+        self._jac_cache: dict = {}
+        self._impact_cache: dict = {}
+
+    # variables
+    def var(self, name: str, labels: list[str], lb, ub) -> ca.SX:
+        x = ca.SX.sym(name, len(labels))
+        start = sum(b.size for b in self.blocks)
+        self.blocks.append(Block(name, start, len(labels), labels))
+        self.xs.append(x)
+        self.lbx.extend(np.broadcast_to(lb, len(labels)).tolist())
+        self.ubx.extend(np.broadcast_to(ub, len(labels)).tolist())
+        return x
+
+    # constraints
+    def add(self, family: str, label: str, expr, lb=0.0, ub=np.inf) -> None:
+        expr = ca.vec(ca.SX(expr))
+        n = expr.shape[0]
+        if n == 0:
+            return
+        self.g.append(expr)
+        self.rows.append(Row(family, label, self.ng, n, np.broadcast_to(lb, n).astype(float),
+                             np.broadcast_to(ub, n).astype(float)))
+        self.ng += n
+
+    def jacobian(self, contacts):
+        key = tuple(contacts)
+        if key not in self._jac_cache:
+            self._jac_cache[key] = contact_jacobian_function(self.robot, contacts, self.sym)
+        return self._jac_cache[key]
+
+    def impact(self, contacts):
+        key = tuple(contacts)
+        if key not in self._impact_cache:
+            self._impact_cache[key] = impact_function(self.robot, contacts, self.sym)
+        return self._impact_cache[key]
+
+    def point_height(self, side: str, point: str, q):
+        name = self.robot.model.frames[self.robot.frame_ids[side][point]].name
+        return self.sym.frame_position(name)(q)[2]
+
+    def point_velocity(self, side: str, point: str, q, v):
+        name = self.robot.model.frames[self.robot.frame_ids[side][point]].name
+        return self.sym.frame_velocity(name)(q, v)[0]
+
+    def limits(self, q, v, tau, label: str) -> None:
+        """Table IV torque, velocity and power limits (scaled by the limit scale)."""
+        r = self.robot
+        keep = 1.0 - self.options.limit_margin
+        qd = v[[int(i) for i in r.actuated_v]]
+        for family, value, bound in (("torque", tau, r.torque_limit),
+                                     ("velocity", qd, r.velocity_limit),
+                                     ("power", tau * qd, r.power_limit)):
+            b = self.scale * keep * ca.DM(bound)
+            self.add(family, label, ca.vertcat(b - value, b + value))
+        knees = [self.robot.model.joints[self.robot.joint_ids[s][1]].idx_q for s in SIDES]
+        self.add("knee", label, q[knees])  # no knee counter-flexion
+
+
+def _swap_matrix() -> np.ndarray:
+    """Eq. (7) in paper coordinates: exchange leg 1 and leg 2."""
+    A = np.zeros((9, 9))
+    pairs = {"qf1": "qf2", "qf2": "qf1", "q1": "q4", "q4": "q1", "q2": "q3", "q3": "q2",
+             "q5": "q5", "x": "x", "y": "y"}
+    for new, old in pairs.items():
+        A[PAPER_ORDER.index(new), PAPER_ORDER.index(old)] = 1.0
+    return A
+
+
+def _points_in_contact(support: dict) -> set[tuple[str, str]]:
+    return {(side, p) for side, hold in support.items() for p in _FOOT_POINTS[hold.point]}
+
+
+def _swapped(conf: Configuration) -> dict:
+    other = {"left": "right", "right": "left"}
+    return {other[s]: h for s, h in conf.support.items()}
+
+
+def _impulse_rows(b: _Builder, contacts, imp, label: str) -> None:
+    """Eq. (30) (non-strict: i_z >= 0) and the impulse CoP inside a flat sole (eq. (31)).
+
+    A rear toe that keeps contact through the impact cannot take an impulse inside
+    the friction cone (|i_x / i_z| ~ (L_f - l_f) / H_f = 2 > mu, see docs/results.md),
+    so with ``rear_toe_impulse="zero"`` its cone rows -- which then admit only
+    i = 0 and have no interior -- are replaced by the equivalent equality i = 0.
+    """
+    C, _, _ = distribution_constraints(b.robot, contacts)
+    keep = np.ones(C.shape[0], dtype=bool)
+    start, row = 0, 0
+    for c in contacts:
+        n_rows = 5 if c.kind == "flat" else 3
+        if c.kind == "toe" and len(contacts) > 1 and b.options.rear_toe_impulse == "zero":
+            b.add("impulse", f"{label} {c.side} toe = 0", imp[start:start + c.dim], 0.0, 0.0)
+            keep[row:row + n_rows] = False
+        start += c.dim
+        row += n_rows
+    b.add("impulse", label, ca.DM(C[keep]) @ imp)
+
+
+def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOptions | None = None,
+                  distribution: str | None = None) -> GaitProblem:
+    """Build the NLP of ``gait`` for ``robot``.
+
+    Args:
+        gait: catalog name or alias (``"flat-foot"``/``"gait1"``, ``"heel-toe"``/``"gait2"``)
+            or a :class:`~bipedopt.gait.catalog.Gait`.
+        robot: a :class:`bipedopt.Biped` (default: the Hydroid).
+        knots: knot counts (default: the paper's).
+        options: transcription options.
+        distribution: shortcut for ``options.distribution``.
+
+    Returns:
+        The :class:`GaitProblem`.
+    """
+    from bipedopt.robot.biped import Biped
+
+    t_start = time.perf_counter()
+    gait = get_gait(gait)
+    robot = robot or Biped.hydroid()
+    knots = Knots.parse(knots, gait)
+    options = options or ProblemOptions()
+    if distribution is not None:
+        options = ProblemOptions(**{**options.__dict__, "distribution": distribution})
+    b = _Builder(robot, gait, knots, options)
+    kin = b.kin
+    P, Pinv, A = robot.paper_to_model, robot.model_to_paper, _swap_matrix()
+    weight = robot.total_mass * 9.81  # [N], scale of the wrench variables
+
+    # -- motion variables (Tables II and III) -------------------------------------------
+    d = b.var("d", ["d"], 0.05, 1.5)
+    T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, 2.0)
+    landing = gait.landing.at
+    land_names = landing.independent()
+    land = b.var("landing.q", [f"{n}(T)" for n in land_names],
+                 [-0.5 if n == "x" else (0.3 if n == "y" else -1.5) for n in land_names],
+                 [1.5 if n == "x" else (1.2 if n == "y" else 1.5) for n in land_names])
+    layouts: list[PhaseLayout] = []
+    phase_vars = []
+    for phase in gait.phases:
+        names = phase.configuration.independent()
+        n = knots[phase.key]
+        quad = lobatto(n, options.nodes_per_interval)
+        layouts.append(PhaseLayout(phase.name, phase.key, phase.configuration, names, n,
+                                   quad.tau, quad.weights,
+                                   contact_set(phase.configuration.contacts())))
+        key = phase.key
+        end_vel = b.var(f"{key}.end_velocity", [f"d{nm}({key} end)" for nm in names], -30.0, 30.0)
+        if phase is gait.phases[-1]:
+            end_pos = None  # from the landing configuration
+        else:
+            free = [nm for nm in names if nm not in phase.end]
+            end_pos = b.var(f"{key}.end", [f"{nm}({key} end)" for nm in free], -1.5, 1.5)
+        inner = b.var(f"{key}.knots", [f"{nm}[{k}]" for k in range(1, n - 1) for nm in names],
+                      -1.5, 1.5) if n > 2 else ca.SX(0, 1)
+        phase_vars.append((end_pos, end_vel, inner))
+    n_motion = sum(blk.size for blk in b.blocks)
+
+    # -- landing state at t = T (end of the last phase) ---------------------------------
+    land_kin = kin.phase(landing)
+    q_land_p = land_kin.configuration(land, d)
+    b.add("reach", "landing", REACH_LIMIT - land_kin.reach(land, d))
+    last = layouts[-1]
+    last_kin = kin.phase(last.configuration)
+    theta_T = ca.vertcat(*(q_land_p[PAPER_ORDER.index(nm)] for nm in last.independent))
+    dtheta_T = phase_vars[-1][1]
+    _, v_T_pin, _ = last_kin.motion(theta_T, dtheta_T, ca.SX.zeros(len(last.independent)), d)
+    q_T_pin = ca.DM(P) @ q_land_p
+
+    # landing impact (eq. (4) or (5)) then leg swap (eq. (7))
+    land_contacts = contact_set(gait.landing.impact)
+    v_plus, imp = b.impact(land_contacts)(q_T_pin, v_T_pin)
+    _impulse_rows(b, land_contacts, imp, "landing impulse")
+    for side, point in gait.landing.takeoff:
+        b.add("takeoff", f"landing {side} {point}", b.point_velocity(side, point, q_T_pin, v_plus)[2])
+    shift = ca.DM.zeros(9)
+    shift[PAPER_ORDER.index("x")] = 1.0
+    q0_p = ca.DM(A) @ q_land_p - d * shift
+    v0_p = ca.DM(A) @ (ca.DM(Pinv) @ v_plus)
+
+    # -- phases ----------------------------------------------------------------------
+    T_total = d / b.v
+    durations = [T_ds, T_total - T_ds]  # DS then SS (catalog order)
+    b.add("duration", "T_ss", durations[1] - options.min_ss_duration)
+    cost = 0
+    q_start_p, v_start_p = q0_p, v0_p
+    before = _points_in_contact(_swapped(landing))  # points on the ground at t = 0
+    phase_params = []
+    ds_wrenches = []
+    samples: list[dict] = []
+    for i, (phase, lay) in enumerate(zip(gait.phases, layouts, strict=True)):
+        pk = kin.phase(phase.configuration)
+        names, n, Ti = lay.independent, lay.n_knots, durations[i]
+        idx = [PAPER_ORDER.index(nm) for nm in names]
+        th0 = ca.vertcat(*(q_start_p[k] for k in idx))
+        dth0 = ca.vertcat(*(v_start_p[k] for k in idx))
+        end_pos, end_vel, inner = phase_vars[i]
+        if end_pos is None:
+            th1 = theta_T
+        else:
+            free = iter(ca.vertsplit(end_pos))
+            th1 = ca.vertcat(*(ca.SX(phase.end[nm]) if nm in phase.end else next(free)
+                               for nm in names))
+        inner_m = ca.reshape(inner, len(names), n - 2) if n > 2 else ca.SX(len(names), 0)
+        # spline parameter matrix: rows = coordinates, columns = [knots..., T*slope0, T*slope1]
+        Pm = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
+        phase_params.append(Pm)
+        transition = gait.transitions[i]
+        after = (_points_in_contact(transition.at.support) if transition.at is not None else set())
+        if transition.impact is not None:
+            after |= _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
+        on_ground = _points_in_contact(phase.configuration.support)
+        E0, E1, E2 = basis(n, lay.quadrature_tau)
+        contacts = lay.contacts
+        Jf = b.jacobian(contacts)
+        double = len(contacts) > 1
+        if double and options.distribution == "qp":
+            nc = sum(c.dim for c in contacts)
+            lam_all = b.var(f"{lay.key}.wrench",
+                            [f"{c}.{comp}[{k}]" for k in range(len(lay.quadrature_tau))
+                             for c in contacts for comp in c.components], -5.0, 5.0)
+            ds_wrenches.append(lam_all)
+        C, _, _ = distribution_constraints(robot, contacts)
+        rec = {"q": [], "v": [], "a": [], "tau": [], "lam": []}
+        samples.append(rec)
+        for k, tau_k in enumerate(lay.quadrature_tau):
+            th = Pm @ ca.DM(E0[k])
+            dth = Pm @ ca.DM(E1[k]) / Ti
+            ddth = Pm @ ca.DM(E2[k]) / Ti**2
+            q, v, a = pk.motion(th, dth, ddth, d)
+            label = f"{lay.key}[{k}]"
+            h = b.sym.rnea(q, v, a)
+            J = Jf(q)
+            H, g_, Aeq, beq = distribution_terms(robot, J, h)
+            if not double:
+                lam = ca.solve(Aeq, beq)  # single support: unique wrench, eq. (28)
+            elif options.distribution == "qp":
+                lam = weight * lam_all[k * nc:(k + 1) * nc]  # variables in units of m g
+                b.add("dynamics", label, (Aeq @ lam - beq) / weight, 0.0, 0.0)  # eq. (11)
+            else:  # closed form of min Gamma^T Gamma s.t. base equations (eqs. (19), (26))
+                m = Aeq.shape[0]
+                K = ca.blockcat([[H, Aeq.T], [Aeq, ca.SX.zeros(m, m)]])
+                lam = ca.solve(K, ca.vertcat(-g_, beq))[:H.shape[0]]
+            act = [int(j) for j in robot.actuated_v]
+            tau = h[act] - J[:, act].T @ lam  # eq. (12)
+            cost += Ti * lay.quadrature_w[k] * ca.sumsqr(tau)
+            for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
+                rec[name].append(value.T)
+            _contact_rows(b, contacts, C, lam, label)
+            b.limits(q, v, tau, label)
+            b.add("reach", label, REACH_LIMIT - pk.reach(th, d))
+            excluded = on_ground | (before if tau_k == 0.0 else set()) | \
+                (after if tau_k == 1.0 else set())
+            for side in SIDES:
+                for point in ("heel", "toe"):
+                    if (side, point) not in excluded:
+                        b.add("clearance", f"{label} {side} {point}", b.point_height(side, point, q))
+        # transition at the end of this phase (the landing is handled above)
+        if i < len(gait.phases) - 1:
+            q_end_p = pk.configuration(th1, d)
+            _, v_end, _ = pk.motion(th1, end_vel, ca.SX.zeros(len(names)), d)
+            if transition.impact is not None:
+                ic = contact_set(transition.impact)
+                v_end, imp_i = b.impact(ic)(ca.DM(P) @ q_end_p, v_end)
+                _impulse_rows(b, ic, imp_i, f"{lay.key} end impulse")
+            for side, point in transition.takeoff:
+                b.add("takeoff", f"{lay.key} end {side} {point}",
+                      b.point_velocity(side, point, ca.DM(P) @ q_end_p, v_end)[2])
+            q_start_p, v_start_p = q_end_p, ca.DM(Pinv) @ v_end
+            before = on_ground | after
+    cost = cost / d  # criterion (8)
+
+    x = ca.vertcat(*b.xs)
+    p = ca.vertcat(b.v, b.scale)
+    g = ca.vertcat(*b.g)
+    params_out = [d, T_ds, T_total] + phase_params
+    functions = {
+        "cost": ca.Function("cost", [x, p], [cost], ["x", "p"], ["cost"]),
+        "g": ca.Function("g", [x, p], [g], ["x", "p"], ["g"]),
+        "phase_params": ca.Function("phase_params", [x, p], params_out),
+        "samples": ca.Function("samples", [x, p], [ca.vertcat(*rec[k]) for rec in samples
+                                                   for k in ("q", "v", "a", "tau", "lam")]),
+    }
+    problem = GaitProblem(
+        robot=robot, gait=gait, knots=knots, options=options, blocks=b.blocks,
+        n_motion=n_motion, nx=x.shape[0], rows=b.rows, lbx=np.array(b.lbx),
+        ubx=np.array(b.ubx), phases=layouts, nlp={"x": x, "p": p, "f": cost, "g": g},
+        functions=functions, build_seconds=0.0, kinematics=kin)
+    problem.build_seconds = time.perf_counter() - t_start
+    return problem
+
+
+def _hold(kind: str):
+    from bipedopt.gait.catalog import Foothold
+
+    return Foothold({"flat": "sole"}.get(kind, kind), 0)
+
+
+def _contact_rows(b: _Builder, contacts, C: np.ndarray, lam, label: str) -> None:
+    """Eq. (29) unilateral and friction, eq. (31) CoP inside a flat sole."""
+    _, families, _ = distribution_constraints(b.robot, contacts)
+    rows = ca.DM(C) @ lam
+    for family in ("unilateral", "friction", "cop"):
+        sel = [i for i, f in enumerate(families) if f == family]
+        if sel:
+            b.add(family, label, rows[sel])
+
+
+__all__ = ["build_problem", "GaitProblem", "Knots", "ProblemOptions", "FAMILIES",
+           "LEG_COORDINATES"]

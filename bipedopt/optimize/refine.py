@@ -1,0 +1,70 @@
+"""Move a solution between problems: nested knot refinement, other distribution modes.
+
+A clamped cubic spline on n uniform knots is exactly a clamped spline on 2 n - 1
+knots (:func:`bipedopt.gait.splines.refine_parameters`); more generally the target
+knot values are the source spline evaluated at the target knots, with the same
+end states. The double-support wrench variables of the target are filled with the
+ProxSuite distribution of the transferred motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bipedopt.dynamics.distribution import distribute_batch
+from bipedopt.exceptions import ParameterError
+from bipedopt.gait.splines import basis
+
+
+def transfer(solution, problem) -> np.ndarray:
+    """Decision vector of ``problem`` representing ``solution``'s motion."""
+    if solution.gait != problem.gait.name:
+        raise ParameterError("initial_guess", f"a {solution.gait} solution",
+                             f"a solution of the same gait ({problem.gait.name})")
+    source = solution._problem()
+    return transfer_vector(source, np.asarray(solution.x), problem, solution.speed)
+
+
+def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
+    """Map decision vector ``x_src`` of ``source`` to ``target`` (same gait)."""
+    x = np.zeros(target.nx)
+    params = source.functions["phase_params"](x_src, [v, 1.0])
+    for name in ("d", "T_ds", "landing.q"):
+        x[target.block(name).slice] = x_src[source.block(name).slice]
+    for i, lay in enumerate(target.phases):
+        Pm = np.array(params[3 + i])  # rows: coordinates; cols: knots..., T*slopes
+        n_src = source.phases[i].n_knots
+        key = lay.key
+        x[target.block(f"{key}.end_velocity").slice] = \
+            x_src[source.block(f"{key}.end_velocity").slice]
+        if _has(target, f"{key}.end"):
+            x[target.block(f"{key}.end").slice] = x_src[source.block(f"{key}.end").slice]
+        if _has(target, f"{key}.knots"):
+            tau = np.linspace(0.0, 1.0, lay.n_knots)[1:-1]
+            E0, _, _ = basis(n_src, tau)
+            x[target.block(f"{key}.knots").slice] = (Pm @ E0.T).T.ravel()
+    return fill_wrenches(target, x, v)
+
+
+def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
+    """Set the DS wrench variables of ``x`` to the distribution QP of its motion."""
+    x = np.array(x, dtype=float)
+    blocks = [b for b in problem.blocks if b.name.endswith(".wrench")]
+    if not blocks:
+        return x
+    out = problem.functions["samples"](x, [v, 1.0])
+    weight = problem.robot.total_mass * 9.81
+    for i, lay in enumerate(problem.phases):
+        name = f"{lay.key}.wrench"
+        if not _has(problem, name):
+            continue
+        q, qd, qdd = (np.array(out[5 * i + k]) for k in range(3))
+        dists = distribute_batch(problem.robot, q, qd, qdd, lay.contacts)
+        lam = np.concatenate([dd.lam for dd in dists]) / weight
+        blk = problem.block(name)
+        x[blk.slice] = np.clip(lam, problem.lbx[blk.slice], problem.ubx[blk.slice])
+    return x
+
+
+def _has(problem, name: str) -> bool:
+    return any(b.name == name for b in problem.blocks)

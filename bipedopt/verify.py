@@ -1,0 +1,251 @@
+"""Certification of a gait, independent of the NLP's expressions.
+
+:func:`verify` re-evaluates the motion of a :class:`~bipedopt.GaitSolution` on a
+grid much finer than the NLP's constraint samples and checks, with Pinocchio
+numerics and the ProxSuite distribution QP:
+
+* ``dynamics``: at the NLP samples, ``rnea(q, v, a) - S^T Γ - J^T λ`` with the NLP's
+  torques and wrenches;
+* ``distribution``: at the NLP's double-support samples, the ProxSuite QP on the
+  final motion reproduces the NLP's torques;
+* ``closure``: contact points stay on their footholds (position, velocity, acceleration);
+* ``torque``, ``velocity``, ``power``: Table IV limits (printed, unscaled) on the grid;
+* ``contact``: unilateral, friction (μ) and CoP of every contact on the grid;
+* ``clearance``: feet above the ground; ``knee``: no counter-flexion;
+* ``impacts``: eqs. (3)-(6) (zero post-impact contact velocity, the next phase starts
+  at v+), impulses in the friction cone (30) with their CoP in the sole (31), take-off
+  velocities upward;
+* ``periodicity``: the state after the landing, legs swapped (eq. 7) and shifted back
+  by d, equals the state at t = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from bipedopt.dynamics.contact import contact_drift, contact_jacobian, contact_set
+from bipedopt.dynamics.distribution import distribute_batch, distribution_constraints
+from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
+
+SIDES = ("left", "right")
+
+
+@dataclass
+class Check:
+    """One certification check.
+
+    Attributes:
+        name: check family.
+        value: the worst value found (a violation: <= tol passes).
+        tol: tolerance.
+        where: where the worst value occurs.
+        unit: unit of value.
+    """
+
+    name: str
+    value: float
+    tol: float
+    where: str = ""
+    unit: str = ""
+
+    @property
+    def passed(self) -> bool:
+        """value <= tol."""
+        return bool(self.value <= self.tol)
+
+
+@dataclass
+class VerificationReport:
+    """Result of :func:`verify`: one :class:`Check` per family."""
+
+    checks: dict[str, Check] = field(default_factory=dict)
+    n: int = 0
+
+    @property
+    def passed(self) -> bool:
+        """True when every check passes."""
+        return all(c.passed for c in self.checks.values())
+
+    def failures(self) -> list[str]:
+        """One line per failing check."""
+        return [f"{c.name}: {c.value:.3g} {c.unit} > {c.tol:.3g} at {c.where}"
+                for c in self.checks.values() if not c.passed]
+
+    def __str__(self) -> str:
+        lines = [f"verification on {self.n} samples: {'PASSED' if self.passed else 'FAILED'}"]
+        for c in self.checks.values():
+            lines.append(f"  {'ok  ' if c.passed else 'FAIL'} {c.name:<13} {c.value:11.3e} "
+                         f"(tol {c.tol:.1e} {c.unit}) {c.where}")
+        return "\n".join(lines)
+
+
+def _worst(report: VerificationReport, name: str, values, where, tol: float, unit: str) -> None:
+    values = np.asarray(values, dtype=float).ravel()
+    if values.size == 0:
+        report.checks[name] = Check(name, -np.inf, tol, "no samples", unit)
+        return
+    k = int(np.argmax(values))
+    report.checks[name] = Check(name, float(values[k]), tol, where[k] if where else "", unit)
+
+
+def verify(solution, n: int = 2000) -> VerificationReport:
+    """Certify ``solution`` on a grid of about ``n`` samples per step.
+
+    Args:
+        solution: a :class:`~bipedopt.GaitSolution`.
+        n: number of grid samples (at least 10 x the NLP's constraint samples is
+            advised; the default is ~40 x the paper's).
+
+    Returns:
+        The :class:`VerificationReport`; ``report.passed`` tells whether all holds.
+    """
+    problem = solution._problem()
+    robot = problem.robot
+    model, data = robot.model, robot.model.createData()
+    x, v = np.asarray(solution.x), solution.speed
+    report = VerificationReport(n=n)
+    d, T_ds, T, _ = phase_numbers(problem, x, v)
+    durations = [T_ds, T - T_ds]
+    act = robot.actuated_v
+
+    # -- NLP samples: dynamics residual and distribution -------------------------------
+    out = problem.functions["samples"](x, [v, 1.0])
+    dyn, dyn_where, dist, dist_where = [], [], [], []
+    for i, lay in enumerate(problem.phases):
+        q_s, v_s, a_s, tau_s, lam_s = (np.array(out[5 * i + k]) for k in range(5))
+        for k in range(q_s.shape[0]):
+            h = pin.rnea(model, data, q_s[k], v_s[k], a_s[k])
+            J = contact_jacobian(robot, q_s[k], lay.contacts)
+            r = h - robot.S.T @ tau_s[k] - J.T @ lam_s[k]
+            dyn.append(np.abs(r).max())
+            dyn_where.append(f"{lay.key}[{k}]")
+        if len(lay.contacts) > 1 and problem.options.distribution == "qp":
+            qp = distribute_batch(robot, q_s, v_s, a_s, lay.contacts)
+            for k, dd in enumerate(qp):
+                dist.append(np.abs(dd.tau - tau_s[k]).max())
+                dist_where.append(f"{lay.key}[{k}] ({dd.status})")
+    _worst(report, "dynamics", dyn, dyn_where, 1e-6, "N, N.m")
+    _worst(report, "distribution", dist, dist_where, 1e-3, "N.m")
+
+    # -- dense grid ------------------------------------------------------------------
+    lim = {"torque": robot.torque_limit, "velocity": robot.velocity_limit,
+           "power": robot.power_limit}
+    viol = {k: [] for k in ("closure", "torque", "velocity", "power", "contact", "clearance",
+                            "knee")}
+    where = {k: [] for k in viol}
+    knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
+    ground = _grounded(problem)
+    for i, lay in enumerate(problem.phases):
+        m = max(20, int(round(n * durations[i] / T)))
+        tau_grid = np.linspace(0.0, 1.0, m)
+        q, qd, qdd = phase_motion(problem, x, v, i, tau_grid)
+        contacts = lay.contacts
+        if problem.options.distribution == "paper" and len(contacts) > 1:
+            from bipedopt.dynamics.distribution import paper_distribution
+
+            ds = [paper_distribution(robot, *s, contacts) for s in zip(q, qd, qdd, strict=True)]
+        else:
+            ds = distribute_batch(robot, q, qd, qdd, contacts)
+        C, _, _ = distribution_constraints(robot, contacts)
+        anchors = _anchors(problem, robot, contacts, d)
+        for k in range(m):
+            label = f"{lay.name} t={durations[i] * tau_grid[k] + (0 if i == 0 else T_ds):.4f}s"
+            J = contact_jacobian(robot, q[k], contacts)
+            pin.framesForwardKinematics(model, data, q[k])
+            pos_err = max((np.abs(data.oMf[fid].translation[[0, 2]] - anc).max()
+                           for fid, anc in anchors), default=0.0)
+            closure = max(np.abs(J @ qd[k]).max(initial=0.0),
+                          np.abs(J @ qdd[k] + contact_drift(robot, q[k], qd[k], contacts))
+                          .max(initial=0.0), pos_err)
+            viol["closure"].append(closure)
+            where["closure"].append(label)
+            tau, rel = ds[k].tau, qd[k][act]
+            for name, value in (("torque", tau), ("velocity", rel), ("power", tau * rel)):
+                viol[name].append((np.abs(value) / lim[name]).max() - 1.0)
+                where[name].append(f"{label} {robot.actuated_joint_names[int(np.argmax(np.abs(value) / lim[name]))]}")
+            viol["contact"].append(-(C @ ds[k].lam).min(initial=np.inf))
+            where["contact"].append(f"{label} {ds[k].failing or ''}")
+            heights = [data.oMf[robot.frame_ids[s][p]].translation[2]
+                       for s in SIDES for p in ("heel", "toe") if (s, p) not in
+                       ground(i, tau_grid[k])]
+            viol["clearance"].append(-min(heights, default=np.inf))
+            where["clearance"].append(label)
+            viol["knee"].append(-min(q[k][knees]))
+            where["knee"].append(label)
+    tols = {"closure": (1e-8, "m, m/s, m/s^2"), "torque": (1e-6, "(fraction of limit)"),
+            "velocity": (1e-6, "(fraction of limit)"), "power": (1e-6, "(fraction of limit)"),
+            "contact": (1e-6, "N, N.m"), "clearance": (1e-7, "m"), "knee": (1e-8, "rad")}
+    for name, (tol, unit) in tols.items():
+        _worst(report, name, viol[name], where[name], tol, unit)
+
+    # -- impacts and periodicity ---------------------------------------------------------
+    imp_viol, imp_where = [], []
+    for i, (transition, e) in enumerate(zip(
+            [t for t in problem.gait.transitions if t.impact is not None],
+            transition_impacts(problem, x, v), strict=True)):
+        res = e["result"]
+        contacts = contact_set(transition.impact)
+        J = contact_jacobian(robot, e["q"], contacts)
+        C, _, _ = distribution_constraints(robot, contacts)
+        checks = {"post-impact contact velocity": np.abs(J @ res.v_plus).max(),
+                  "impulse cone/CoP (30)-(31)": -(C @ res.impulse).min(initial=np.inf)}
+        for side, point in transition.takeoff:
+            pin.computeJointJacobians(model, data, e["q"])
+            fid = robot.frame_ids[side][point]
+            Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            checks[f"take-off {side} {point}"] = -(Jp @ res.v_plus)[2]
+        # the next phase starts at v+ (the landing: after the leg swap, at t = 0)
+        if transition.swap:
+            q0, v0, _ = phase_motion(problem, x, v, 0, np.array([0.0]))
+            q_sw = robot.from_paper(swap_paper(robot.to_paper(e["q"]), d))
+            v_sw = robot.from_paper(swap_paper(robot.to_paper(res.v_plus)))
+            checks["periodicity q"] = np.abs(q_sw - q0[0]).max()
+            checks["periodicity v"] = np.abs(v_sw - v0[0]).max()
+        else:
+            idx = problem.gait.transitions.index(transition)
+            q1, v1, _ = phase_motion(problem, x, v, idx + 1, np.array([0.0]))
+            checks["next phase starts at v+"] = np.abs(v1[0] - res.v_plus).max()
+            checks["next phase starts at q"] = np.abs(q1[0] - e["q"]).max()
+        for label, value in checks.items():
+            imp_viol.append(value)
+            imp_where.append(f"{e['label']}: {label}")
+    _worst(report, "impacts", imp_viol, imp_where, 1e-6, "N.s, m/s")
+    return report
+
+
+def _anchors(problem, robot, contacts, d):
+    """(frame id, expected (x, z)) of each contact point on its foothold."""
+    from bipedopt.gait.catalog import Foothold  # noqa: F401
+
+    out = []
+    lay = next(p for p in problem.phases if p.contacts == contacts)
+    for side, hold in lay.configuration.support.items():
+        x = problem.kinematics.point_x(hold.point, hold.step, d)
+        out.append((robot.frame_ids[side][hold.point], np.array([float(x), 0.0])))
+    return out
+
+
+def _grounded(problem):
+    """Function (phase index, tau) -> set of (side, point) that touch the ground."""
+    from bipedopt.optimize.problem import _hold, _points_in_contact, _swapped
+
+    gait = problem.gait
+    sets = []
+    before = _points_in_contact(_swapped(gait.landing.at))
+    for i, phase in enumerate(gait.phases):
+        tr = gait.transitions[i]
+        after = _points_in_contact(tr.at.support) if tr.at is not None else set()
+        if tr.impact is not None:
+            after |= _points_in_contact({s: _hold(k) for s, k in tr.impact.items()})
+        on = _points_in_contact(phase.configuration.support)
+        sets.append((on, before, after))
+        before = on | after
+
+    def grounded(i, tau):
+        on, before, after = sets[i]
+        return on | (before if tau == 0.0 else set()) | (after if tau == 1.0 else set())
+
+    return grounded

@@ -123,7 +123,10 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             dyn.append(np.abs(r).max())
             dyn_where.append(f"{lay.key}[{k}]")
         if len(lay.contacts) > 1 and problem.options.distribution == "qp":
-            qp = distribute_batch(robot, q_s, v_s, a_s, lay.contacts)
+            # the NLP's per-sample problem: Table IV limits with the NLP's margin
+            keep = 1.0 - problem.options.limit_margin
+            nlp_limits = (keep * robot.torque_limit, keep * robot.power_limit)
+            qp = distribute_batch(robot, q_s, v_s, a_s, lay.contacts, limits=nlp_limits)
             for k, dd in enumerate(qp):
                 dist.append(np.abs(dd.tau - tau_s[k]).max())
                 dist_where.append(f"{lay.key}[{k}] ({dd.status})")
@@ -138,6 +141,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     where = {k: [] for k in viol}
     knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
     ground = _grounded(problem)
+    limits = (robot.torque_limit, robot.power_limit)  # printed Table IV
     for i, lay in enumerate(problem.phases):
         m = max(20, int(round(n * durations[i] / T)))
         tau_grid = np.linspace(0.0, 1.0, m)
@@ -148,7 +152,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
 
             ds = [paper_distribution(robot, *s, contacts) for s in zip(q, qd, qdd, strict=True)]
         else:
-            ds = distribute_batch(robot, q, qd, qdd, contacts)
+            ds = distribute_batch(robot, q, qd, qdd, contacts, limits=limits)
         C, _, _ = distribution_constraints(robot, contacts)
         anchors = _anchors(problem, robot, contacts, d)
         for k in range(m):

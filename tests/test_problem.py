@@ -213,9 +213,6 @@ def test_clearance_rows_are_the_points_off_the_ground(gait):
     assert found == {k: v for k, v in expected.items() if v}
 
 
-@pytest.mark.xfail(strict=True, reason="splines.py lobatto rounds the last node to "
-                   "0.9999999999999999 for 7 knots, so problem.py's `tau_k == 1.0` misses "
-                   "the touch-down sample and adds clearance rows for the landing foot")
 def test_clearance_rows_with_refined_knots():
     problem = build_problem("flat-foot", knots=Knots(4, 2).refined(), distribution="paper",
                             options=ProblemOptions(nodes_per_interval=2))

@@ -84,9 +84,6 @@ def test_basis_rejects_bad_knot_count(n):
         evaluate(n, np.zeros(4), [0.5])
 
 
-@pytest.mark.xfail(strict=True, reason="splines.py _basis: k = floor(t / h) is -1 for t < 0, "
-                   "so E[row, k] writes the last column (a slope) instead of extrapolating "
-                   "the first piece or raising ParameterError")
 def test_basis_outside_unit_interval_extrapolates_or_raises(rng):
     n = 4
     p = rng.normal(size=n + 2)
@@ -201,9 +198,6 @@ def test_lobatto_monomials_on_one_interval(m):
 
 
 @pytest.mark.parametrize("n", [7, 15])
-@pytest.mark.xfail(strict=True, reason="splines.py lobatto: tau.extend(k * h + h * x[1:]) "
-                   "rounds the last node to 0.9999999999999999 for n_knots = 7, 15, ...; "
-                   "problem.py tests tau_k == 1.0 to drop clearance rows at touch-down")
 def test_lobatto_last_node_is_exactly_one(n):
     assert lobatto(n, 5).tau[-1] == 1.0
 
@@ -214,15 +208,11 @@ def test_lobatto_rejects_too_few_nodes(m):
         lobatto(3, m)
 
 
-@pytest.mark.xfail(strict=True, reason="splines.py lobatto: n_knots is not validated; "
-                   "h = 1 / (n_knots - 1) raises ZeroDivisionError for n_knots = 1")
 def test_lobatto_rejects_one_knot():
     with pytest.raises(ParameterError, match=r"knots"):
         lobatto(1, 5)
 
 
-@pytest.mark.xfail(strict=True, reason="splines.py lobatto: _lobatto(int(nodes_per_interval)) "
-                   "silently truncates 2.5 to 2 nodes instead of raising ParameterError")
 def test_lobatto_rejects_non_integer_nodes():
     with pytest.raises(ParameterError, match=r"nodes_per_interval"):
         lobatto(3, 2.5)

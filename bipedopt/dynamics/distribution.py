@@ -53,7 +53,7 @@ from bipedopt.dynamics.contact import (
 from bipedopt.exceptions import ChoiceError, DimensionError, ParameterError
 from bipedopt.robot.biped import SIDES, Biped
 
-FAMILIES = ("unilateral", "friction", "cop")
+FAMILIES = ("unilateral", "friction", "cop", "torque", "power")
 """Inequality families: f_z >= 0; |f_x| <= mu f_z; CoP inside the sole (flat feet)."""
 
 _dense = proxsuite.proxqp.dense
@@ -193,7 +193,8 @@ class DistributionQP:
         return self.h[self.actuated_v] - self.J[:, self.actuated_v].T @ np.asarray(lam)
 
 
-def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None) -> DistributionQP:
+def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
+                    limits: tuple | None = None) -> DistributionQP:
     """Build the distribution QP of one motion sample.
 
     Args:
@@ -204,17 +205,21 @@ def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None) ->
             constraints (J v = 0, J a + J̇ v = 0), which this function does not check.
         contacts: contact set (see :func:`bipedopt.dynamics.contact.contact_set`).
         mu: friction coefficient; defaults to ``robot.friction``.
+        limits: optional actuator limits ``(torque_max, power_max)`` (6,) each [N.m, W],
+            added as rows of families ``"torque"`` and ``"power"`` (the optimizer's
+            per-sample problem honours Table IV; the paper's eqs. (17)-(19) do not).
 
     Returns:
         The :class:`DistributionQP`.
     """
     contacts = contact_set(contacts)
     mu = _check_mu(robot, mu)
-    return _build_qp(robot, q, v, a, contacts, mu, distribution_constraints(robot, contacts, mu))
+    return _build_qp(robot, q, v, a, contacts, mu, distribution_constraints(robot, contacts, mu),
+                     limits)
 
 
-def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraints
-              ) -> DistributionQP:
+def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraints,
+              limits: tuple[np.ndarray, np.ndarray] | None = None) -> DistributionQP:
     q = robot.check_q(q)
     v, a = check_vector(robot, v, "v"), check_vector(robot, a, "a")
     data = robot.model.createData()
@@ -224,10 +229,35 @@ def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraint
     J = _jacobian_from_data(robot, data, contacts)
     H, g, A, b = distribution_terms(robot, J, h)
     C, families, sides = constraints
+    l = np.zeros(C.shape[0])
+    if limits is not None:
+        C, l, families, sides = _limit_rows(robot, J, h, v, C, l, families, sides, limits)
     m = C.shape[0]
-    return DistributionQP(H, g, A, b, C, np.zeros(m), np.full(m, np.inf), contacts,
+    return DistributionQP(H, g, A, b, C, l, np.full(m, np.inf), contacts,
                           contact_slices(contacts), families, sides, J, h, mu,
                           sole_levers(robot, data, contacts), np.asarray(robot.actuated_v))
+
+
+def _limit_rows(robot: Biped, J, h, v, C, l, families, sides, limits):
+    r"""Append actuator limits as rows ``C lambda >= l`` (Gamma = h_a - J_a^T lambda).
+
+    .. math::
+
+        |\Gamma_j| \le \Gamma_{max,j}, \qquad |\Gamma_j \dot q_j| \le P_{max,j}
+        \iff |\Gamma_j| \le P_{max,j} / |\dot q_j|
+    """
+    torque_max, power_max = (np.asarray(x, dtype=float) for x in limits)
+    act = np.asarray(robot.actuated_v)
+    Ja_T, ha, qd = J[:, act].T, h[act], v[act]
+    rows, lows, fams = [], [], []
+    for family, bound in (("torque", torque_max),
+                          ("power", power_max / np.maximum(np.abs(qd), 1e-12))):
+        rows += [Ja_T, -Ja_T]  # Gamma <= bound and -Gamma <= bound
+        lows += [ha - bound, -ha - bound]
+        fams += [family] * (2 * len(act))
+    names = [n for n in robot.actuated_joint_names] * 4
+    return (np.vstack([C, *rows]), np.concatenate([l, *lows]), tuple(families) + tuple(fams),
+            tuple(sides) + tuple(names))
 
 
 # -- the result ---------------------------------------------------------------------------
@@ -305,7 +335,7 @@ def _centre_of_pressure(robot: Biped, contacts: ContactSet, lam: np.ndarray) -> 
 def _result(robot: Biped, qp: DistributionQP, lam, *, tol: float, solver: str,
             iterations: int = 0, failing: tuple[str, ...] | None = None) -> Distribution:
     lam = np.asarray(lam, dtype=float).ravel()
-    margin_rows = qp.C @ lam
+    margin_rows = qp.C @ lam - qp.l
     margins = {f: margin_rows[qp.rows(f)] for f in FAMILIES}
     residual = float(np.max(np.abs(qp.A @ lam - qp.b))) if qp.b.size else 0.0
     violated = tuple(f for f in FAMILIES if margins[f].size and margins[f].min() < -tol)
@@ -325,7 +355,7 @@ def _inf(x: np.ndarray) -> float:
 # -- solving ------------------------------------------------------------------------------
 
 
-def _configure(qp_solver, max_iter: int = 10000) -> None:
+def _configure(qp_solver, max_iter: int = 2000) -> None:
     s = qp_solver.settings
     s.eps_abs = _EPS_ABS
     s.eps_rel = 0.0
@@ -357,10 +387,10 @@ def _least_violation(qp: DistributionQP) -> tuple[np.ndarray, float]:
     C = np.hstack([qp.C, np.eye(m)])
     solver = _dense.QP(n + m, A.shape[0], m)
     _configure(solver)
-    _init(solver, H, g, A, qp.b, C, np.zeros(m), np.full(m, np.inf))
+    _init(solver, H, g, A, qp.b, C, qp.l, np.full(m, np.inf))
     solver.solve()
     lam = np.array(solver.results.x[:n])
-    violation = float(np.max(np.maximum(0.0, -qp.C @ lam))) if m else 0.0
+    violation = float(np.max(np.maximum(0.0, qp.l - qp.C @ lam))) if m else 0.0
     return lam, violation
 
 
@@ -375,7 +405,7 @@ def _feasible(qp: DistributionQP, rows: np.ndarray, tol: float) -> bool:
     x = np.array(solver.results.x)
     scale = max(1.0, _inf(qp.b))
     return bool(_inf(qp.A @ x - qp.b) <= tol * scale
-                and (not len(rows) or np.min(qp.C[rows] @ x) >= -tol * scale))
+                and (not len(rows) or np.min(qp.C[rows] @ x - qp.l[rows]) >= -tol * scale))
 
 
 def _diagnose(robot: Biped, qp: DistributionQP, tol: float, solver: str,
@@ -440,7 +470,7 @@ def _from_solver(robot: Biped, qp: DistributionQP, solver, tol: float) -> Distri
 
 
 def distribute(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
-               tol: float = 1e-8) -> Distribution:
+               tol: float = 1e-8, limits: tuple | None = None) -> Distribution:
     """Minimum-torque contact wrenches and torques of one motion sample (paper §4.3).
 
     Solves the QP of :func:`distribution_qp` with ProxSuite. When it has no solution
@@ -457,6 +487,10 @@ def distribute(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
         contacts: contact set, e.g. ``{"left": "flat", "right": "toe"}``.
         mu: friction coefficient; defaults to ``robot.friction``.
         tol: constraint tolerance for ``status == "ok"`` [N, N.m].
+        limits: optional actuator limits, as in :func:`distribution_qp`. Samples whose
+            limit-free distribution exceeds them are re-solved with them; where that
+            has no solution the limit-free distribution is returned (its torques show
+            the violation; no family diagnosis).
 
     Returns:
         The :class:`Distribution`.
@@ -466,12 +500,13 @@ def distribute(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
         ChoiceError: unknown contact kind.
         ParameterError: mu <= 0.
     """
-    qp = distribution_qp(robot, q, v, a, contacts, mu)
+    qp = distribution_qp(robot, q, v, a, contacts, mu, limits=limits)
     return solve_distribution(robot, qp, tol=tol)
 
 
 def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = None, *,
-                     tol: float = 1e-8, num_threads: int | None = None) -> list[Distribution]:
+                     tol: float = 1e-8, num_threads: int | None = None,
+                     limits: tuple | None = None) -> list[Distribution]:
     """:func:`distribute` for N samples of one phase, solved in parallel by ProxSuite.
 
     Uses ``proxsuite.proxqp.dense.BatchQP`` and ``solve_in_parallel``; samples whose QP
@@ -486,6 +521,7 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
         mu: friction coefficient; defaults to ``robot.friction``.
         tol: constraint tolerance for ``status == "ok"``.
         num_threads: OpenMP threads (ProxSuite's default: half the cores).
+        limits: optional actuator limits, as in :func:`distribution_qp`.
 
     Returns:
         One :class:`Distribution` per sample.
@@ -497,6 +533,28 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
     contacts = contact_set(contacts)
     mu = _check_mu(robot, mu)
     constraints = distribution_constraints(robot, contacts, mu)
+    if limits is not None:
+        # Solve without the actuator rows in batch; re-solve with them only the samples
+        # whose minimum-torque distribution exceeds a limit (infeasible QPs are slow).
+        out = distribute_batch(robot, qs, vs, accs, contacts, mu, tol=tol,
+                               num_threads=num_threads)
+        torque_max, power_max = (np.asarray(x, dtype=float) for x in limits)
+        act = np.asarray(robot.actuated_v)
+        for i, dd in enumerate(out):
+            if np.any(np.abs(dd.tau) > torque_max + tol) or \
+                    np.any(np.abs(dd.tau * vs[i][act]) > power_max + tol):
+                qp = _build_qp(robot, qs[i], vs[i], accs[i], contacts, mu, constraints, limits)
+                solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
+                _configure(solver)
+                _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+                solver.solve()
+                if solver.results.info.status == _SOLVED:  # else: keep the limit-free one
+                    limited = _result(robot, qp, np.array(solver.results.x), tol=tol,
+                                      solver=f"proxqp:{solver.results.info.status.name}",
+                                      iterations=solver.results.info.iter)
+                    if limited.status == "ok":
+                        out[i] = limited
+        return out
     qps = [_build_qp(robot, q, v, a, contacts, mu, constraints)
            for q, v, a in zip(qs, vs, accs, strict=True)]
     if not qps:

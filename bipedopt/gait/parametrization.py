@@ -29,6 +29,10 @@ def _down(theta):
     return ca.vertcat(ca.sin(theta), -ca.cos(theta))
 
 
+def _clamp(c):
+    return ca.fmax(-1.0 + 1e-9, ca.fmin(1.0 - 1e-9, c))  # finite acos derivative
+
+
 def _rot(theta, r):
     c, s = ca.cos(theta), ca.sin(theta)
     return ca.vertcat(c * r[0] - s * r[1], s * r[0] + c * r[1])
@@ -83,8 +87,10 @@ class ChainKinematics:
         D = ankle - hip
         L = ca.sqrt(ca.sumsqr(D))
         phi = ca.atan2(D[0], -D[1])
-        alpha = ca.acos((self.l2**2 + L**2 - self.l1**2) / (2 * self.l2 * L))
-        beta = ca.acos((self.l1**2 + L**2 - self.l2**2) / (2 * self.l1 * L))
+        # The clamp only acts beyond full extension (infeasible: reach <= REACH_LIMIT),
+        # where it keeps the solver's trial points finite.
+        alpha = ca.acos(_clamp((self.l2**2 + L**2 - self.l1**2) / (2 * self.l2 * L)))
+        beta = ca.acos(_clamp((self.l1**2 + L**2 - self.l2**2) / (2 * self.l1 * L)))
         return phi - beta, phi + alpha, L / (self.l1 + self.l2)
 
     def configuration(self, conf: Configuration, theta: dict, d):

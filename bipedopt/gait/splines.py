@@ -72,9 +72,12 @@ def basis(n: int, tau) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ``(E0, E1, E2)``, each ``len(tau) x (n + 2)``, acting on
         ``p = [y_0..y_{n-1}, dy/dtau(0), dy/dtau(1)]``.
     """
-    if int(n) != n or n < 2:
-        raise ParameterError("knots", n, "an integer >= 2")
-    return _basis(int(n), tuple(float(t) for t in np.asarray(tau, dtype=float).ravel()))
+    _check_count("knots", n, 2)
+    tau = np.asarray(tau, dtype=float).ravel()
+    if tau.size and (tau.min() < 0.0 or tau.max() > 1.0 or not np.all(np.isfinite(tau))):
+        raise ParameterError("tau", f"values in [{tau.min()}, {tau.max()}]",
+                             "normalised times in [0, 1]")
+    return _basis(int(n), tuple(float(t) for t in tau))
 
 
 def evaluate(n: int, params: np.ndarray, tau, duration: float = 1.0):
@@ -136,13 +139,21 @@ def lobatto(n_knots: int, nodes_per_interval: int) -> Quadrature:
     node has a positive weight, so the nodes double as constraint samples and
     each per-sample force distribution enters the cost.
     """
-    if nodes_per_interval < 2:
-        raise ParameterError("nodes_per_interval", nodes_per_interval, "an integer >= 2")
+    _check_count("knots", n_knots, 2)
+    _check_count("nodes_per_interval", nodes_per_interval, 2)
     x, w = _lobatto(int(nodes_per_interval))
     h = 1.0 / (n_knots - 1)
     tau, weights = [0.0], [0.0]
     for k in range(n_knots - 1):
-        tau.extend(k * h + h * x[1:])
+        tau.extend((k + x[1:]) / (n_knots - 1))  # knots land exactly on k / (n - 1)
         weights[-1] += h * w[0]
         weights.extend(h * w[1:])
-    return Quadrature(np.array(tau), np.array(weights))
+    tau = np.array(tau)
+    tau[-1] = 1.0
+    return Quadrature(tau, np.array(weights))
+
+
+def _check_count(name: str, value, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer | float) \
+            or int(value) != value or value < minimum:
+        raise ParameterError(name, value, f"an integer >= {minimum}")

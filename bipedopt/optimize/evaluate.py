@@ -62,7 +62,8 @@ def dense_samples(problem, x, v: float, n: int = 400) -> dict:
         if problem.options.distribution == "paper" and len(contacts) > 1:
             ds = [paper_distribution(robot, *s, contacts) for s in zip(q, qd, qdd, strict=True)]
         else:
-            ds = distribute_batch(robot, q, qd, qdd, contacts)
+            ds = distribute_batch(robot, q, qd, qdd, contacts,
+                                  limits=(robot.torque_limit, robot.power_limit))
         dists.extend(ds)
         out["t"].append(starts[i] + durations[i] * tau)
         out["q"].append(q)

@@ -100,6 +100,10 @@ class ProblemOptions:
         distribution: ``"qp"`` (DS wrenches are NLP variables; at the optimum each
             sample's wrench solves the distribution QP) or ``"paper"`` (closed form
             r2 = K^+ M, eqs. (19), (26), inside the NLP).
+        clearance_margin: heel and toe height kept at mid-phase samples [m], tapered as
+            4 tau (1 - tau) to zero at the phase ends where the foot touches down or
+            lifts off (so eq. (32) holds between samples; certified densely).
+        knee_margin: knee flexion kept at the samples [rad] (no counter-flexion).
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -111,6 +115,8 @@ class ProblemOptions:
     min_ss_duration: float = 0.1
     distribution: str = "qp"
     rear_toe_impulse: str = "cone"
+    clearance_margin: float = 0.002
+    knee_margin: float = 0.005
 
     def __post_init__(self):
         if self.rear_toe_impulse not in ("zero", "cone"):
@@ -320,17 +326,20 @@ class _Builder:
         return self.sym.frame_velocity(name)(q, v)[0]
 
     def limits(self, q, v, tau, label: str) -> None:
-        """Table IV torque, velocity and power limits (scaled by the limit scale)."""
+        """Table IV torque, velocity and power limits, scaled by the limit scale.
+
+        Each is one two-sided row in units of its (scaled, margined) limit:
+        ``-1 <= value / (s (1 - margin) limit) <= 1``.
+        """
         r = self.robot
         keep = 1.0 - self.options.limit_margin
         qd = v[[int(i) for i in r.actuated_v]]
         for family, value, bound in (("torque", tau, r.torque_limit),
                                      ("velocity", qd, r.velocity_limit),
                                      ("power", tau * qd, r.power_limit)):
-            b = self.scale * keep * ca.DM(bound)
-            self.add(family, label, ca.vertcat(b - value, b + value))
+            self.add(family, label, value / (self.scale * keep * ca.DM(bound)), -1.0, 1.0)
         knees = [self.robot.model.joints[self.robot.joint_ids[s][1]].idx_q for s in SIDES]
-        self.add("knee", label, q[knees])  # no knee counter-flexion
+        self.add("knee", label, q[knees] - self.options.knee_margin)  # no counter-flexion
 
 
 def _swap_matrix() -> np.ndarray:
@@ -529,7 +538,9 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
             for side in SIDES:
                 for point in ("heel", "toe"):
                     if (side, point) not in excluded:
-                        b.add("clearance", f"{label} {side} {point}", b.point_height(side, point, q))
+                        b.add("clearance", f"{label} {side} {point}",
+                              b.point_height(side, point, q)
+                              - options.clearance_margin * 4 * tau_k * (1 - tau_k))
         # transition at the end of this phase (the landing is handled above)
         if i < len(gait.phases) - 1:
             q_end_p = pk.configuration(th1, d)

@@ -2,20 +2,22 @@
 
 Strategy (each stage warm-starts the next; all use IPOPT with exact Hessians):
 
-1. *Homotopy on the limit scale* s: the Table IV limits are multiplied by s, which
-   is an NLP parameter; the cost (8) is minimised for s = 3, 2, 1.5, 1.2, 1 (only
-   s = 1 when a warm start is given). Wide limits make the first solve easy.
+1. A warm start (a neighbouring solution) is solved at the printed limits (s = 1)
+   directly. Otherwise (or if that fails), *homotopy on the limit scale* s: the
+   Table IV limits are multiplied by s, an NLP parameter, and the cost (8) is
+   minimised for s = 3, 2, 1.5, 1.2. Wide limits make the first solve easy.
 2. *Limit scale* λ*: the companion problem "minimise s subject to every
    constraint" from the last solved stage gives the smallest feasible scale.
-3. If s = 1 failed but λ* <= 1, the cost is minimised again at s = 1 from the
-   companion's solution. If λ* > 1 the speed is infeasible: the result carries λ*,
-   the gait found at s = λ* and the families violated under the printed limits.
+3. If λ* <= 1, the cost is minimised at s = 1 from the companion's (feasible)
+   solution. If λ* > 1 the speed is infeasible: the result carries λ*, the gait
+   found at s = λ* and the families violated under the printed limits.
 4. The result is certified by :func:`bipedopt.verify`; only a passing report gives
    ``status == "optimal"``.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -31,10 +33,11 @@ from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions, build_
 from bipedopt.solution import GaitSolution
 
 _CACHE: dict = {}
+log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
     "print_time": False,
-    "ipopt.max_iter": 3000,
+    "ipopt.max_iter": 1000,
     "ipopt.tol": 1e-8,
     "ipopt.mu_strategy": "adaptive",
     "ipopt.linear_solver": "mumps",
@@ -177,33 +180,32 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         x_new, f, st = solvers.solve_cost(x, v, s)
         stages.append({"stage": f"cost@{s:g}", "status": st["return_status"],
                        "iterations": st["iter_count"]})
+        log.info("%s v=%.3f: cost at limit scale %g: %s after %d iterations (cost %.1f)",
+                 gait_.name, v, s, st["return_status"], st["iter_count"], f)
         return x_new, f, st["success"]
 
-    scales = (1.0,) if warm else options.homotopy
     x_ok, s_ok, solved = x0, None, False
-    for s in scales:
-        x_new, _, success = run_cost(x_ok, s)
-        if success:
-            x_ok, s_ok = x_new, s
-            solved = s == 1.0
-        elif warm and s == 1.0 and not stages[:-1]:
-            # warm start failed: fall back to the continuation from the warm point
-            for s2 in options.homotopy:
-                x_new, _, success = run_cost(x_ok, s2)
-                if success:
-                    x_ok, s_ok = x_new, s2
-                    solved = s2 == 1.0
-            break
+    if warm:  # a warm start is tried at the printed limits first
+        x_new, _, solved = run_cost(x0, 1.0)
+        if solved:
+            x_ok, s_ok = x_new, 1.0
+    if not solved:  # continuation on the limit scale, from wide limits down
+        for s in (s for s in options.homotopy if s > 1.0):
+            x_new, _, success = run_cost(x_ok, s)
+            if success:
+                x_ok, s_ok = x_new, s
     limit_scale = math.nan
     x_scale = None
     if options.limit_scale or not solved:
         x_scale, limit_scale, st = solvers.solve_scale(x_ok, v, max(s_ok or 3.0, 1.0))
         stages.append({"stage": "limit scale", "status": st["return_status"],
                        "iterations": st["iter_count"]})
+        log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
+                 limit_scale, st["return_status"], st["iter_count"])
         if not st["success"]:
-            limit_scale = math.nan
-            x_scale = None
+            limit_scale, x_scale = math.nan, None
     if not solved and x_scale is not None and limit_scale <= 1.0:
+        # the companion's gait is feasible at the printed limits: minimise the cost from it
         x_new, _, success = run_cost(x_scale, 1.0)
         if success:
             x_ok, solved = x_new, True

@@ -31,6 +31,8 @@ from bipedopt.dynamics.distribution import distribute_batch, distribution_constr
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
 
 SIDES = ("left", "right")
+SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee")
+"""Families checked between the NLP's samples: fixed by adding samples there."""
 
 
 @dataclass
@@ -63,6 +65,23 @@ class VerificationReport:
 
     checks: dict[str, Check] = field(default_factory=dict)
     n: int = 0
+    violations: dict[str, list[tuple[str, float, float]]] = field(default_factory=dict)
+
+    def violation_samples(self, families=SAMPLED, per_phase: int = 4) -> set[tuple[str, float]]:
+        """(phase key, tau) of the worst local violations of the sampled families."""
+        out = set()
+        for family in families:
+            if family in self.checks and not self.checks[family].passed:
+                pts = sorted(self.violations.get(family, []), key=lambda p: -p[2])
+                for key in {p[0] for p in pts}:
+                    chosen: list[float] = []
+                    for k, tau, _ in pts:
+                        if k == key and all(abs(tau - c) > 0.01 for c in chosen):
+                            chosen.append(tau)
+                        if len(chosen) == per_phase:
+                            break
+                    out |= {(key, round(t, 6)) for t in chosen}
+        return out
 
     @property
     def passed(self) -> bool:
@@ -122,6 +141,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             r = h - robot.S.T @ tau_s[k] - J.T @ lam_s[k]
             dyn.append(np.abs(r).max())
             dyn_where.append(f"{lay.key}[{k}]")
+        weighted = lay.quadrature_w > 0  # constraint-only samples do not enter the cost
+        q_s, v_s, a_s, tau_s = q_s[weighted], v_s[weighted], a_s[weighted], tau_s[weighted]
         if len(lay.contacts) > 1 and problem.options.distribution == "qp":
             # the NLP's per-sample problem: Table IV limits with the NLP's margin
             keep = 1.0 - problem.options.limit_margin
@@ -141,6 +162,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     where = {k: [] for k in viol}
     knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
     ground = _grounded(problem)
+    points: list[tuple[str, float]] = []  # (phase key, tau) of each grid sample
     limits = (robot.torque_limit, robot.power_limit)  # printed Table IV
     for i, lay in enumerate(problem.phases):
         m = max(20, int(round(n * durations[i] / T)))
@@ -166,6 +188,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
                           .max(initial=0.0), pos_err)
             viol["closure"].append(closure)
             where["closure"].append(label)
+            points.append((lay.key, float(tau_grid[k])))
             tau, rel = ds[k].tau, qd[k][act]
             for name, value in (("torque", tau), ("velocity", rel), ("power", tau * rel)):
                 viol[name].append((np.abs(value) / lim[name]).max() - 1.0)
@@ -184,6 +207,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             "contact": (1e-6, "N, N.m"), "clearance": (1e-7, "m"), "knee": (1e-8, "rad")}
     for name, (tol, unit) in tols.items():
         _worst(report, name, viol[name], where[name], tol, unit)
+        report.violations[name] = [(key, tau, float(val)) for (key, tau), val in
+                                   zip(points, viol[name], strict=True) if val > tol]
 
     # -- impacts and periodicity ---------------------------------------------------------
     imp_viol, imp_where = [], []

@@ -30,7 +30,8 @@ PAPER = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
 @cache
 def _problem(gait, distribution="qp", knots=None, nodes=5):
     return build_problem(gait, knots=knots, distribution=distribution,
-                         options=ProblemOptions(nodes_per_interval=nodes))
+                         options=ProblemOptions(nodes_per_interval=nodes,
+                                                        ds_nodes_per_interval=nodes))
 
 
 @cache
@@ -69,9 +70,9 @@ def test_paper_variable_counts():
 @pytest.mark.parametrize(("ss", "ds"), [(2, 2), (3, 4), (5, 3), (7, 5)])
 def test_variable_counts_follow_tables_ii_and_iii(ss, ds):
     gait1 = build_problem("gait1", knots=(ss, ds), distribution="paper",
-                          options=ProblemOptions(nodes_per_interval=2))
+                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2))
     gait2 = build_problem("gait2", knots={"ss": ss, "ds": ds}, distribution="paper",
-                          options=ProblemOptions(nodes_per_interval=2))
+                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2))
     assert gait1.n_motion == 6 * ss + 4 * ds - 1  # Table II
     assert gait2.n_motion == 6 * ss + 5 * ds - 1  # Table III
     for problem in (gait1, gait2):
@@ -110,7 +111,7 @@ def test_qp_mode_adds_one_wrench_per_double_support_sample(gait):
     lay = problem.phases[0]
     dim = sum(c.dim for c in lay.contacts)
     assert dim == (5 if gait == "flat-foot" else 4)  # flat + toe, heel + toe
-    n_nodes = (lay.n_knots - 1) * (problem.options.nodes_per_interval - 1) + 1
+    n_nodes = (lay.n_knots - 1) * (problem.options.ds_nodes_per_interval - 1) + 1
     assert problem.block("ds.wrench").size == n_nodes * dim
     assert problem.nx == problem.n_motion + n_nodes * dim
     assert not any(b.name.endswith(".wrench") for b in _problem(gait, "paper").blocks)
@@ -215,7 +216,7 @@ def test_clearance_rows_are_the_points_off_the_ground(gait):
 
 def test_clearance_rows_with_refined_knots():
     problem = build_problem("flat-foot", knots=Knots(4, 2).refined(), distribution="paper",
-                            options=ProblemOptions(nodes_per_interval=2))
+                            options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2))
     found: dict[str, set] = {}
     for r in problem.rows:
         if r.family == "clearance":
@@ -346,8 +347,10 @@ def test_nested_knot_transfer_keeps_the_constraints_of_knot_samples(gait):
     x_fine = transfer_vector(coarse, x, fine, V)
     out_c = coarse.functions["samples"](x, [V, 1.0])
     out_f = fine.functions["samples"](x_fine, [V, 1.0])
-    m = coarse.options.nodes_per_interval - 1
-    for i in range(len(coarse.phases)):
+    for i, lay in enumerate(coarse.phases):
+        nodes = (coarse.options.ds_nodes_per_interval if lay.key == "ds"
+                 else coarse.options.nodes_per_interval)
+        m = nodes - 1
         tau_c, tau_f = np.array(out_c[5 * i + 3]), np.array(out_f[5 * i + 3])
         np.testing.assert_allclose(tau_f[:: 2 * m], tau_c[::m], rtol=1e-9, atol=1e-8)
 

@@ -489,8 +489,8 @@ def distribute(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
         tol: constraint tolerance for ``status == "ok"`` [N, N.m].
         limits: optional actuator limits, as in :func:`distribution_qp`. Samples whose
             limit-free distribution exceeds them are re-solved with them; where that
-            has no solution the limit-free distribution is returned (its torques show
-            the violation; no family diagnosis).
+            has no solution the least-violation wrench is returned (status
+            ``"infeasible"``; no family diagnosis).
 
     Returns:
         The :class:`Distribution`.
@@ -540,20 +540,30 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
                                num_threads=num_threads)
         torque_max, power_max = (np.asarray(x, dtype=float) for x in limits)
         act = np.asarray(robot.actuated_v)
+        if sum(c.dim for c in contacts) <= len(robot.base_v):
+            return out  # the wrench is determined by the dynamics: nothing to redistribute
         for i, dd in enumerate(out):
             if np.any(np.abs(dd.tau) > torque_max + tol) or \
                     np.any(np.abs(dd.tau * vs[i][act]) > power_max + tol):
                 qp = _build_qp(robot, qs[i], vs[i], accs[i], contacts, mu, constraints, limits)
+                # With limits the feasible set can shrink to (almost) a point, where
+                # ProxSuite's infeasibility detection misfires: detect only at 1e-14 and
+                # accept an unconverged iterate that meets every row to 1e-6 (scaled).
                 solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
-                _configure(solver)
+                _configure(solver, max_iter=5000)
+                solver.settings.eps_primal_inf = 1e-14
+                solver.settings.eps_dual_inf = 1e-14
                 _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
                 solver.solve()
-                if solver.results.info.status == _SOLVED:  # else: keep the limit-free one
-                    limited = _result(robot, qp, np.array(solver.results.x), tol=tol,
-                                      solver=f"proxqp:{solver.results.info.status.name}",
-                                      iterations=solver.results.info.iter)
-                    if limited.status == "ok":
-                        out[i] = limited
+                info = solver.results.info
+                limited = _result(robot, qp, np.array(solver.results.x),
+                                  tol=max(tol, 1e-6 * max(1.0, _inf(qp.b))),
+                                  solver=f"proxqp:{info.status.name}", iterations=info.iter)
+                if limited.status != "ok":  # no distribution within the limits
+                    lam, _ = _least_violation(qp)
+                    limited = _result(robot, qp, lam, tol=tol,
+                                      solver="least-violation:" + info.status.name)
+                out[i] = limited
         return out
     qps = [_build_qp(robot, q, v, a, contacts, mu, constraints)
            for q, v, a in zip(qs, vs, accs, strict=True)]

@@ -91,8 +91,10 @@ class ProblemOptions:
     """Options of the NLP transcription.
 
     Attributes:
-        nodes_per_interval: Gauss-Lobatto nodes per knot interval (constraint samples
-            and quadrature nodes; 5 integrates degree-7 polynomials exactly).
+        nodes_per_interval: Gauss-Lobatto nodes per knot interval of the single support
+            (constraint samples and quadrature nodes; 7 integrates degree 11 exactly).
+        ds_nodes_per_interval: the same for the double support, where the torques vary
+            fastest and the force redistribution has the least freedom.
         limit_margin: fraction of each Table IV limit kept free at the samples, to
             cover overshoot between samples (certification checks a dense grid).
         min_ds_duration: lower bound of T_DS [s].
@@ -104,12 +106,15 @@ class ProblemOptions:
             4 tau (1 - tau) to zero at the phase ends where the foot touches down or
             lifts off (so eq. (32) holds between samples; certified densely).
         knee_margin: knee flexion kept at the samples [rad] (no counter-flexion).
+        extra_samples: ``(phase key, tau)`` pairs of constraint-only samples (no cost
+            weight), added where a certification found a violation between samples.
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
     """
 
-    nodes_per_interval: int = 5
+    nodes_per_interval: int = 7
+    ds_nodes_per_interval: int = 9
     limit_margin: float = 0.01
     min_ds_duration: float = 0.01
     min_ss_duration: float = 0.1
@@ -117,6 +122,7 @@ class ProblemOptions:
     rear_toe_impulse: str = "cone"
     clearance_margin: float = 0.002
     knee_margin: float = 0.005
+    extra_samples: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
         if self.rear_toe_impulse not in ("zero", "cone"):
@@ -157,7 +163,8 @@ class PhaseLayout:
         configuration: its closed-chain structure.
         independent: names of its independent coordinates.
         n_knots: knot count.
-        quadrature_tau, quadrature_w: Lobatto nodes/weights on [0, 1].
+        quadrature_tau, quadrature_w: sample times on [0, 1] and their quadrature weights:
+            the Lobatto nodes, then any extra constraint-only samples (weight 0).
         contacts: contact set of the phase.
     """
 
@@ -424,9 +431,11 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
     for phase in gait.phases:
         names = phase.configuration.independent()
         n = knots[phase.key]
-        quad = lobatto(n, options.nodes_per_interval)
+        quad = lobatto(n, options.ds_nodes_per_interval if phase.key == "ds"
+                       else options.nodes_per_interval)
+        extra = sorted({t for key, t in options.extra_samples if key == phase.key})
         layouts.append(PhaseLayout(phase.name, phase.key, phase.configuration, names, n,
-                                   quad.tau, quad.weights,
+                                   np.r_[quad.tau, extra], np.r_[quad.weights, np.zeros(len(extra))],
                                    contact_set(phase.configuration.contacts())))
         key = phase.key
         end_vel = b.var(f"{key}.end_velocity", [f"d{nm}({key} end)" for nm in names], -30.0, 30.0)

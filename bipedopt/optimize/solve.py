@@ -56,6 +56,8 @@ class SolveOptions:
         verify_samples: grid size of the certification.
         ipopt: extra IPOPT options (merged over :data:`DEFAULT_IPOPT`).
         samples: number of dense samples stored in the solution.
+        refine_rounds: certification rounds that add samples where a sampled constraint
+            family fails between samples (0: certify once).
     """
 
     problem: ProblemOptions = field(default_factory=ProblemOptions)
@@ -64,6 +66,7 @@ class SolveOptions:
     verify_samples: int = 2000
     ipopt: dict = field(default_factory=dict)
     samples: int = 400
+    refine_rounds: int = 3
 
 
 def cached_problem(robot, gait, knots, distribution="qp",
@@ -227,13 +230,47 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
                         options.samples)
     if status == "optimal":
-        from bipedopt.verify import verify
+        sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
+    return sol
 
+
+def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distribution,
+             options: SolveOptions, stats: dict, v: float) -> GaitSolution:
+    """Verify; where a sampled family fails between samples, add samples there and re-solve.
+
+    Each round adds constraint-only samples at the worst violations found by the dense
+    check (DESIGN: "certify on a fine grid ... add samples where the certification
+    fails"), warm-starts from the current optimum and verifies again.
+    """
+    from bipedopt.optimize.refine import transfer_vector
+    from bipedopt.verify import SAMPLED, verify
+
+    for round_ in range(options.refine_rounds + 1):
         report = verify(sol, n=options.verify_samples)
         sol.report = report
-        if not report.passed:
-            sol.status = "failed"
-            sol.message += "; certification failed: " + "; ".join(report.failures())
+        failing = [c.name for c in report.checks.values() if not c.passed]
+        if not failing:
+            return sol
+        new = report.violation_samples()
+        if round_ == options.refine_rounds or not set(failing) <= set(SAMPLED) or not new:
+            break
+        extra = tuple(sorted(set(problem.options.extra_samples) | new))
+        log.info("%s v=%.3f: certification failed (%s); adding %d samples", gait.name, v,
+                 ", ".join(failing), len(new))
+        problem = cached_problem(robot, gait, knots, distribution,
+                                 replace(problem.options, extra_samples=extra))
+        x0 = transfer_vector(sol._problem(), sol.x, problem, v)
+        x_new, _, st = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0)
+        stats["stages"].append({"stage": f"cost@1 +{len(new)} samples",
+                                "status": st["return_status"], "iterations": st["iter_count"]})
+        stats["iterations"] += st["iter_count"]
+        if not st["success"]:
+            break
+        stats["extra_samples"] = len(extra)
+        sol = make_solution(problem, x_new, v, "optimal", sol.message, sol.limit_scale, stats,
+                            options.samples)
+    sol.status = "failed"
+    sol.message += "; certification failed: " + "; ".join(sol.report.failures())
     return sol
 
 

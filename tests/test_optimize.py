@@ -1,0 +1,188 @@
+"""optimize_gait, GaitSolution and verify.
+
+Fast tests use the built-in initial guess (no solver run); the ``slow`` tests solve the
+heel-toe gait at 0.9 m/s once (module fixture) and check the certification against
+independent recomputations and deliberate corruptions.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from bipedopt import GaitSolution, load_solution, optimize_gait, verify
+from bipedopt.dynamics.distribution import distribute_batch
+from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.optimize.guess import initial_guess
+from bipedopt.optimize.refine import fill_wrenches
+from bipedopt.optimize.solve import cached_problem, make_solution
+
+V = 0.9
+
+
+# -- bad input: raised before any solve ------------------------------------------------------
+
+
+@pytest.mark.parametrize("v", [0.0, -0.5, math.nan, math.inf])
+def test_bad_speed_is_a_clear_error(v):
+    with pytest.raises(ParameterError, match=r"v = .* must be finite and > 0 \[m/s\]"):
+        optimize_gait(v, "heel-toe")
+
+
+def test_non_numeric_speed_is_a_clear_error():
+    with pytest.raises(ParameterError, match=r"v = '0.9' is invalid: it must be a walking speed"):
+        optimize_gait("0.9", "heel-toe")
+
+
+def test_unknown_gait_lists_the_valid_choices():
+    with pytest.raises(ChoiceError, match=r"unknown gait 'heel_toes'.*'flat-foot', 'heel-toe'"
+                                          r".*Did you mean 'heel"):
+        optimize_gait(V, "heel_toes")
+
+
+@pytest.mark.parametrize("knots", [{"ss": 1}, (3, 0), {"dss": 3}])
+def test_bad_knots_are_clear_errors(knots):
+    with pytest.raises((ParameterError, ChoiceError), match=r"knots"):
+        optimize_gait(V, "heel-toe", knots=knots)
+
+
+def test_bad_distribution_mode_lists_the_choices():
+    with pytest.raises(ChoiceError, match=r"unknown distribution 'closed'.*'qp', 'paper'"):
+        optimize_gait(V, "flat-foot", distribution="closed")
+
+
+# -- solutions without solving ------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module", params=["flat-foot", "heel-toe"])
+def guess_solution(request):
+    problem = cached_problem(None, request.param, None)
+    x = initial_guess(problem, V)
+    return make_solution(problem, x, V, "failed", "built-in guess", math.nan,
+                         {"iterations": 0}, n=300)
+
+
+def test_solution_has_dense_samples_in_the_documented_layout(guess_solution):
+    sol = guess_solution
+    n = sol.t.size
+    assert n >= 200
+    assert sol.q.shape == sol.v.shape == sol.a.shape == (n, 9)
+    assert sol.tau.shape == (n, 6)
+    assert set(sol.foot_wrench) == {"left", "right"}
+    assert np.all(np.diff(sol.t) >= 0) and sol.t[0] == 0.0
+    assert sol.t[-1] == pytest.approx(sol.duration, abs=1e-12)
+    assert sol.duration == pytest.approx(sol.step_length / sol.speed, rel=1e-12)
+    ss = sol.phase == "single support"
+    assert np.all(sol.foot_wrench["right"][ss] == 0.0)  # the swing foot carries nothing
+    assert np.all(sol.foot_wrench["left"][ss][:, 1] != 0.0)
+
+
+def test_save_load_round_trip_is_exact(guess_solution, tmp_path):
+    sol = guess_solution
+    back = load_solution(sol.save(tmp_path / "sol.npz"))
+    for f in dataclasses.fields(GaitSolution):
+        if f.name in ("robot", "problem", "report"):
+            continue
+        a, b = getattr(sol, f.name), getattr(back, f.name)
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        elif isinstance(a, dict) and a and isinstance(next(iter(a.values())), np.ndarray):
+            assert a.keys() == b.keys()
+            for k in a:
+                np.testing.assert_array_equal(a[k], b[k])
+        elif f.name == "impulses":
+            assert len(a) == len(b)
+            for ia, ib in zip(a, b, strict=True):
+                assert ia["time"] == ib["time"] and ia["label"] == ib["label"]
+                np.testing.assert_array_equal(ia["left"], ib["left"])
+        elif isinstance(a, float) and math.isnan(a):
+            assert math.isnan(b)
+        else:
+            assert a == b, f.name
+    assert back.robot.total_mass == pytest.approx(44.8)
+    # the reloaded solution re-evaluates to the same motion
+    np.testing.assert_allclose(back.sample(300)["q"], sol.q, atol=1e-12)
+
+
+def test_load_rejects_a_file_that_is_not_a_solution(tmp_path):
+    bad = tmp_path / "x.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ParameterError, match=r"saved by GaitSolution.save"):
+        load_solution(bad)
+    with pytest.raises(ParameterError, match=r"an existing file"):
+        load_solution(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize("gait", ["flat-foot", "heel-toe"])
+def test_paper_and_qp_modes_agree_where_no_double_support_inequality_is_active(gait):
+    """Same motion, per double-support sample: the QP mode's torques (wrenches from the
+    ProxSuite QP) equal the closed form r2 = K^+ M where no inequality is active, and
+    cost no less where one is (the closed form is the unconstrained minimum)."""
+    qp, paper = cached_problem(None, gait, None, "qp"), cached_problem(None, gait, None, "paper")
+    x = initial_guess(paper, V)
+    x_qp = fill_wrenches(qp, np.r_[x, np.zeros(qp.nx - paper.nx)], V)
+    out_qp = qp.functions["samples"](x_qp, [V, 1.0])
+    out_paper = paper.functions["samples"](x, [V, 1.0])
+    q, v, a, tau_qp = (np.array(out_qp[k]) for k in range(4))
+    tau_paper = np.array(out_paper[3])
+    dists = distribute_batch(qp.robot, q, v, a, qp.phases[0].contacts)
+    inactive = np.array([dd.status == "ok" and min(m.min(initial=np.inf)
+                                                    for m in dd.margins.values()) > 1e-6
+                         for dd in dists])
+    assert inactive.any() and (~inactive).any()  # the guess exercises both cases
+    np.testing.assert_allclose(tau_qp[inactive], tau_paper[inactive], rtol=1e-7, atol=1e-7)
+    c_qp, c_paper = np.sum(tau_qp**2, axis=1), np.sum(tau_paper**2, axis=1)
+    assert np.all(c_qp[~inactive] >= c_paper[~inactive] - 1e-8)
+
+
+# -- a solved gait (slow) ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def solved():
+    return optimize_gait(V, "heel-toe")
+
+
+@pytest.mark.slow
+def test_heel_toe_at_0p9_is_optimal_and_certified(solved):
+    assert solved.status == "optimal", solved.message
+    assert solved.limit_scale <= 1.0
+    report = verify(solved, n=3000)  # an independent, finer grid than optimize_gait's
+    assert report.passed, str(report)
+
+
+@pytest.mark.slow
+def test_reported_cost_equals_an_independent_quadrature(solved):
+    """Criterion (8) by the trapezoidal rule on the dense samples (Pinocchio + ProxSuite)."""
+    sample = solved.sample(4000)
+    total = 0.0
+    for phase in np.unique(sample["phase"]):
+        m = sample["phase"] == phase
+        total += np.trapezoid(np.sum(sample["tau"][m] ** 2, axis=1), sample["t"][m])
+    assert total / solved.step_length == pytest.approx(solved.cost, rel=2e-3)
+
+
+@pytest.mark.slow
+def test_corrupted_wrenches_fail_the_dynamics_check(solved):
+    bad = dataclasses.replace(solved, x=solved.x.copy())
+    blk = solved._problem().block("ds.wrench")
+    bad.x[blk.slice] *= 1.05
+    report = verify(bad, n=500)
+    assert not report.checks["dynamics"].passed
+    assert report.checks["closure"].passed  # the motion itself is untouched
+
+
+@pytest.mark.slow
+def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
+    bad = dataclasses.replace(solved, x=solved.x.copy())
+    problem = solved._problem()
+    blk = problem.block("ss.knots")
+    labels = blk.labels
+    for name in ("q3", "q4"):  # straighten the swing leg at the mid-swing knots
+        for k, label in enumerate(labels):
+            if label.startswith(f"{name}["):
+                bad.x[blk.start + k] = 0.0
+    report = verify(bad, n=500)
+    assert not report.checks["clearance"].passed
+    assert report.checks["closure"].passed

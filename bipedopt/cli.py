@@ -23,6 +23,38 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _knots(text: str) -> tuple[int, int]:
+    try:
+        ss, ds = (int(part) for part in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected SS,DS knot counts such as 4,2; got {text!r}"
+                                         ) from err
+    return ss, ds
+
+
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    """Optimize one gait at one speed on the Hydroid, print the result, optionally save it."""
+    import logging
+
+    from bipedopt.optimize.solve import optimize_gait
+
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="  %(message)s")
+    print(f"optimizing {args.gait} at {args.speed} m/s ...", flush=True)
+    sol = optimize_gait(args.speed, args.gait, knots=args.knots, distribution=args.distribution)
+    print(sol)
+    print(sol.message)
+    print(f"cost (8) {sol.cost:.2f} N^2.m.s | step length {sol.step_length:.4f} m | "
+          f"T {sol.duration:.4f} s | T_DS {sol.ds_duration:.4f} s | limit scale "
+          f"{sol.limit_scale:.4f} | {sol.stats['iterations']} iterations, "
+          f"{sol.stats['solve_seconds']:.1f} s")
+    if sol.report is not None:
+        print(sol.report)
+    if args.out:
+        print(f"saved {sol.save(args.out)}")
+    return 0 if sol.status in ("optimal", "infeasible") else 3
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with one subparser per command."""
     parser = argparse.ArgumentParser(
@@ -38,6 +70,22 @@ def build_parser() -> argparse.ArgumentParser:
         "and Table IV actuator limits.",
     )
     info.set_defaults(func=_cmd_info)
+    opt = commands.add_parser(
+        "optimize", help="optimize a periodic gait at one speed (default: heel-toe, 0.9 m/s)",
+        description="Solve the paper's parametric optimization of one gait at one walking "
+        "speed on the planar Hydroid, certify it, print the result. Exit code 0 for an "
+        "optimal or infeasible speed (a result), 3 when the solver or certification failed.",
+    )
+    opt.add_argument("--speed", type=float, default=0.9, help="walking speed [m/s] (0.9)")
+    opt.add_argument("--gait", default="heel-toe",
+                     help="heel-toe (gait 2, default) or flat-foot (gait 1)")
+    opt.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
+                     help="spline knots of single and double support (default: the paper's)")
+    opt.add_argument("--distribution", default="qp", choices=("qp", "paper"),
+                     help="double-support force distribution in the NLP (qp)")
+    opt.add_argument("--out", default=None, help="save the solution to this .npz file")
+    opt.add_argument("--quiet", action="store_true", help="no progress lines")
+    opt.set_defaults(func=_cmd_optimize)
     return parser
 
 

@@ -46,6 +46,8 @@ class GaitSolution:
         knots: knot counts {"ss": n, "ds": m}.
         x: the decision vector.
         distribution: ``"qp"`` or ``"paper"``.
+        problem_options: the :class:`~bipedopt.ProblemOptions` of the NLP (as a dict),
+            including the samples added by certification.
         robot: the :class:`bipedopt.Biped`.
     """
 
@@ -72,6 +74,7 @@ class GaitSolution:
     knots: dict[str, int]
     x: np.ndarray
     distribution: str = "qp"
+    problem_options: dict = field(default_factory=dict, repr=False)
     robot: object = field(default=None, repr=False)
     problem: object = field(default=None, repr=False, compare=False)
     report: object = field(default=None, repr=False, compare=False)
@@ -93,9 +96,13 @@ class GaitSolution:
 
     def _problem(self):
         if self.problem is None:
+            from bipedopt.optimize.problem import ProblemOptions
             from bipedopt.optimize.solve import cached_problem
 
-            self.problem = cached_problem(self.robot, self.gait, self.knots, self.distribution)
+            opts = dict(self.problem_options)
+            opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
+            self.problem = cached_problem(self.robot, self.gait, self.knots, self.distribution,
+                                          ProblemOptions(**opts))
         return self.problem
 
     def sample(self, n: int = 400) -> dict:
@@ -122,7 +129,7 @@ class GaitSolution:
             "impulses": [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
                           for k, v in imp.items()} for imp in self.impulses],
             "margins": self.margins, "stats": self.stats, "knots": self.knots,
-            "distribution": self.distribution,
+            "distribution": self.distribution, "problem_options": self.problem_options,
             "robot": _robot_meta(self.robot),
         }
         arrays = {"t": self.t, "q": self.q, "v": self.v, "a": self.a, "tau": self.tau,
@@ -180,6 +187,9 @@ def load_solution(path: str | Path) -> GaitSolution:
     impulses = [{k: (np.array(v) if isinstance(v, list) else v) for k, v in imp.items()}
                 for imp in meta["impulses"]]
     margins = {k: (float(v[0]), str(v[1])) for k, v in meta["margins"].items()}
+    problem_options = dict(meta.get("problem_options", {}))
+    if "extra_samples" in problem_options:  # JSON has no tuples
+        problem_options["extra_samples"] = tuple(tuple(p) for p in problem_options["extra_samples"])
     return GaitSolution(
         gait=meta["gait"], speed=meta["speed"], status=meta["status"], message=meta["message"],
         cost=meta["cost"], step_length=meta["step_length"], duration=meta["duration"],
@@ -187,4 +197,5 @@ def load_solution(path: str | Path) -> GaitSolution:
         violated=list(meta["violated"]), t=arrays["t"], q=arrays["q"], v=arrays["v"],
         a=arrays["a"], tau=arrays["tau"], phase=arrays["phase"], foot_wrench=wrench,
         impulses=impulses, margins=margins, stats=meta["stats"], knots=meta["knots"],
-        x=arrays["x"], distribution=meta["distribution"], robot=_robot_from_meta(meta["robot"]))
+        x=arrays["x"], distribution=meta["distribution"],
+        problem_options=problem_options, robot=_robot_from_meta(meta["robot"]))

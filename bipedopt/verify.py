@@ -55,7 +55,7 @@ class Check:
 
     @property
     def passed(self) -> bool:
-        """value <= tol."""
+        """Whether value <= tol."""
         return bool(self.value <= self.tol)
 
 
@@ -192,7 +192,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             tau, rel = ds[k].tau, qd[k][act]
             for name, value in (("torque", tau), ("velocity", rel), ("power", tau * rel)):
                 viol[name].append((np.abs(value) / lim[name]).max() - 1.0)
-                where[name].append(f"{label} {robot.actuated_joint_names[int(np.argmax(np.abs(value) / lim[name]))]}")
+                joint = robot.actuated_joint_names[int(np.argmax(np.abs(value) / lim[name]))]
+                where[name].append(f"{label} {joint}")
             viol["contact"].append(-(C @ ds[k].lam).min(initial=np.inf))
             where["contact"].append(f"{label} {ds[k].failing or ''}")
             heights = [data.oMf[robot.frame_ids[s][p]].translation[2]
@@ -212,9 +213,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
 
     # -- impacts and periodicity ---------------------------------------------------------
     imp_viol, imp_where = [], []
-    for i, (transition, e) in enumerate(zip(
-            [t for t in problem.gait.transitions if t.impact is not None],
-            transition_impacts(problem, x, v), strict=True)):
+    for transition, e in zip([t for t in problem.gait.transitions if t.impact is not None],
+                             transition_impacts(problem, x, v), strict=True):
         res = e["result"]
         contacts = contact_set(transition.impact)
         J = contact_jacobian(robot, e["q"], contacts)

@@ -83,7 +83,7 @@ class ChainKinematics:
         return p - _rot(qf, self.offsets[point])
 
     def leg_ik(self, hip, ankle):
-        """(shin, thigh) absolute angles placing ``ankle`` from ``hip``, knee forward; and L/(l1+l2)."""
+        """Shin and thigh angles placing ``ankle`` from ``hip`` (knee forward), and L/(l1+l2)."""
         D = ankle - hip
         L = ca.sqrt(ca.sumsqr(D))
         phi = ca.atan2(D[0], -D[1])
@@ -94,7 +94,7 @@ class ChainKinematics:
         return phi - beta, phi + alpha, L / (self.l1 + self.l2)
 
     def configuration(self, conf: Configuration, theta: dict, d):
-        """Paper coordinates (9, SX) and reach ratios of ``conf`` for independent values ``theta``."""
+        """Paper coordinates (9, SX) and reach ratios of ``conf`` for independent ``theta``."""
         q = {name: theta[name] for name in theta}
         for side, hold in conf.support.items():
             foot = LEG_COORDINATES[side][0]

@@ -29,7 +29,8 @@ def _knot_slopes(n: int) -> np.ndarray:
     A[0, 0] = A[-1, -1] = 1.0
     B[0, n] = 1.0
     B[-1, n + 1] = 1.0
-    for i in range(1, n - 1):  # C2 continuity: m_{i-1} + 4 m_i + m_{i+1} = 3 (y_{i+1} - y_{i-1}) / h
+    # C2 continuity: m_{i-1} + 4 m_i + m_{i+1} = 3 (y_{i+1} - y_{i-1}) / h
+    for i in range(1, n - 1):
         A[i, i - 1 : i + 2] = (1.0, 4.0, 1.0)
         B[i, i + 1] = 3.0 / h
         B[i, i - 1] = -3.0 / h
@@ -45,8 +46,10 @@ def _basis(n: int, tau: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray, np.n
         k = min(int(np.floor(t / h)), n - 2) if t < 1.0 else n - 2
         s = (t - k * h) / h
         # Cubic Hermite basis on [k h, (k+1) h] in s in [0, 1].
-        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-        d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        d00, d10 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1
+        d01, d11 = -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
         e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
         for E_, (b00, b10, b01, b11), scale in (
             (E[0], (h00, h10, h01, h11), 1.0),

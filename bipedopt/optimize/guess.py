@@ -50,7 +50,7 @@ class _Reference:
 
     def feet(self, t):
         """(left ankle, left foot angle, right ankle, right foot angle) at time t."""
-        d, T, T_ds = self.d, self.T, self.T_ds
+        T, T_ds = self.T, self.T_ds
         if t <= T_ds:
             s = t / T_ds
             if self.heel_gait:

@@ -435,7 +435,8 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                        else options.nodes_per_interval)
         extra = sorted({t for key, t in options.extra_samples if key == phase.key})
         layouts.append(PhaseLayout(phase.name, phase.key, phase.configuration, names, n,
-                                   np.r_[quad.tau, extra], np.r_[quad.weights, np.zeros(len(extra))],
+                                   np.r_[quad.tau, extra],
+                                   np.r_[quad.weights, np.zeros(len(extra))],
                                    contact_set(phase.configuration.contacts())))
         key = phase.key
         end_vel = b.var(f"{key}.end_velocity", [f"d{nm}({key} end)" for nm in names], -30.0, 30.0)
@@ -465,7 +466,8 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
     v_plus, imp = b.impact(land_contacts)(q_T_pin, v_T_pin)
     _impulse_rows(b, land_contacts, imp, "landing impulse")
     for side, point in gait.landing.takeoff:
-        b.add("takeoff", f"landing {side} {point}", b.point_velocity(side, point, q_T_pin, v_plus)[2])
+        b.add("takeoff", f"landing {side} {point}",
+              b.point_velocity(side, point, q_T_pin, v_plus)[2])
     shift = ca.DM.zeros(9)
     shift[PAPER_ORDER.index("x")] = 1.0
     q0_p = ca.DM(A) @ q_land_p - d * shift

@@ -17,6 +17,7 @@ Strategy (each stage warm-starts the next; all use IPOPT with exact Hessians):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -94,22 +95,40 @@ def _default_robot():
 
 
 class _Solvers:
-    """IPOPT solvers of a problem (cost problem and companion limit-scale problem)."""
+    """IPOPT solvers of a problem (cost problem and companion limit-scale problem).
+
+    Built lazily (each ``nlpsol`` generates exact Hessians: about a second) and cached
+    on the problem.
+    """
 
     def __init__(self, problem: GaitProblem, ipopt: dict):
-        key = tuple(sorted(ipopt.items()))
-        cache = problem._solvers
-        if key not in cache:
-            nlp = problem.nlp
-            opts = {**DEFAULT_IPOPT, **ipopt}
-            cost = ca.nlpsol("gait_cost", "ipopt", nlp, opts)
-            s = nlp["p"][1]
-            comp = ca.nlpsol("gait_limit_scale", "ipopt",
-                             {"x": ca.vertcat(nlp["x"], s), "p": nlp["p"][0], "f": s,
-                              "g": nlp["g"]}, opts)
-            cache[key] = (cost, comp)
-        self.cost, self.companion = cache[key]
         self.problem = problem
+        self.opts = {**DEFAULT_IPOPT, **ipopt}
+        self.key = tuple(sorted(ipopt.items()))
+
+    def _get(self, which: str):
+        cache = self.problem._solvers
+        if (which, self.key) not in cache:
+            nlp = self.problem.nlp
+            if which == "cost":
+                cache[which, self.key] = ca.nlpsol("gait_cost", "ipopt", nlp, self.opts)
+            else:
+                s = nlp["p"][1]
+                cache[which, self.key] = ca.nlpsol(
+                    "gait_limit_scale", "ipopt",
+                    {"x": ca.vertcat(nlp["x"], s), "p": nlp["p"][0], "f": s, "g": nlp["g"]},
+                    self.opts)
+        return cache[which, self.key]
+
+    @property
+    def cost(self):
+        """The cost-minimisation solver."""
+        return self._get("cost")
+
+    @property
+    def companion(self):
+        """The limit-scale solver."""
+        return self._get("companion")
 
     def solve_cost(self, x0, v, scale, lam_g=None):
         pr = self.problem
@@ -230,7 +249,9 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
                         options.samples)
     if status == "optimal":
+        t_cert = time.perf_counter()
         sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
+        stats["certify_seconds"] = time.perf_counter() - t_cert
     return sol
 
 
@@ -309,4 +330,5 @@ def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
         phase=dense["phase"], foot_wrench=dense["foot_wrench"], impulses=impulses,
         margins=margins, stats=stats, knots={"ss": problem.knots.ss, "ds": problem.knots.ds},
         x=np.asarray(x, dtype=float), distribution=problem.options.distribution,
-        robot=problem.robot, problem=problem)
+        problem_options=dataclasses.asdict(problem.options), robot=problem.robot,
+        problem=problem)

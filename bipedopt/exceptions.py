@@ -51,33 +51,34 @@ class NameNotFoundError(BipedOptError):
         suggestions: names of the model that look like it.
     """
 
-    def __init__(self, kind: str, name: str, available: Iterable[str]):
+    def __init__(self, kind: str, name: str, available: Iterable[str], hint: str = ""):
         self.kind = kind
         self.name = name
         available = list(available)
         self.suggestions = near_matches(name, available)
-        hint = (
+        listing = (
             f" Did you mean {', '.join(repr(s) for s in self.suggestions)}?"
             if self.suggestions
             else f" Available {kind}s: {', '.join(available[:12])}"
             + (" ..." if len(available) > 12 else "")
             + "."
         )
-        super().__init__(f"{kind} {name!r} is not in the model.{hint}")
+        super().__init__(f"{kind} {name!r} is not in the model.{listing}"
+                         + (f" {hint}" if hint else ""))
 
 
 class JointNotFoundError(NameNotFoundError):
     """A joint name is not in the model."""
 
-    def __init__(self, name: str, available: Iterable[str]):
-        super().__init__("joint", name, available)
+    def __init__(self, name: str, available: Iterable[str], hint: str = ""):
+        super().__init__("joint", name, available, hint)
 
 
 class FrameNotFoundError(NameNotFoundError):
     """A frame name is not in the model."""
 
-    def __init__(self, name: str, available: Iterable[str]):
-        super().__init__("frame", name, available)
+    def __init__(self, name: str, available: Iterable[str], hint: str = ""):
+        super().__init__("frame", name, available, hint)
 
 
 class DimensionError(BipedOptError):
@@ -153,3 +154,61 @@ class ModelStructureError(BipedOptError):
         self.item = item
         self.reason = reason
         super().__init__(f"{item}: {reason}." + (f" {hint}" if hint else ""))
+
+
+class LegChainError(ModelStructureError):
+    """A leg is not a planar 2-link chain hip -> knee -> ankle with a foot.
+
+    Raised when the hip, knee and ankle joints are not a parent chain, a joint does
+    not rotate about the world y axis, the legs are not straight down in the zero
+    posture, or the foot frames are not attached to the ankle.
+
+    Attributes:
+        side: ``"left"``, ``"right"`` or ``"base"``.
+        joint: the joint (or frame) concerned.
+    """
+
+    def __init__(self, side: str, joint: str, reason: str, hint: str = ""):
+        self.side = side
+        self.joint = joint
+        super().__init__(f"{side} {joint}" if side else joint, reason, hint)
+
+
+class MissingLimitError(ModelStructureError):
+    """An actuated joint has no usable torque, velocity or power limit.
+
+    Attributes:
+        joint: the joint.
+        kind: ``"torque"``, ``"velocity"`` or ``"power"``.
+        value: what the model carries (0, inf, NaN) or None when absent.
+    """
+
+    def __init__(self, joint: str, kind: str, value: float | None, hint: str = ""):
+        self.joint = joint
+        self.kind = kind
+        self.value = value
+        got = "none given" if value is None else f"got {value}"
+        super().__init__(joint, f"has no usable {kind} limit ({got})", hint)
+
+
+class SingularMassMatrixError(ModelStructureError):
+    """The joint-space mass matrix is not positive definite: some subtree has no inertia.
+
+    Attributes:
+        joint: the joint whose subtree is massless (or ``""`` when no single joint is
+            to blame).
+        links: the links of that subtree.
+        min_eigenvalue: the smallest eigenvalue of the mass matrix found [kg or kg.m^2].
+    """
+
+    def __init__(self, joint: str, links: list[str], min_eigenvalue: float, hint: str = ""):
+        self.joint = joint
+        self.links = list(links)
+        self.min_eigenvalue = min_eigenvalue
+        if joint:
+            reason = (f"its subtree (links {', '.join(self.links)}) has no mass or no inertia "
+                      f"about the joint axis, so the mass matrix is singular "
+                      f"(smallest eigenvalue {min_eigenvalue:.3g})")
+        else:
+            reason = f"the mass matrix is singular (smallest eigenvalue {min_eigenvalue:.3g})"
+        super().__init__(joint or "model", reason, hint)

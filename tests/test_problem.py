@@ -28,10 +28,12 @@ PAPER = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
 
 
 @cache
-def _problem(gait, distribution="qp", knots=None, nodes=5):
+def _problem(gait, distribution="qp", knots=None, nodes=5, lifted=False):
+    """The NLP without lifting (its structure is the paper's); the lifted NLP is checked
+    against it in test_lifted_problem_is_the_same_nlp."""
     return build_problem(gait, knots=knots, distribution=distribution,
                          options=ProblemOptions(nodes_per_interval=nodes,
-                                                        ds_nodes_per_interval=nodes))
+                                                ds_nodes_per_interval=nodes, lifted=lifted))
 
 
 @cache
@@ -70,13 +72,16 @@ def test_paper_variable_counts():
 @pytest.mark.parametrize(("ss", "ds"), [(2, 2), (3, 4), (5, 3), (7, 5)])
 def test_variable_counts_follow_tables_ii_and_iii(ss, ds):
     gait1 = build_problem("gait1", knots=(ss, ds), distribution="paper",
-                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2))
+                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2,
+                                                 lifted=False))
     gait2 = build_problem("gait2", knots={"ss": ss, "ds": ds}, distribution="paper",
-                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2))
+                          options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2,
+                                                 lifted=False))
     assert gait1.n_motion == 6 * ss + 4 * ds - 1  # Table II
     assert gait2.n_motion == 6 * ss + 5 * ds - 1  # Table III
     for problem in (gait1, gait2):
-        assert problem.nx == problem.n_motion  # paper mode: no wrench variables
+        # paper mode: no wrench variables, only the motion and its lifted samples
+        assert problem.nx == problem.n_motion + problem.n_lifted
         assert problem.nlp["x"].shape == (problem.nx, 1)
 
 
@@ -442,3 +447,27 @@ def test_speed_is_a_parameter():
     d = float(x[problem.block("d").slice][0])
     assert T1 == pytest.approx(d / 0.9) and T2 == pytest.approx(d / 0.6)
     assert problem.nlp["p"].shape == (2, 1)
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_lifted_problem_is_the_same_nlp(gait):
+    """Lifting adds variables and equality rows only: at a completed point the cost, the
+    lifted equalities (zero) and every original row agree with the unlifted NLP."""
+    flat = _problem(gait)
+    lifted = _problem(gait, lifted=True)
+    x_flat = _guess(gait)
+    x = transfer_vector(flat, x_flat, lifted, V)  # motion copied, lifted blocks completed
+    assert lifted.n_motion == flat.n_motion
+    assert lifted.nx == flat.nx + lifted.n_lifted
+    assert _cost(lifted, x) == pytest.approx(_cost(flat, x_flat), rel=1e-8)
+    g_flat = np.array(flat.functions["g"](x_flat, [V, 1.0])).ravel()
+    g = np.array(lifted.functions["g"](x, [V, 1.0])).ravel()
+    rows = [r for r in lifted.rows if r.family in ("spline", "continuity")]
+    assert rows and max(np.abs(g[r.start:r.start + r.size]).max() for r in rows) < 1e-9
+    original = {(r.family, r.label): r for r in flat.rows}
+    for r in lifted.rows:
+        if r.family in ("spline", "continuity"):
+            continue
+        o = original[(r.family, r.label)]
+        np.testing.assert_allclose(g[r.start:r.start + r.size], g_flat[o.start:o.start + o.size],
+                                   rtol=1e-7, atol=1e-7, err_msg=f"{r.family} {r.label}")

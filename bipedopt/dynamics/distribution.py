@@ -550,7 +550,7 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
                 # ProxSuite's infeasibility detection misfires: detect only at 1e-14 and
                 # accept an unconverged iterate that meets every row to 1e-6 (scaled).
                 solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
-                _configure(solver, max_iter=5000)
+                _configure(solver, max_iter=1000)
                 solver.settings.eps_primal_inf = 1e-14
                 solver.settings.eps_dual_inf = 1e-14
                 _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)

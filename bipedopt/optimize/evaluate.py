@@ -44,8 +44,11 @@ def _times(problem, x, v: float, n: int):
     return durations, starts, counts
 
 
-def dense_samples(problem, x, v: float, n: int = 400) -> dict:
+def dense_samples(problem, x, v: float, n: int = 400, limit_scale: float = 1.0) -> dict:
     """Dense samples of one step (about ``n`` points, each phase's ends included).
+
+    Double-support wrenches are the distribution QP's with the Table IV torque and
+    power limits scaled by ``limit_scale`` (the scale the gait was solved at).
 
     Returns:
         dict with ``t, q, v, a, tau, phase, foot_wrench, distributions, impulses``.
@@ -63,7 +66,8 @@ def dense_samples(problem, x, v: float, n: int = 400) -> dict:
             ds = [paper_distribution(robot, *s, contacts) for s in zip(q, qd, qdd, strict=True)]
         else:
             ds = distribute_batch(robot, q, qd, qdd, contacts,
-                                  limits=(robot.torque_limit, robot.power_limit))
+                                  limits=(limit_scale * robot.torque_limit,
+                                          limit_scale * robot.power_limit))
         dists.extend(ds)
         out["t"].append(starts[i] + durations[i] * tau)
         out["q"].append(q)

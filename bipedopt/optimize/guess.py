@@ -118,7 +118,7 @@ def initial_guess(problem, v: float) -> np.ndarray:
             x[problem.block(f"{key}.knots").slice] = np.concatenate(values)
     from bipedopt.optimize.refine import fill_wrenches
 
-    return fill_wrenches(problem, np.clip(x, problem.lbx, problem.ubx), v)
+    return fill_wrenches(problem, problem.complete(np.clip(x, problem.lbx, problem.ubx), v), v)
 
 
 def _has(problem, name: str) -> bool:

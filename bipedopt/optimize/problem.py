@@ -108,6 +108,9 @@ class ProblemOptions:
         knee_margin: knee flexion kept at the samples [rad] (no counter-flexion).
         extra_samples: ``(phase key, tau)`` pairs of constraint-only samples (no cost
             weight), added where a certification found a violation between samples.
+        lifted: lift each sample's spline values and each phase's boundary state into
+            variables tied by equality rows (families ``"spline"``, ``"continuity"``):
+            same optimum, a sparse and ~7x cheaper exact Hessian.
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -123,6 +126,7 @@ class ProblemOptions:
     clearance_margin: float = 0.002
     knee_margin: float = 0.005
     extra_samples: tuple[tuple[str, float], ...] = ()
+    lifted: bool = True
 
     def __post_init__(self):
         if self.rear_toe_impulse not in ("zero", "cone"):
@@ -224,6 +228,29 @@ class GaitProblem:
     kinematics: ChainKinematics = field(repr=False)
     _solvers: dict = field(default_factory=dict, repr=False)
 
+    def complete(self, x: np.ndarray, v: float) -> np.ndarray:
+        """Set the lifted blocks of ``x`` to their definitions (see ``options.lifted``)."""
+        x = np.array(x, dtype=float)
+        if "lift" not in self.functions:
+            return x
+        values = np.array(self.functions["lift"](x, [v, 1.0])).ravel()
+        start = 0
+        for blk in self.lifted_blocks:
+            x[blk.slice] = values[start:start + blk.size]
+            start += blk.size
+        return x
+
+    @property
+    def n_lifted(self) -> int:
+        """Number of lifted (auxiliary) variables."""
+        return sum(b.size for b in self.lifted_blocks)
+
+    @property
+    def lifted_blocks(self) -> list[Block]:
+        """Blocks of lifted variables, in definition order."""
+        return [b for b in self.blocks if b.name.endswith((".start", ".start_velocity",
+                                                           ".end_lifted", ".samples"))]
+
     @property
     def ng(self) -> int:
         """Number of constraint rows."""
@@ -249,14 +276,14 @@ class GaitProblem:
     def families(self) -> list[str]:
         """Constraint families present, in :data:`FAMILIES` order."""
         present = {r.family for r in self.rows}
-        return [f for f in (*FAMILIES, "dynamics") if f in present]
+        return [f for f in (*FAMILIES, "dynamics", "spline", "continuity") if f in present]
 
     def margins(self, g: np.ndarray) -> dict[str, tuple[float, str]]:
         """Smallest margin per family (> 0 satisfied) and the label where it occurs."""
         out: dict[str, tuple[float, str]] = {}
         for r in self.rows:
             vals = g[r.start:r.start + r.size]
-            if r.family == "dynamics":
+            if np.all(r.lb == r.ub):  # equality rows
                 m = -np.abs(vals - r.lb)
             else:
                 lo = np.where(np.isfinite(r.lb), vals - r.lb, np.inf)
@@ -289,6 +316,7 @@ class _Builder:
         self.v = ca.SX.sym("v")
         self.scale = ca.SX.sym("limit_scale")
         self._jac_cache: dict = {}
+        self.lifted: list[tuple[Block, ca.SX]] = []
         self._impact_cache: dict = {}
 
     # variables
@@ -299,6 +327,15 @@ class _Builder:
         self.xs.append(x)
         self.lbx.extend(np.broadcast_to(lb, len(labels)).tolist())
         self.ubx.extend(np.broadcast_to(ub, len(labels)).tolist())
+        return x
+
+    def lift(self, name: str, labels: list[str], expr, bound, tie: bool = True) -> ca.SX:
+        """A lifted variable block equal to ``expr`` (``tie``: add the equality here)."""
+        x = self.var(name, labels, -np.asarray(bound, dtype=float),
+                     np.asarray(bound, dtype=float))
+        self.lifted.append((self.blocks[-1], ca.vec(expr)))
+        if tie:
+            self.add("continuity", name, x - expr, 0.0, 0.0)
         return x
 
     # constraints
@@ -498,14 +535,42 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                                for nm in names))
         inner_m = ca.reshape(inner, len(names), n - 2) if n > 2 else ca.SX(len(names), 0)
         # spline parameter matrix: rows = coordinates, columns = [knots..., T*slope0, T*slope1]
-        Pm = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
+        Pm_expr = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
+        E0, E1, E2 = basis(n, lay.quadrature_tau)
+        key = lay.key
+        if options.lifted:
+            # Lift the phase's boundary states and every sample's (theta, dtheta, ddtheta)
+            # into variables tied by equalities: each sample's nonlinear rows then depend
+            # on a few variables only, and the exact Hessian stays small and sparse.
+            th0 = b.lift(f"{key}.start", [f"{nm}({key} start)" for nm in names], th0, 3.0)
+            dth0 = b.lift(f"{key}.start_velocity", [f"d{nm}({key} start)" for nm in names],
+                          dth0, 60.0)
+            if end_pos is None:
+                th1 = b.lift(f"{key}.end_lifted", [f"{nm}({key} end)" for nm in names], th1,
+                             3.0)
+            Pm = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
+            m_s = len(lay.quadrature_tau)
+            nn = len(names)
+            Z_expr = ca.vertcat(*(ca.vertcat(Pm_expr @ ca.DM(E0[k]), Pm_expr @ ca.DM(E1[k]) / Ti,
+                                             Pm_expr @ ca.DM(E2[k]) / Ti**2)
+                                  for k in range(m_s)))
+            Z = b.lift(f"{key}.samples", [f"{w}{nm}[{k}]" for k in range(m_s)
+                                          for w in ("", "d", "dd") for nm in names],
+                       Z_expr, np.tile(np.r_[np.full(nn, 3.0), np.full(nn, 60.0),
+                                             np.full(nn, 5000.0)], m_s), tie=False)
+            for k in range(m_s):
+                zk = Z[3 * nn * k:3 * nn * (k + 1)]
+                b.add("spline", f"{key}[{k}]", ca.vertcat(
+                    zk[:nn] - Pm @ ca.DM(E0[k]), Ti * zk[nn:2 * nn] - Pm @ ca.DM(E1[k]),
+                    Ti**2 * zk[2 * nn:] - Pm @ ca.DM(E2[k])), 0.0, 0.0)
+        else:
+            Pm = Pm_expr
         phase_params.append(Pm)
         transition = gait.transitions[i]
         after = (_points_in_contact(transition.at.support) if transition.at is not None else set())
         if transition.impact is not None:
             after |= _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
         on_ground = _points_in_contact(phase.configuration.support)
-        E0, E1, E2 = basis(n, lay.quadrature_tau)
         contacts = lay.contacts
         Jf = b.jacobian(contacts)
         double = len(contacts) > 1
@@ -519,9 +584,13 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
         rec = {"q": [], "v": [], "a": [], "tau": [], "lam": []}
         samples.append(rec)
         for k, tau_k in enumerate(lay.quadrature_tau):
-            th = Pm @ ca.DM(E0[k])
-            dth = Pm @ ca.DM(E1[k]) / Ti
-            ddth = Pm @ ca.DM(E2[k]) / Ti**2
+            if options.lifted:
+                zk = Z[3 * nn * k:3 * nn * (k + 1)]
+                th, dth, ddth = zk[:nn], zk[nn:2 * nn], zk[2 * nn:]
+            else:
+                th = Pm @ ca.DM(E0[k])
+                dth = Pm @ ca.DM(E1[k]) / Ti
+                ddth = Pm @ ca.DM(E2[k]) / Ti**2
             q, v, a = pk.motion(th, dth, ddth, d)
             label = f"{lay.key}[{k}]"
             h = b.sym.rnea(q, v, a)
@@ -578,6 +647,16 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
         "samples": ca.Function("samples", [x, p], [ca.vertcat(*rec[k]) for rec in samples
                                                    for k in ("q", "v", "a", "tau", "lam")]),
     }
+    # lifted blocks as functions of the others: substitute the definitions in order
+    defs = [expr for _, expr in b.lifted]
+    syms = [x[blk.slice] for blk, _ in b.lifted]
+    if defs:
+        values = []
+        for j, expr in enumerate(defs):
+            if j:
+                expr = ca.substitute([expr], syms[:j], values)[0]
+            values.append(expr)
+        functions["lift"] = ca.Function("lift", [x, p], [ca.vertcat(*values)])
     problem = GaitProblem(
         robot=robot, gait=gait, knots=knots, options=options, blocks=b.blocks,
         n_motion=n_motion, nx=x.shape[0], rows=b.rows, lbx=np.array(b.lbx),

@@ -43,7 +43,7 @@ def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
             tau = np.linspace(0.0, 1.0, lay.n_knots)[1:-1]
             E0, _, _ = basis(n_src, tau)
             x[target.block(f"{key}.knots").slice] = (Pm @ E0.T).T.ravel()
-    return fill_wrenches(target, x, v)
+    return fill_wrenches(target, target.complete(x, v), v)
 
 
 def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:

@@ -317,7 +317,8 @@ def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
     g = np.array(problem.functions["g"](x, p)).ravel()
     margins = problem.margins(g)
     violated = [f for f, (m, _) in margins.items() if m < -1e-6]
-    dense = dense_samples(problem, x, v, n)
+    scale = limit_scale if status == "infeasible" and math.isfinite(limit_scale) else 1.0
+    dense = dense_samples(problem, x, v, n, scale)
     d = float(x[problem.block("d").slice][0])
     T_ds = float(x[problem.block("T_ds").slice][0])
     impulses = [{"time": e["time"], "label": e["label"], "left": e["left"],

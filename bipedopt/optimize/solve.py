@@ -206,26 +206,33 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  gait_.name, v, s, st["return_status"], st["iter_count"], f)
         return x_new, f, st["success"]
 
+    def run_scale(x, s0):
+        x_new, scale, st = solvers.solve_scale(x, v, s0)
+        stages.append({"stage": "limit scale", "status": st["return_status"],
+                       "iterations": st["iter_count"]})
+        log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
+                 scale, st["return_status"], st["iter_count"])
+        return (x_new, scale) if st["success"] else (None, math.nan)
+
     x_ok, s_ok, solved = x0, None, False
-    if warm:  # a warm start is tried at the printed limits first
+    limit_scale, x_scale = math.nan, None
+    if warm:  # a warm start is tried at the printed limits first, then for λ* directly
         x_new, _, solved = run_cost(x0, 1.0)
         if solved:
             x_ok, s_ok = x_new, 1.0
-    if not solved:  # continuation on the limit scale, from wide limits down
+        else:
+            s0 = getattr(initial_guess, "limit_scale", math.nan)
+            x_scale, limit_scale = run_scale(x0, 1.05 * s0 if math.isfinite(s0) and s0 > 1
+                                             else 1.5)
+            if x_scale is not None:
+                x_ok, s_ok = x_scale, max(limit_scale, 1.0)
+    if not solved and x_scale is None:  # continuation on the limit scale, wide to narrow
         for s in (s for s in options.homotopy if s > 1.0):
             x_new, _, success = run_cost(x_ok, s)
             if success:
                 x_ok, s_ok = x_new, s
-    limit_scale = math.nan
-    x_scale = None
-    if options.limit_scale or not solved:
-        x_scale, limit_scale, st = solvers.solve_scale(x_ok, v, max(s_ok or 3.0, 1.0))
-        stages.append({"stage": "limit scale", "status": st["return_status"],
-                       "iterations": st["iter_count"]})
-        log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
-                 limit_scale, st["return_status"], st["iter_count"])
-        if not st["success"]:
-            limit_scale, x_scale = math.nan, None
+    if x_scale is None and (options.limit_scale or not solved):
+        x_scale, limit_scale = run_scale(x_ok, max(s_ok or 3.0, 1.0))
     if not solved and x_scale is not None and limit_scale <= 1.0:
         # the companion's gait is feasible at the printed limits: minimise the cost from it
         x_new, _, success = run_cost(x_scale, 1.0)

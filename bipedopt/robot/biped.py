@@ -26,11 +26,22 @@ from bipedopt.exceptions import (
     DimensionError,
     FrameNotFoundError,
     JointNotFoundError,
+    LegChainError,
+    MissingLimitError,
     ModelStructureError,
     ParameterError,
+    SingularMassMatrixError,
     URDFError,
 )
 from bipedopt.robot.hydroid import HydroidParameters, hydroid_urdf
+from bipedopt.robot.sagittal import (
+    PlanarBase,
+    add_fixed_frames,
+    add_planar_base,
+    default_package_dirs,
+    model_to_urdf,
+    planar_base_origin,
+)
 
 SIDES = ("left", "right")
 PAPER_COORDINATES = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
@@ -59,17 +70,60 @@ class LegSpec:
         return cls(*(f"{side}_{role}" for role in ("hip", "knee", "ankle", "heel", "toe", "sole")))
 
 
+def _positive(name: str, value) -> float:
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0):
+        raise ParameterError(name, value, "a finite number > 0")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class FootSpec:
+    """Foot geometry relative to the ankle, from which missing foot frames are added [m].
+
+    With the leg straight and the foot flat (zero posture), the frames are put on the
+    ankle joint at ``heel = (-heel, 0, -height)``, ``toe = (toe, 0, -height)`` and
+    ``sole = (0, 0, -height)`` in the ankle frame (x forward, z up). Frames the model
+    already has are kept and must agree.
+
+    Attributes:
+        heel: l_f, from the sole point under the ankle back to the heel (> 0).
+        toe: L_f - l_f, from the sole point forward to the toe (> 0).
+        height: H_f, from the ankle down to the sole (> 0).
+    """
+
+    heel: float
+    toe: float
+    height: float
+
+    def __post_init__(self):
+        for name in ("heel", "toe", "height"):
+            object.__setattr__(self, name, _positive(f"FootSpec.{name}", getattr(self, name)))
+
+    def offsets(self) -> dict[str, tuple[float, float, float]]:
+        """Position of each foot frame in the ankle frame, by role [m]."""
+        return {"heel": (-self.heel, 0.0, -self.height), "toe": (self.toe, 0.0, -self.height),
+                "sole": (0.0, 0.0, -self.height)}
+
+
 @dataclass(frozen=True)
 class BipedSpec:
     """Roles of a planar biped's joints and frames, and limits not carried by URDF.
 
     Attributes:
         left, right: the legs.
-        base: the planar base joints (prismatic x, prismatic z, revolute pitch).
+        base: the planar base joints (prismatic x, prismatic z, revolute pitch), in the
+            model or -- with ``add_base`` -- to be added.
         friction: Coulomb friction coefficient mu of the ground (> 0).
         power_limits: maximum |torque * speed| per actuated joint [W].
         torque_limits, velocity_limits: overrides of the URDF ``<limit>`` tags
             per actuated joint ([N.m], [rad/s]); missing joints use the URDF.
+        add_base: for a URDF without a planar base: add the joints ``base`` between the
+            world and ``add_base.link`` (:meth:`Biped.from_urdf` only). The base turns
+            about ``add_base.at``, which must be the hip: e.g.
+            ``PlanarBase(at=(left.hip, right.hip))``.
+        foot: foot geometry from which the heel, toe and sole frames are added when the
+            model lacks them.
     """
 
     left: LegSpec = field(default_factory=lambda: LegSpec.named("left"))
@@ -79,6 +133,8 @@ class BipedSpec:
     power_limits: dict[str, float] = field(default_factory=dict)
     torque_limits: dict[str, float] = field(default_factory=dict)
     velocity_limits: dict[str, float] = field(default_factory=dict)
+    add_base: PlanarBase | None = None
+    foot: FootSpec | None = None
 
     def __post_init__(self):
         mu = self.friction
@@ -86,6 +142,10 @@ class BipedSpec:
                 and math.isfinite(mu) and mu > 0):
             raise ParameterError("friction", mu, "a finite number > 0",
                                  "Set BipedSpec(friction=...) to the ground's Coulomb coefficient.")
+        if self.add_base is not None and not isinstance(self.add_base, PlanarBase):
+            raise ParameterError("add_base", self.add_base, "a PlanarBase or None")
+        if self.foot is not None and not isinstance(self.foot, FootSpec):
+            raise ParameterError("foot", self.foot, "a FootSpec(heel, toe, height) or None")
 
     def leg(self, side: str) -> LegSpec:
         """The leg of ``side`` (``"left"`` or ``"right"``)."""
@@ -132,11 +192,16 @@ def _axis_sign(joint: pin.JointModel, joint_name: str) -> float:
         axis = np.asarray(joint.extract().axis).ravel()
         if np.allclose(np.abs(axis), [0.0, 1.0, 0.0], atol=1e-9):
             return float(np.sign(axis[1]))
-    raise ModelStructureError(
-        joint_name, f"is a {short}, not a revolute joint about the y (pitch) axis",
+    raise LegChainError(
+        "", joint_name, f"is a {short}, not a revolute joint about the y (pitch) axis",
         "Every leg joint of a planar biped must rotate about y; reduce the model first "
         "(bipedopt.robot.sagittal).",
     )
+
+
+_GEOMETRY_TOL = 1e-9  # [m] alignment of hips, knees, ankles and foot frames in the zero posture
+_MASS_TOL = 1e-10  # relative: smallest / largest eigenvalue of the mass matrix
+_SYMMETRY_TOL = 1e-9  # relative: left and right leg bodies (mass, CoM x-z, Iyy)
 
 
 def _check_finite(arr: np.ndarray, what: str, names) -> None:
@@ -163,6 +228,19 @@ class Biped:
         foot: foot geometry (same for both feet; checked).
         thigh_length, shin_length: leg segment lengths [m].
         paper_to_model: 9 x 9 matrix P with q = P @ q_paper.
+        urdf: URDF text of the model (what a saved solution stores to rebuild the robot);
+            written by :func:`bipedopt.robot.sagittal.model_to_urdf` when not given or
+            when frames were added to the model.
+
+    Raises:
+        JointNotFoundError, FrameNotFoundError: a name of ``spec`` is not in the model.
+        LegChainError: a leg is not a planar chain hip -> knee -> ankle about y, straight
+            down from the hip (the base's origin) in the zero posture, with its foot frames
+            on the ankle on one horizontal line.
+        MissingLimitError: an actuated joint has no torque, velocity or power limit.
+        SingularMassMatrixError: a massless subtree makes the mass matrix singular.
+        ModelStructureError: other structure problems (DoF count, base joint types,
+            legs that differ).
     """
 
     def __init__(
@@ -173,28 +251,35 @@ class Biped:
         name: str | None = None,
         urdf: str | None = None,
     ):
-        self.model = model
-        self.visual_model = visual_model
-        self.spec = spec
-        self.name = name or model.name
-        self.urdf = urdf
-        self.friction = float(spec.friction)  # validated by BipedSpec
         joint_names = list(model.names)
-        frame_names = [f.name for f in model.frames]
 
         def joint_id(name: str) -> int:
             if not model.existJointName(name):
                 raise JointNotFoundError(name, joint_names[1:])
             return model.getJointId(name)
 
+        base_joint_ids = [joint_id(n) for n in spec.base]
+        joint_ids = {s: [joint_id(getattr(spec.leg(s), r)) for r in ("hip", "knee", "ankle")]
+                     for s in SIDES}
+        added = self._add_foot_frames(model, spec, joint_ids)
+        if added:
+            model = added
+        self.model = model
+        self.visual_model = visual_model
+        self.spec = spec
+        self.name = name or model.name
+        self.friction = float(spec.friction)  # validated by BipedSpec
+        frame_names = [f.name for f in model.frames]
+        hint = "" if spec.foot else ("Name an existing frame, or give BipedSpec(foot=FootSpec("
+                                     "heel, toe, height)) to add the missing foot frames.")
+
         def frame_id(name: str) -> int:
             if not model.existFrame(name):
-                raise FrameNotFoundError(name, frame_names)
+                raise FrameNotFoundError(name, frame_names, hint)
             return model.getFrameId(name)
 
-        self.base_joint_ids = [joint_id(n) for n in spec.base]
-        self.joint_ids = {s: [joint_id(getattr(spec.leg(s), r)) for r in ("hip", "knee", "ankle")]
-                          for s in SIDES}
+        self.base_joint_ids = base_joint_ids
+        self.joint_ids = joint_ids
         self.frame_ids = {s: {r: frame_id(getattr(spec.leg(s), r)) for r in ("heel", "toe", "sole")}
                           for s in SIDES}
         for jid in self.base_joint_ids + sum(self.joint_ids.values(), []):
@@ -207,6 +292,7 @@ class Biped:
                 self.name, f"has nq={model.nq}, nv={model.nv}; a planar biped has 9 "
                 "(3 base + 2 legs x 3 joints)", "Lock extra joints (bipedopt.robot.sagittal).")
         self._check_base(spec)
+        self._check_legs()
         self.actuated_joint_ids = sorted(sum(self.joint_ids.values(), []))
         self.actuated_joint_names = [model.names[j] for j in self.actuated_joint_ids]
         self.actuated_v = np.array([model.joints[j].idx_v for j in self.actuated_joint_ids])
@@ -217,14 +303,24 @@ class Biped:
         self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
         missing = [n for n in self.actuated_joint_names if n not in spec.power_limits]
         if missing:
-            raise ModelStructureError(
-                ", ".join(missing), "no power limit given",
+            raise MissingLimitError(
+                ", ".join(missing), "power", None,
                 "Power limits are not part of URDF: pass BipedSpec(power_limits={joint: watts}).")
+        for n in self.actuated_joint_names:
+            value = spec.power_limits[n]
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise MissingLimitError(n, "power", value, "Give a power limit > 0 [W] in "
+                                        "BipedSpec(power_limits=...).")
         self.power_limit = np.array(
             [float(spec.power_limits[n]) for n in self.actuated_joint_names])
+        self._check_mass_matrix()
         self._derive_geometry()
+        self._check_symmetric_inertia()
         self.paper_to_model = self._paper_map()
         self.model_to_paper = np.linalg.inv(self.paper_to_model)
+        # The stored URDF must describe this very model (it rebuilds saved solutions).
+        self.urdf = urdf if (urdf is not None and not added) else model_to_urdf(
+            model, visual_model, self.name)
 
     # -- construction -------------------------------------------------------------------
 
@@ -246,29 +342,65 @@ class Biped:
     ) -> Biped:
         """Load a planar biped from a URDF file whose roles are given by ``spec``.
 
+        With ``spec.add_base`` the planar base joints ``spec.base`` are added above the
+        root link; with ``spec.foot`` the heel, toe and sole frames the URDF lacks are
+        added on the ankles. Torque and velocity limits come from the ``<limit>`` tags
+        unless ``spec`` overrides them; power limits come from ``spec``. Leg lengths and
+        foot geometry are derived from the model (docs/robots.md).
+
         Args:
             path: the URDF file.
             spec: joint/frame roles and limits; defaults to the Hydroid names.
-            package_dirs: directories searched for ``package://`` meshes.
+            package_dirs: directories searched for ``package://`` meshes (default: the
+                URDF's folder and its ancestors).
 
         Raises:
             URDFError: the file does not exist or does not parse.
             JointNotFoundError, FrameNotFoundError: a name of ``spec`` is not in the model.
+            LegChainError, MissingLimitError, SingularMassMatrixError, ModelStructureError:
+                see :class:`Biped`.
         """
         path = Path(path)
         if not path.is_file():
             raise URDFError(str(path), "no such file")
+        spec = spec or BipedSpec.hydroid()
+        xml = cls._complete_urdf(path.read_text(), spec, str(path))
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromXML(xml)
         except (ValueError, RuntimeError) as err:
             raise URDFError(str(path), str(err).splitlines()[0]) from err
-        dirs = [str(d) for d in (package_dirs or [path.parent])]
+        dirs = [str(d) for d in package_dirs] if package_dirs else default_package_dirs(path)
         try:
-            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
-                                           package_dirs=dirs)
+            visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL,
+                                                 package_dirs=dirs)
         except (ValueError, RuntimeError):
             visual = None
-        return cls(model, spec or BipedSpec.hydroid(), visual, urdf=path.read_text())
+        return cls(model, spec, visual, urdf=xml)
+
+    @staticmethod
+    def _complete_urdf(xml: str, spec: BipedSpec, source: str) -> str:
+        """``xml`` with the planar base and foot frames of ``spec`` added (as URDF text)."""
+        if spec.add_base is None and spec.foot is None:
+            return xml
+        try:
+            fixed = pin.buildModelFromXML(xml)
+        except (ValueError, RuntimeError) as err:
+            raise URDFError(source, str(err).splitlines()[0]) from err
+        if spec.foot is not None:
+            frames = {}
+            for side in SIDES:
+                leg = spec.leg(side)
+                if not fixed.existJointName(leg.ankle):
+                    raise JointNotFoundError(leg.ankle, list(fixed.names)[1:])
+                for role, xyz in spec.foot.offsets().items():
+                    name = getattr(leg, role)
+                    if not fixed.existFrame(name):
+                        frames[name] = (leg.ankle, xyz)
+            xml = add_fixed_frames(xml, frames, source=source)
+        if spec.add_base is not None:
+            origin = planar_base_origin(fixed, spec.add_base.at)
+            xml = add_planar_base(xml, spec.add_base.link, origin, spec.base, source=source)
+        return xml
 
     @classmethod
     def from_urdf_string(cls, xml: str, spec: BipedSpec | None = None, *,
@@ -288,6 +420,25 @@ class Biped:
             visual = None
         return cls(model, spec or BipedSpec.hydroid(), visual, name=name, urdf=xml)
 
+    @staticmethod
+    def _add_foot_frames(model: pin.Model, spec: BipedSpec, joint_ids) -> pin.Model | None:
+        """A copy of ``model`` with the foot frames ``spec.foot`` adds, or None if none."""
+        if spec.foot is None:
+            return None
+        missing = [(side, role) for side in SIDES for role in ("heel", "toe", "sole")
+                   if not model.existFrame(getattr(spec.leg(side), role))]
+        if not missing:
+            return None
+        model = model.copy()
+        for side, role in missing:
+            ankle = joint_ids[side][2]
+            body = next((i for i, f in enumerate(model.frames)
+                         if f.parentJoint == ankle and f.type == pin.FrameType.BODY), 0)
+            placement = pin.SE3(np.eye(3), np.array(spec.foot.offsets()[role]))
+            model.addFrame(pin.Frame(getattr(spec.leg(side), role), ankle, body, placement,
+                                     pin.FrameType.OP_FRAME))
+        return model
+
     def _check_base(self, spec: BipedSpec) -> None:
         kinds = [self.model.joints[j].shortname() for j in self.base_joint_ids]
         expected = ("JointModelPX", "JointModelPZ", "JointModelRY")
@@ -296,16 +447,122 @@ class Biped:
                 "base " + ", ".join(spec.base),
                 f"joint types are {kinds}, expected {list(expected)}",
                 "The planar base is prismatic x, prismatic z, revolute y, in that order.")
+        model, data = self.model, self.model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        parent = 0
+        for jid, axis in zip(self.base_joint_ids, np.eye(3)[[0, 2, 1]], strict=True):
+            name = model.names[jid]
+            if model.parents[jid] != parent:
+                raise LegChainError(
+                    "base", name, f"has parent {model.names[model.parents[jid]]!r}, expected "
+                    f"{model.names[parent]!r}", "The base is a chain world -> x -> z -> pitch.")
+            if not np.allclose(data.oMi[jid].rotation @ axis, axis, atol=_GEOMETRY_TOL):
+                raise LegChainError(
+                    "base", name, f"is not along/about the world {'xzy'[int(np.argmax(axis))]} "
+                    "axis in the zero posture", "Give the base joints identity origins (rpy 0).")
+            parent = jid
+
+    def _check_legs(self) -> None:
+        """Each leg: a chain base pitch -> hip -> knee -> ankle about y, straight down."""
+        model, data = self.model, self.model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        pitch = self.base_joint_ids[2]
+        base_xz = data.oMi[pitch].translation[[0, 2]]
+        y = np.array([0.0, 1.0, 0.0])
+        for side in SIDES:
+            leg = self.spec.leg(side)
+            roles = ("hip", "knee", "ankle")
+            ids = self.joint_ids[side]
+            for k, (role, jid) in enumerate(zip(roles, ids, strict=True)):
+                expected = pitch if k == 0 else ids[k - 1]
+                if model.parents[jid] != expected:
+                    raise LegChainError(
+                        side, f"{role} {model.names[jid]!r}",
+                        f"has parent joint {model.names[model.parents[jid]]!r}, not the "
+                        f"{'base pitch' if k == 0 else roles[k - 1]} "
+                        f"{model.names[expected]!r}: the leg is not a chain base -> hip -> "
+                        "knee -> ankle", "Check the joint names of BipedSpec.left/right.")
+                sign = _axis_sign(model.joints[jid], model.names[jid])
+                if not np.allclose(data.oMi[jid].rotation @ (sign * y), y, atol=_GEOMETRY_TOL):
+                    raise LegChainError(
+                        side, f"{role} {model.names[jid]!r}", "does not rotate about the world "
+                        "y axis in the zero posture (its origin rotates the axis)",
+                        "Use joint origins with rpy about y only (or 0), or lock the joints "
+                        "that tilt it (bipedopt.robot.sagittal).")
+            hip, knee, ankle = (data.oMi[j].translation for j in ids)
+            checks = (("hip", hip[[0, 2]] - base_xz, "is not at the base pitch joint in x-z",
+                       "Put the planar base at the hip: PlanarBase(at=(left hip, right hip))."),
+                      ("knee", [knee[0] - hip[0], min(hip[2] - knee[2], 0.0)],
+                       "is not straight below the hip in the zero posture", ""),
+                      ("ankle", [ankle[0] - knee[0], min(knee[2] - ankle[2], 0.0)],
+                       "is not straight below the knee in the zero posture", ""))
+            for role, offset, reason, hint in checks:
+                offset = np.asarray(offset, dtype=float)
+                if np.abs(offset).max() > _GEOMETRY_TOL:
+                    raise LegChainError(
+                        side, f"{role} {getattr(leg, role)!r}",
+                        f"{reason} (x-z offset {np.round(offset, 6).tolist()} m)",
+                        hint or "bipedopt needs legs straight down with the feet flat in the "
+                        "zero posture (docs/robots.md): change the joint origins or the "
+                        "reference posture of the reduction.")
+            for role in ("heel", "toe", "sole"):
+                f = model.frames[self.frame_ids[side][role]]
+                if f.parentJoint != ids[2]:
+                    raise LegChainError(
+                        side, f"{role} frame {f.name!r}",
+                        f"is attached to joint {model.names[f.parentJoint]!r}, not to the ankle "
+                        f"{model.names[ids[2]]!r}", "Foot frames must be on the foot link.")
+
+    def _check_mass_matrix(self) -> None:
+        """The mass matrix is positive definite at a few postures, else name the culprit."""
+        model, data = self.model, self.model.createData()
+        rng = np.random.default_rng(0)
+        postures = [pin.neutral(model)] + [rng.uniform(-1.0, 1.0, model.nq) for _ in range(3)]
+        worst = np.inf
+        for q in postures:
+            M = pin.crba(model, data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            eig = np.linalg.eigvalsh(M)
+            worst = min(worst, eig[0])
+            if eig[0] > _MASS_TOL * max(eig[-1], 1e-300):
+                continue
+            scale = max(float(np.max(np.diag(M))), 1e-300)
+            for j in range(1, model.njoints):
+                iv = model.joints[j].idx_v
+                if M[iv, iv] <= _MASS_TOL * scale:
+                    subtree = set(model.subtrees[j])
+                    links = [f.name for f in model.frames
+                             if f.type == pin.FrameType.BODY and f.parentJoint in subtree]
+                    raise SingularMassMatrixError(
+                        model.names[j], links, float(eig[0]),
+                        "Give those links their <inertial> mass and inertia (a foot needs one "
+                        "too).")
+            raise SingularMassMatrixError("", [], float(eig[0]),
+                                          "Check the <inertial> tags of the links.")
+
+    def _check_symmetric_inertia(self) -> None:
+        """The legs' bodies agree in the sagittal plane (mass, CoM x-z, Iyy) -- eq. (7) swaps them."""
+        for left, right in zip(self.joint_ids["left"], self.joint_ids["right"], strict=True):
+            a, b = self.model.inertias[left], self.model.inertias[right]
+            va = np.r_[a.mass, a.lever[[0, 2]], a.inertia[1, 1]]
+            vb = np.r_[b.mass, b.lever[[0, 2]], b.inertia[1, 1]]
+            if np.abs(va - vb).max() > _SYMMETRY_TOL * max(1.0, np.abs(va).max()):
+                raise ModelStructureError(
+                    f"{self.model.names[left]} / {self.model.names[right]}",
+                    f"the legs' bodies differ in the sagittal plane (mass, CoM x, CoM z, Iyy: "
+                    f"{np.round(va, 6).tolist()} vs {np.round(vb, 6).tolist()}); bipedopt "
+                    "assumes a symmetric biped (periodic gait with leg swap, eq. 7)")
 
     def _limits(self, override: dict[str, float], urdf: np.ndarray, what: str) -> np.ndarray:
         out = []
         for jid, name in zip(self.actuated_joint_ids, self.actuated_joint_names, strict=True):
             value = override.get(name, urdf[self.model.joints[jid].idx_v])
             if not (math.isfinite(value) and value > 0):
-                raise ModelStructureError(
-                    name, f"has no usable {what} limit (got {value})",
-                    f"Add <limit {what.split()[-1].strip('()')}=...> to the URDF or override it "
-                    "in BipedSpec.")
+                tag = what.split()[-1].strip("()")
+                raise MissingLimitError(
+                    name, what, value,
+                    f"Add <limit {tag}=...> to the URDF or override it in "
+                    f"BipedSpec({what.split()[0]}_limits={{{name!r}: ...}}).")
             out.append(float(value))
         return np.array(out)
 

@@ -273,13 +273,19 @@ def configuration(model: pin.Model, values: Mapping[str, float] | None) -> np.nd
     return q
 
 
-def _base_origin(model: pin.Model, at, q: np.ndarray) -> np.ndarray:
-    """``PlanarBase.at`` in the root link's frame [m] (the fixed-base model's world)."""
+def planar_base_origin(model: pin.Model, at, q: np.ndarray | None = None) -> np.ndarray:
+    """The point ``PlanarBase.at`` in the root link's frame [m].
+
+    Args:
+        model: the fixed-base model (its world frame is the root link's).
+        at: ``None`` (origin), ``(x, y, z)`` or joint names (their mean position).
+        q: the posture for joint names (default: neutral).
+    """
     if at is None:
         return np.zeros(3)
     if isinstance(at[0], str):
         data = model.createData()
-        pin.forwardKinematics(model, data, q)
+        pin.forwardKinematics(model, data, pin.neutral(model) if q is None else q)
         points = []
         for name in at:
             if not model.existJointName(name):
@@ -354,7 +360,7 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
                              "Kept joints are coordinates, not locked: drop them from "
                              "reference.")
     base = base or PlanarBase()
-    origin = _base_origin(fixed, base.at, configuration(fixed, reference))
+    origin = planar_base_origin(fixed, base.at, configuration(fixed, reference))
     planar_xml = add_planar_base(xml, base.link, origin, base_joints, source=str(path))
     model = pin.buildModelFromXML(planar_xml)
     dirs = [str(d) for d in package_dirs] if package_dirs else default_package_dirs(path)

@@ -1,0 +1,517 @@
+"""Speed sweeps: each gait's feasible speed range and why it ends there (paper Fig. 8).
+
+:func:`sweep_speeds` solves a gait over a list of speeds by *continuation*: the list
+is cut into contiguous segments of at most ``chain_length`` speeds; each segment is one
+work unit that solves its middle speed cold (built-in guess), then walks up and down
+from it, warm-starting every speed from its neighbour's optimum. A speed that fails
+from its neighbour is retried from the built-in guess before it is declared
+infeasible. Then every boundary between a feasible and an infeasible speed is
+bisected to ``resolution`` (one work unit per boundary). The decomposition depends on
+the speed list only, so the result is the same whatever ``executor`` runs the units.
+
+With ``out=``, every finished point is appended to that CSV file as soon as it is
+solved (and its solution saved beside it, in ``<out>.solutions/``); re-running with
+the same ``out`` skips the speeds already there and warm-starts from their solutions.
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import math
+import sys
+import time
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bipedopt.exceptions import ParameterError
+from bipedopt.gait.catalog import get_gait
+
+COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
+           "binding", "source", "seconds", "iterations")
+LIMIT_FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "clearance",
+                  "impulse", "takeoff", "knee", "reach", "duration")
+
+
+@dataclass
+class SweepPoint:
+    """One solved speed.
+
+    Attributes:
+        speed: [m/s].
+        status: ``"optimal"``, ``"infeasible"`` or ``"failed"``.
+        cost: criterion (8) (at λ* for an infeasible speed).
+        step_length, ds_duration: d and T_DS [m, s].
+        limit_scale: λ* (<= 1 feasible).
+        binding: the constraint families that bind (optimal: margin ~ 0) or stay
+            violated (infeasible), most relevant first.
+        source: how it was solved (``"seed"``, ``"up"``, ``"down"``, ``"restart"``,
+            ``"bisect"``).
+        seconds, iterations: solve effort.
+    """
+
+    speed: float
+    status: str
+    cost: float
+    step_length: float
+    ds_duration: float
+    limit_scale: float
+    binding: list[str]
+    source: str
+    seconds: float
+    iterations: int
+
+    def row(self) -> dict:
+        """The CSV row."""
+        out = asdict(self)
+        out["binding"] = ";".join(self.binding)
+        return out
+
+    @classmethod
+    def from_row(cls, row: dict) -> SweepPoint:
+        """Parse a CSV row."""
+        return cls(speed=float(row["speed"]), status=row["status"], cost=float(row["cost"]),
+                   step_length=float(row["step_length"]), ds_duration=float(row["ds_duration"]),
+                   limit_scale=float(row["limit_scale"]),
+                   binding=[b for b in row["binding"].split(";") if b], source=row["source"],
+                   seconds=float(row["seconds"]), iterations=int(float(row["iterations"])))
+
+
+def _binding(sol) -> list[str]:
+    """Families that bind (optimal) or stay violated (infeasible), by margin."""
+    if sol.status == "infeasible" and sol.violated:
+        return [f for f in LIMIT_FAMILIES if f in sol.violated]
+    tight = []
+    for family, (margin, _) in sorted(sol.margins.items(), key=lambda kv: kv[1][0]):
+        if family in LIMIT_FAMILIES and margin < 1e-4:
+            tight.append(family)
+    return tight
+
+
+@dataclass
+class SweepResult:
+    """All the points of a sweep of one gait, sorted by speed.
+
+    Attributes:
+        gait: gait name.
+        knots: knot counts.
+        points: the solved speeds.
+        missing: speeds that were asked for but not solved (interrupted sweep).
+    """
+
+    gait: str
+    knots: dict | None
+    points: list[SweepPoint] = field(default_factory=list)
+    missing: list[float] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.points = sorted(self.points, key=lambda p: p.speed)
+
+    def _array(self, name: str) -> np.ndarray:
+        return np.array([getattr(p, name) for p in self.points])
+
+    @property
+    def speeds(self) -> np.ndarray:
+        """Speeds [m/s]."""
+        return self._array("speed")
+
+    @property
+    def status(self) -> np.ndarray:
+        """Status per speed."""
+        return self._array("status")
+
+    @property
+    def cost(self) -> np.ndarray:
+        """Criterion (8) per speed."""
+        return self._array("cost")
+
+    @property
+    def step_length(self) -> np.ndarray:
+        """d per speed [m]."""
+        return self._array("step_length")
+
+    @property
+    def ds_duration(self) -> np.ndarray:
+        """T_DS per speed [s]."""
+        return self._array("ds_duration")
+
+    @property
+    def limit_scale(self) -> np.ndarray:
+        """λ* per speed."""
+        return self._array("limit_scale")
+
+    def feasible_intervals(self) -> list[tuple[float, float]]:
+        """Maximal runs of consecutive optimal speeds, as (lowest, highest) [m/s]."""
+        out, start, last = [], None, None
+        for p in self.points:
+            if p.status == "optimal":
+                start = p.speed if start is None else start
+                last = p.speed
+            elif start is not None:
+                out.append((start, last))
+                start = None
+        if start is not None:
+            out.append((start, last))
+        return out
+
+    def binding_at_ends(self) -> list[dict]:
+        """For each end of each feasible interval, the families that stop it.
+
+        Taken from the first non-optimal speed beyond that end (its violated
+        families), or, at the end of the swept list, from the end point's binding
+        families. Each entry: ``{"speed", "end": "low"|"high", "families", "beyond"}``.
+        """
+        speeds = list(self.speeds)
+        out = []
+        for lo, hi in self.feasible_intervals():
+            for end, speed, step in (("low", lo, -1), ("high", hi, 1)):
+                i = speeds.index(speed)
+                j = i + step
+                beyond = self.points[j] if 0 <= j < len(self.points) else None
+                families = beyond.binding if beyond is not None else self.points[i].binding
+                out.append({"speed": speed, "end": end, "families": list(families),
+                            "beyond": beyond.speed if beyond is not None else None})
+        return out
+
+    # -- persistence --------------------------------------------------------------------
+
+    def to_csv(self, path) -> Path:
+        """Write all points (with a header) to ``path``."""
+        path = Path(path)
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=["gait", *COLUMNS])
+            writer.writeheader()
+            for p in self.points:
+                writer.writerow({"gait": self.gait, **p.row()})
+        return path
+
+    def to_json(self, path) -> Path:
+        """Write the result (points, intervals, binding ends) as JSON."""
+        path = Path(path)
+        path.write_text(json.dumps({
+            "gait": self.gait, "knots": self.knots, "points": [p.row() for p in self.points],
+            "missing": self.missing, "feasible_intervals": self.feasible_intervals(),
+            "binding_at_ends": self.binding_at_ends()}, indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path, gait: str | None = None) -> SweepResult:
+        """Read a CSV written by :meth:`to_csv` or by a sweep's ``out=`` (or a JSON)."""
+        path = Path(path)
+        if not path.is_file():
+            raise ParameterError("path", str(path), "an existing sweep CSV or JSON file")
+        if path.suffix == ".json":
+            data = json.loads(path.read_text())
+            return cls(data["gait"], data.get("knots"),
+                       [SweepPoint.from_row(r) for r in data["points"]], data.get("missing", []))
+        rows = _read_rows(path)
+        gaits = sorted({r["gait"] for r in rows})
+        if gait is None and len(gaits) > 1:
+            raise ParameterError("gait", None, f"one of {gaits} (the file holds several gaits)")
+        name = gait or (gaits[0] if gaits else "")
+        return cls(name, None, [SweepPoint.from_row(r) for r in rows if r["gait"] == name])
+
+    def plot(self, ax=None, label: str | None = None, color=None):
+        """Cost (8) against speed, feasible points filled, the others hollow."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots(figsize=(6, 4))
+        ok = self.status == "optimal"
+        line = ax.plot(self.speeds[ok], self.cost[ok], "-o", ms=3, color=color,
+                       label=label or self.gait)[0]
+        if (~ok).any():
+            ax.plot(self.speeds[~ok], self.cost[~ok], "o", mfc="none", ms=3,
+                    color=line.get_color(), alpha=0.5)
+        for lo, hi in self.feasible_intervals():
+            ax.axvspan(lo, hi, color=line.get_color(), alpha=0.08)
+        ax.set_xlabel("walking speed v [m/s]")
+        ax.set_ylabel("criterion (8) [N²·m·s]")
+        return ax
+
+
+def plot_sweeps(results, ax=None, path=None):
+    """Fig. 8: the criterion against speed for several gaits, feasible ranges shaded."""
+    import matplotlib.pyplot as plt
+
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+    colours = {"flat-foot": "tab:green", "heel-toe": "tab:red"}
+    for r in results:
+        r.plot(ax, color=colours.get(r.gait))
+    ax.legend()
+    ax.set_title("criterion (8) against walking speed (hollow: infeasible, at λ*)")
+    ax.grid(alpha=0.3)
+    fig = fig or ax.figure
+    if path is not None:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
+# -- running ------------------------------------------------------------------------------
+
+
+def _read_rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return [r for r in csv.DictReader(f) if r.get("speed")]
+
+
+class _Store:
+    """The ``out`` CSV (appended under a lock) and the solutions directory."""
+
+    def __init__(self, out, gait: str):
+        self.gait = gait
+        self.path = Path(out) if out is not None else None
+        self.dir = self.path.with_name(self.path.name + ".solutions") if self.path else None
+        if self.path is not None:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            if not self.path.exists() or self.path.stat().st_size == 0:
+                with self.path.open("w", newline="") as f:
+                    csv.DictWriter(f, fieldnames=["gait", *COLUMNS]).writeheader()
+
+    def done(self) -> dict[float, SweepPoint]:
+        if self.path is None:
+            return {}
+        return {round(float(r["speed"]), 9): SweepPoint.from_row(r) for r in _read_rows(self.path)
+                if r["gait"] == self.gait}
+
+    def solution_path(self, speed: float) -> Path | None:
+        return None if self.dir is None else self.dir / f"{self.gait}_{speed:.6f}.npz"
+
+    def append(self, point: SweepPoint, sol) -> None:
+        if self.path is None:
+            return
+        if sol is not None:
+            sol.save(self.solution_path(point.speed))
+        with self.path.open("a", newline="") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            csv.DictWriter(f, fieldnames=["gait", *COLUMNS]).writerow({"gait": self.gait,
+                                                                       **point.row()})
+            f.flush()
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+    def load_solution(self, speed: float):
+        from bipedopt.solution import load_solution
+
+        path = self.solution_path(speed)
+        return load_solution(path) if path is not None and path.exists() else None
+
+
+def _solve_point(gait, speed, guess, knots, robot, source, solver):
+    t = time.perf_counter()
+    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess)
+    point = SweepPoint(speed=float(speed), status=sol.status, cost=float(sol.cost),
+                       step_length=float(sol.step_length), ds_duration=float(sol.ds_duration),
+                       limit_scale=float(sol.limit_scale), binding=_binding(sol), source=source,
+                       seconds=time.perf_counter() - t, iterations=int(sol.stats["iterations"]))
+    return point, sol
+
+
+def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store):
+    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+    if point.status != "optimal" and guess is not None:  # restart from the built-in guess
+        p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver)
+        if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
+            point, sol = p2, s2
+    store.append(point, sol)
+    return point, sol
+
+
+def _run_chain(gait, speeds, knots, robot, out, solver):
+    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it."""
+    store = _Store(out, gait)
+    done = store.done()
+    points = []
+    mid = len(speeds) // 2
+    order = [("seed", [speeds[mid]]), ("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])]
+    seed_sol = None
+    for direction, run in order:
+        last = seed_sol if direction != "seed" else None
+        for v in run:
+            key = round(float(v), 9)
+            if key in done:
+                points.append(done[key])
+                if done[key].status == "optimal":
+                    last = store.load_solution(float(v)) or last
+            else:
+                point, sol = _solve_with_restarts(gait, float(v), last, knots, robot,
+                                                  direction, solver, store)
+                points.append(point)
+                if point.status == "optimal":
+                    last = sol
+            if direction == "seed":
+                seed_sol = last
+    return points
+
+
+def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
+    """Work unit: bisect the boundary between ``lo`` and ``hi`` (``lo_ok``: lo feasible)."""
+    store = _Store(out, gait)
+    points = []
+    good = store.load_solution(lo if lo_ok else hi)
+    while hi - lo > resolution + 1e-12:
+        mid = round(0.5 * (lo + hi), 9)
+        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
+                                          store)
+        points.append(point)
+        if (point.status == "optimal") == lo_ok:
+            lo = mid
+            if lo_ok:
+                good = sol
+        else:
+            hi = mid
+            if not lo_ok:
+                good = sol
+    return points
+
+
+def _default_solver():
+    from bipedopt.optimize.solve import optimize_gait
+
+    return optimize_gait
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool, gait: str):
+        self.total, self.enabled, self.gait = total, enabled, gait
+        self.start = time.perf_counter()
+
+    def show(self, points: list[SweepPoint]) -> None:
+        if not self.enabled:
+            return
+        n = len(points)
+        feasible = sum(p.status == "optimal" for p in points)
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / n * max(self.total - n, 0) if n else math.nan
+        print(f"\r{self.gait}: {n}/{self.total} points, {feasible} feasible, "
+              f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s   ", end="", file=sys.stderr,
+              flush=True)
+
+
+def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
+                 executor: Executor | None = None, out=None, progress: bool = True,
+                 chain_length: int = 12, jobs: int | None = None, solver=None) -> SweepResult:
+    """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
+
+    Args:
+        gait: catalog name or alias.
+        speeds: speeds [m/s] (default 0.10 to 1.20 step 0.05); sorted, duplicates dropped.
+        robot: a :class:`bipedopt.Biped` (default: the Hydroid). It must be picklable
+            for a process executor (the Hydroid is rebuilt in each worker when None).
+        knots: knot counts (default: the paper's).
+        resolution: bisection of each range end stops at this width [m/s]; None or
+            0 disables the bisection.
+        executor: any ``concurrent.futures.Executor`` (e.g. a ``ProcessPoolExecutor``
+            or ``dask.distributed.Client(...).get_executor()``); default: run here, or
+            a local ``ProcessPoolExecutor`` with ``jobs`` workers when ``jobs > 1``.
+        out: CSV file: every finished point is appended as it finishes; a re-run
+            with the same file skips them (resumption).
+        progress: print a progress line on stderr.
+        chain_length: speeds per continuation chain (work unit).
+        jobs: number of local worker processes when no executor is given.
+        solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
+            tests inject a cheap one).
+
+    Returns:
+        The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
+        and the result lists the ``missing`` speeds.
+
+    Raises:
+        ParameterError: empty or non-positive speeds, bad resolution.
+        ChoiceError: unknown gait.
+    """
+    g = get_gait(gait).name
+    if speeds is None:
+        speeds = np.round(np.arange(0.10, 1.20 + 1e-9, 0.05), 6)
+    speeds = np.asarray(speeds, dtype=float).ravel()
+    if speeds.size == 0:
+        raise ParameterError("speeds", [], "a non-empty list of speeds [m/s]")
+    if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
+        bad = speeds[~np.isfinite(speeds) | (speeds <= 0)]
+        raise ParameterError("speeds", bad.tolist(), "finite speeds > 0 [m/s]")
+    if resolution is not None and (not math.isfinite(resolution) or resolution < 0):
+        raise ParameterError("resolution", resolution, "a width >= 0 [m/s]")
+    speeds = np.unique(np.round(speeds, 9))
+    solver = solver or _default_solver()
+    tmp = None
+    if out is None:  # a private store: bisections warm-start from the saved solutions
+        import tempfile
+
+        tmp = tempfile.TemporaryDirectory(prefix="bipedopt-sweep-")
+        out = Path(tmp.name) / "sweep.csv"
+    own = None
+    if executor is None and jobs and jobs > 1:
+        executor = own = ProcessPoolExecutor(max_workers=jobs)
+    chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
+    bar = _Progress(len(speeds), progress, g)
+    points: list[SweepPoint] = []
+    try:
+        for batch in _run_units(executor, [(_run_chain, (g, c, knots, robot, out, solver))
+                                           for c in chains]):
+            points.extend(batch)
+            bar.show(points)
+        if resolution:
+            units = []
+            ordered = sorted(points, key=lambda p: p.speed)
+            for a, b in zip(ordered, ordered[1:], strict=False):
+                if (a.status == "optimal") != (b.status == "optimal"):
+                    units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",
+                                                   resolution, knots, robot, out, solver)))
+            for batch in _run_units(executor, units):
+                points.extend(batch)
+                bar.show(points)
+    except KeyboardInterrupt:
+        done = _Store(out, g).done()
+        points = _unique(points + list(done.values()))
+        solved = set(done) | {round(p.speed, 9) for p in points}
+        missing = [float(v) for v in speeds if round(float(v), 9) not in solved]
+        print(f"\ninterrupted: {len(missing)} speeds missing: {missing}", file=sys.stderr)
+        result = SweepResult(g, _knots_dict(knots), _unique(points), missing)
+        return result
+    finally:
+        if own is not None:
+            own.shutdown(cancel_futures=True)
+        if tmp is not None:
+            tmp.cleanup()
+        if progress:
+            print(file=sys.stderr)
+    return SweepResult(g, _knots_dict(knots), _unique(points))
+
+
+def _unique(points: list[SweepPoint]) -> list[SweepPoint]:
+    by_speed = {}
+    for p in points:
+        by_speed[round(p.speed, 9)] = p
+    return list(by_speed.values())
+
+
+def _knots_dict(knots):
+    if knots is None:
+        return None
+    if isinstance(knots, dict):
+        return dict(knots)
+    ss, ds = (knots.ss, knots.ds) if hasattr(knots, "ss") else knots
+    return {"ss": int(ss), "ds": int(ds)}
+
+
+def _run_units(executor: Executor | None, units):
+    """Run work units here or on ``executor``; yield each unit's points as it finishes."""
+    if executor is None:
+        for fn, args in units:
+            yield fn(*args)
+        return
+    futures: list[Future] = [executor.submit(fn, *args) for fn, args in units]
+    from concurrent.futures import as_completed
+
+    try:
+        for fut in as_completed(futures):
+            yield fut.result()
+    except KeyboardInterrupt:
+        for fut in futures:
+            fut.cancel()
+        raise

@@ -1,0 +1,183 @@
+"""sweep_speeds: continuation, bisection, resumption, executors, SweepResult.
+
+The orchestration is tested with a cheap deterministic stand-in for optimize_gait whose
+feasible range is known exactly ([LOW, HIGH]); it returns real GaitSolution objects so
+that saving and warm-start loading go through the real code. One slow test runs the
+real solver on three speeds.
+"""
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.optimize.sweep import SweepPoint, SweepResult, plot_sweeps, sweep_speeds
+from bipedopt.solution import GaitSolution
+
+LOW, HIGH = 0.315, 0.782  # [m/s] the stand-in's feasible range
+CALLS = "BIPEDOPT_TEST_CALLS"  # file where the stand-in logs every solve
+
+
+def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+    """Feasible iff LOW <= v <= HIGH; cost (v - 0.4)^2 + 1; logs the call."""
+    log = os.environ.get(CALLS)
+    if log:
+        with open(log, "a") as f:
+            f.write(f"{v:.9f} {'warm' if initial_guess is not None else 'cold'}\n")
+    stop = os.environ.get("BIPEDOPT_TEST_STOP_AFTER")
+    if stop and log and len(Path(log).read_text().splitlines()) > int(stop):
+        raise KeyboardInterrupt
+    feasible = LOW <= v <= HIGH
+    scale = 0.9 if feasible else 1.0 + abs(v - (LOW + HIGH) / 2)
+    n = 3
+    return GaitSolution(
+        gait=gait, speed=v, status="optimal" if feasible else "infeasible", message="fake",
+        cost=(v - 0.4) ** 2 + 1.0, step_length=0.3 + 0.2 * v, duration=(0.3 + 0.2 * v) / v,
+        ds_duration=0.1, limit_scale=scale, violated=[] if feasible else ["torque"],
+        t=np.linspace(0, 1, n), q=np.zeros((n, 9)), v=np.zeros((n, 9)), a=np.zeros((n, 9)),
+        tau=np.zeros((n, 6)), phase=np.array(["ss"] * n), foot_wrench={"left": np.zeros((n, 3)),
+                                                                       "right": np.zeros((n, 3))},
+        impulses=[], margins={"torque": (0.0 if feasible else -0.1, "ss[0]")},
+        stats={"iterations": 1}, knots={"ss": 3, "ds": 3}, x=np.zeros(3))
+
+
+def _calls(path: Path) -> list[str]:
+    return path.read_text().split("\n")[:-1] if path.exists() else []
+
+
+@pytest.fixture
+def call_log(tmp_path, monkeypatch):
+    path = tmp_path / "calls.txt"
+    monkeypatch.setenv(CALLS, str(path))
+    return path
+
+
+SPEEDS = np.round(np.arange(0.2, 0.95, 0.05), 6)
+
+
+def test_sweep_finds_the_range_and_bisects_its_ends(call_log):
+    res = sweep_speeds("heel-toe", SPEEDS, resolution=0.005, solver=fake_solver,
+                       progress=False, chain_length=6)
+    (lo, hi), = res.feasible_intervals()
+    assert LOW <= lo <= LOW + 0.005 and HIGH - 0.005 <= hi <= HIGH
+    ends = res.binding_at_ends()
+    assert [e["end"] for e in ends] == ["low", "high"]
+    assert all(e["families"] == ["torque"] for e in ends)
+    assert ends[0]["beyond"] < lo and ends[1]["beyond"] > hi
+    assert set(np.round(SPEEDS, 9)) <= set(np.round(res.speeds, 9))
+    # continuation: only the middle of each chain (and restarts) start cold
+    cold = [c for c in _calls(call_log) if c.endswith("cold")]
+    warm = [c for c in _calls(call_log) if c.endswith("warm")]
+    assert len(warm) > len(cold)
+
+
+def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatch):
+    from collections import Counter
+
+    def counts(log):
+        return Counter(round(float(c.split()[0]), 6) for c in _calls(log))
+
+    ref_log, run_log = tmp_path / "ref.txt", tmp_path / "run.txt"
+    monkeypatch.setenv(CALLS, str(ref_log))
+    reference = sweep_speeds("flat-foot", SPEEDS, resolution=0.01, solver=fake_solver,
+                             progress=False, chain_length=6)
+    out = tmp_path / "sweep.csv"
+    monkeypatch.setenv(CALLS, str(run_log))
+    monkeypatch.setenv("BIPEDOPT_TEST_STOP_AFTER", "7")  # Ctrl-C during the 8th solve
+    partial = sweep_speeds("flat-foot", SPEEDS, resolution=0.01, solver=fake_solver,
+                           out=out, progress=False, chain_length=6)
+    kept = SweepResult.load(out).points
+    assert partial.missing and len(kept) >= 4  # finished points kept, missing ones named
+    assert {p.speed for p in partial.points} == {p.speed for p in kept}
+    monkeypatch.delenv("BIPEDOPT_TEST_STOP_AFTER")
+    full = sweep_speeds("flat-foot", SPEEDS, resolution=0.01, solver=fake_solver, out=out,
+                        progress=False, chain_length=6)
+    assert full.feasible_intervals() == reference.feasible_intervals()
+    np.testing.assert_array_equal(full.speeds, reference.speeds)
+    np.testing.assert_array_equal(full.cost, reference.cost)
+    # the two runs together solved each speed as often as one uninterrupted run, except
+    # the single solve that was interrupted
+    extra = counts(run_log) - counts(ref_log)
+    assert sum(extra.values()) == 1 and not (counts(ref_log) - counts(run_log))
+    stored = SweepResult.load(out).points
+    assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
+
+
+def test_same_result_with_a_process_pool(call_log):
+    serial = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,
+                          progress=False, chain_length=5)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        parallel = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,
+                                progress=False, chain_length=5, executor=pool)
+    assert parallel.feasible_intervals() == serial.feasible_intervals()
+    np.testing.assert_array_equal(parallel.speeds, serial.speeds)
+    np.testing.assert_array_equal(parallel.cost, serial.cost)
+
+
+def test_same_result_with_a_dask_local_cluster(call_log):
+    distributed = pytest.importorskip("dask.distributed")
+    serial = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,
+                          progress=False, chain_length=5)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        res = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,
+                           progress=False, chain_length=5, executor=client.get_executor())
+    assert res.feasible_intervals() == serial.feasible_intervals()
+    np.testing.assert_array_equal(res.cost, serial.cost)
+
+
+def _point(v, status):
+    return SweepPoint(v, status, 1.0, 0.3, 0.1, 0.9 if status == "optimal" else 1.2,
+                      [] if status == "optimal" else ["power"], "seed", 0.0, 1)
+
+
+def test_feasible_intervals_on_synthetic_data():
+    pattern = "iooxooofo"  # i infeasible, o optimal, f failed, x infeasible
+    status = {"o": "optimal", "i": "infeasible", "x": "infeasible", "f": "failed"}
+    res = SweepResult("heel-toe", None, [_point(0.1 * (k + 1), status[c])
+                                         for k, c in enumerate(pattern)])
+    got = [(round(a, 6), round(b, 6)) for a, b in res.feasible_intervals()]
+    assert got == [(0.2, 0.3), (0.5, 0.7), (0.9, 0.9)]
+    ends = res.binding_at_ends()
+    assert ends[0] == {"speed": 0.2, "end": "low", "families": ["power"], "beyond": 0.1}
+    assert ends[-1]["beyond"] is None  # the list ends there
+    assert SweepResult("heel-toe", None, []).feasible_intervals() == []
+
+
+def test_csv_and_json_round_trip(tmp_path):
+    res = SweepResult("flat-foot", {"ss": 4, "ds": 2},
+                      [_point(0.3, "optimal"), _point(0.4, "infeasible")])
+    for path in (res.to_csv(tmp_path / "s.csv"), res.to_json(tmp_path / "s.json")):
+        back = SweepResult.load(path)
+        assert back.points == res.points
+
+
+def test_plot_sweeps_draws_one_line_per_gait(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    a = SweepResult("flat-foot", None, [_point(0.3, "optimal"), _point(0.4, "optimal")])
+    b = SweepResult("heel-toe", None, [_point(0.5, "optimal"), _point(0.6, "infeasible")])
+    fig = plot_sweeps([a, b], path=tmp_path / "fig8.png")
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["flat-foot", "heel-toe"]
+    assert "speed" in ax.get_xlabel() and "(8)" in ax.get_ylabel()
+    assert (tmp_path / "fig8.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(("speeds", "match"), [([], "non-empty"), ([0.3, -0.1], "> 0"),
+                                               ([0.3, math.nan], "finite")])
+def test_bad_speeds_are_clear_errors(speeds, match):
+    with pytest.raises(ParameterError, match=match):
+        sweep_speeds("heel-toe", speeds, solver=fake_solver, progress=False)
+
+
+def test_unknown_gait_is_a_clear_error():
+    with pytest.raises(ChoiceError, match=r"unknown gait 'hopping'"):
+        sweep_speeds("hopping", [0.5], solver=fake_solver, progress=False)

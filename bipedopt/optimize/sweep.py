@@ -131,7 +131,7 @@ class SweepResult:
 
     @property
     def step_length(self) -> np.ndarray:
-        """d per speed [m]."""
+        """Step length d per speed [m]."""
         return self._array("step_length")
 
     @property

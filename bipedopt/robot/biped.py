@@ -541,7 +541,7 @@ class Biped:
                                           "Check the <inertial> tags of the links.")
 
     def _check_symmetric_inertia(self) -> None:
-        """The legs' bodies agree in the sagittal plane (mass, CoM x-z, Iyy) -- eq. (7) swaps them."""
+        """The legs' bodies agree in the sagittal plane (mass, CoM x-z, Iyy): eq. (7) swaps them."""
         for left, right in zip(self.joint_ids["left"], self.joint_ids["right"], strict=True):
             a, b = self.model.inertias[left], self.model.inertias[right]
             va = np.r_[a.mass, a.lever[[0, 2]], a.inertia[1, 1]]

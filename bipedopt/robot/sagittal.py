@@ -313,7 +313,7 @@ def _world_axis(model: pin.Model, data: pin.Data, jid: int) -> np.ndarray | None
 def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str, float] | None
              = None, package_dirs: Sequence[str | Path] | None = None, *,
              base: PlanarBase | None = None, base_joints: Sequence[str] = BASE_JOINTS,
-             ) -> SagittalModel:
+             visuals: bool = True) -> SagittalModel:
     """Reduce a 3D robot to its sagittal plane.
 
     Adds a planar base (three separate joints ``base_joints``: prismatic x, prismatic z,
@@ -330,6 +330,8 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
             folder and its ancestors).
         base: where the base is (default: at the root link's origin).
         base_joints: names of the added base joints.
+        visuals: load and reduce the visual meshes (a warning says when they are not
+            found; ``visual_model`` is then None).
 
     Returns:
         The :class:`SagittalModel`.
@@ -364,13 +366,14 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
     planar_xml = add_planar_base(xml, base.link, origin, base_joints, source=str(path))
     model = pin.buildModelFromXML(planar_xml)
     dirs = [str(d) for d in package_dirs] if package_dirs else default_package_dirs(path)
+    visual = None
     try:
-        visual = pin.buildGeomFromUrdfString(model, planar_xml, pin.GeometryType.VISUAL,
-                                             package_dirs=dirs)
+        if visuals:
+            visual = pin.buildGeomFromUrdfString(model, planar_xml, pin.GeometryType.VISUAL,
+                                                 package_dirs=dirs)
     except (ValueError, RuntimeError) as err:
         warnings.warn(f"{path}: visual meshes not loaded ({str(err).splitlines()[0]}); pass "
                       "package_dirs=[folder containing the package folder]", stacklevel=2)
-        visual = None
     kept = set(keep) | set(base_joints)
     lock = [j for j in range(1, model.njoints) if model.names[j] not in kept]
     q_ref = configuration(model, reference)

@@ -437,6 +437,8 @@ def test_talos_limits_from_the_urdf(talos, talos_xml):
         assert talos.torque_limit[k] == effort
         assert talos.velocity_limit[k] == velocity
         assert talos.power_limit[k] == pytest.approx(effort * velocity / 4)
+        assert talos.position_limit[k].tolist() == [float(limit.get("lower")),
+                                                    float(limit.get("upper"))]
     assert sorted(talos.actuated_joint_names) == sorted(
         f"leg_{s}_{i}_joint" for s in ("left", "right") for i in (3, 4, 5))
 

@@ -225,6 +225,8 @@ class Biped:
         friction: mu.
         actuated_joint_names: joints whose torques form Gamma, in model order.
         torque_limit, velocity_limit, power_limit: arrays in that order.
+        position_limit: (6, 2) array of the URDF's lower and upper joint angles [rad]
+            (informative: the paper's NLP has no joint-angle limits besides the knee).
         foot: foot geometry (same for both feet; checked).
         thigh_length, shin_length: leg segment lengths [m].
         paper_to_model: 9 x 9 matrix P with q = P @ q_paper.
@@ -301,6 +303,9 @@ class Biped:
         self.S[np.arange(len(self.actuated_v)), self.actuated_v] = 1.0
         self.torque_limit = self._limits(spec.torque_limits, model.effortLimit, "torque (effort)")
         self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
+        iq = [model.joints[j].idx_q for j in self.actuated_joint_ids]
+        self.position_limit = np.column_stack([model.lowerPositionLimit[iq],
+                                               model.upperPositionLimit[iq]])
         missing = [n for n in self.actuated_joint_names if n not in spec.power_limits]
         if missing:
             raise MissingLimitError(
@@ -675,6 +680,7 @@ class Biped:
 
     def info(self) -> str:
         """A human-readable summary: masses, lengths, limits, DoF."""
+        width = max(12, *(len(n) for n in self.model.names[1:]))
         lines = [f"robot {self.name}: nq = {self.model.nq}, nv = {self.model.nv}, "
                  f"{len(self.actuated_joint_names)} actuated joints",
                  f"total mass {self.total_mass:.3f} kg; friction mu = {self.friction}",
@@ -686,11 +692,12 @@ class Biped:
             inertia = self.model.inertias[j]
             if inertia.mass > 0:
                 c = inertia.lever
-                lines.append(f"  {self.model.names[j]:<12} {inertia.mass:7.3f}  "
+                lines.append(f"  {self.model.names[j]:<{width}} {inertia.mass:7.3f}  "
                              f"({c[0]:+.3f}, {c[2]:+.3f})  {inertia.inertia[1, 1]:.4f}")
         lines.append("actuator limits (torque [N.m], velocity [rad/s], power [W]):")
         for k, n in enumerate(self.actuated_joint_names):
-            lines.append(f"  {n:<12} {self.torque_limit[k]:7.1f} {self.velocity_limit[k]:7.1f} "
+            lines.append(f"  {n:<{width}} {self.torque_limit[k]:7.1f} "
+                         f"{self.velocity_limit[k]:7.1f} "
                          f"{self.power_limit[k]:7.1f}")
         return "\n".join(lines)
 

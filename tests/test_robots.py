@@ -153,6 +153,8 @@ def test_base_and_foot_frames_added_from_spec_give_biped_hydroid(hydroid, rng, t
     # The stored URDF rebuilds the same robot without add_base/foot (as a saved solution does).
     again = Biped.from_urdf_string(b.urdf, BipedSpec.hydroid())
     assert max(dynamics_error(b, again, rng, frames)) < TOL
+    from_text = Biped.from_urdf_string(path.read_text(), added_spec())
+    assert max(dynamics_error(b, from_text, rng, frames)) < TOL
 
 
 def test_model_to_urdf_round_trips_the_hydroid(hydroid, rng):

@@ -412,9 +412,14 @@ class Biped:
                          name: str | None = None) -> Biped:
         """Load a planar biped from URDF text (e.g. one stored in a saved solution).
 
+        ``spec.add_base`` and ``spec.foot`` act as in :meth:`from_urdf`. Meshes must have
+        absolute paths (as :func:`~bipedopt.robot.sagittal.model_to_urdf` writes them).
+
         Raises:
             URDFError: the text does not parse.
         """
+        spec = spec or BipedSpec.hydroid()
+        xml = cls._complete_urdf(xml, spec, "<string>")
         try:
             model = pin.buildModelFromXML(xml)
         except (ValueError, RuntimeError) as err:
@@ -423,7 +428,7 @@ class Biped:
             visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
         except (ValueError, RuntimeError):
             visual = None
-        return cls(model, spec or BipedSpec.hydroid(), visual, name=name, urdf=xml)
+        return cls(model, spec, visual, name=name, urdf=xml)
 
     @staticmethod
     def _add_foot_frames(model: pin.Model, spec: BipedSpec, joint_ids) -> pin.Model | None:

@@ -1,26 +1,87 @@
 """Command-line interface: ``bipedopt <command>`` (also ``python -m bipedopt``).
 
+Commands: ``optimize`` (solve one gait at one speed; optionally write the
+solution, an HTML animation and the figures), ``info [sol.npz]`` (the robot, or
+a saved solution), ``verify sol.npz`` (re-certify), ``plot sol.npz`` (the
+paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``).
+
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`. Errors that a user can cause (:class:`BipedOptError`) are
-printed as one line on stderr with exit code 1; usage errors exit with code 2.
+printed as one line on stderr with exit code 1; usage errors exit with code 2;
+a solver or certification failure exits with code 3.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import time
 from collections.abc import Sequence
 
 from bipedopt import __version__
-from bipedopt.exceptions import BipedOptError
+from bipedopt.exceptions import BipedOptError, ParameterError
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    """Print the summary of the planar Hydroid (Table I / Table IV)."""
-    from bipedopt.robot.biped import Biped
+    """Print the summary of the planar Hydroid (Table I / Table IV), or of a saved solution."""
+    if args.solution is None:
+        from bipedopt.robot.biped import Biped
 
-    print(Biped.hydroid().info())
+        print(Biped.hydroid().info())
+        return 0
+    print(_solution_summary(_load(args.solution)))
     return 0
+
+
+def _load(path: str):
+    """Load a saved solution; any unreadable file becomes a one-line :class:`ParameterError`."""
+    from bipedopt.solution import load_solution
+
+    try:
+        return load_solution(path)
+    except BipedOptError as err:
+        if "\n" not in str(err).strip():
+            raise
+        raise BipedOptError(f"cannot read {path}: {_first_line(err)}") from err
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ParameterError("solution file", path, "a readable .npz file saved by "
+                             "GaitSolution.save or `bipedopt optimize --out`",
+                             f"({type(err).__name__}: {_first_line(err)})") from err
+
+
+def _first_line(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
+
+
+def _solution_summary(sol) -> str:
+    """Multi-line summary of a solution: result, limits used, margins, impacts."""
+    import numpy as np
+
+    robot = sol.robot
+    lines = [repr(sol), sol.message,
+             f"cost (8) {sol.cost:.2f} N^2.m.s | step length {sol.step_length:.4f} m | "
+             f"T {sol.duration:.4f} s | T_DS {sol.ds_duration:.4f} s | limit scale "
+             f"{sol.limit_scale:.4f}",
+             f"knots {sol.knots} | distribution {sol.distribution} | "
+             f"{sol.stats.get('iterations', '?')} iterations | robot {robot.name} | "
+             f"{len(sol.t)} samples"]
+    lines.append("peak |torque| per joint [N.m] / Table IV limit:")
+    for k, name in enumerate(robot.actuated_joint_names):
+        lines.append(f"  {name:<12} {np.abs(sol.tau[:, k]).max():8.2f} / "
+                     f"{robot.torque_limit[k]:.1f}")
+    if sol.margins:
+        lines.append("smallest constraint margin per family (> 0 satisfied):")
+        for family, (margin, where) in sol.margins.items():
+            lines.append(f"  {family:<12} {margin:+.3e}  at {where}")
+    if sol.violated:
+        lines.append("violated under the printed limits: " + ", ".join(sol.violated))
+    for imp in sol.impulses:
+        lines.append(f"impact {imp['label']} at t = {imp['time']:.4f} s: "
+                     + "; ".join(f"{s} {np.round(np.asarray(imp[s]), 4).tolist()}"
+                                 for s in ("left", "right")) + " (ix, iz [N.s], m_y [N.m.s])")
+    return "\n".join(lines)
 
 
 def _knots(text: str) -> tuple[int, int]:
@@ -52,7 +113,97 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
         print(sol.report)
     if args.out:
         print(f"saved {sol.save(args.out)}")
+    if args.html:
+        from bipedopt.viz import to_html
+
+        print(f"wrote {to_html(sol, args.html, steps=args.steps)}")
+    if args.figures:
+        _write_figures(sol, args.figures, ("png",))
     return 0 if sol.status in ("optimal", "infeasible") else 3
+
+
+def _write_figures(sol, directory: str, formats) -> None:
+    from bipedopt.viz import save_figures
+
+    for path in save_figures(sol, directory, formats):
+        print(f"wrote {path}")
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    """Re-certify a saved solution on a dense grid (exit code 3 when a check fails)."""
+    from bipedopt.verify import verify
+
+    sol = _load(args.solution)
+    print(repr(sol), flush=True)
+    try:
+        report = verify(sol, n=args.samples)
+    except RuntimeError as err:  # CasADi: the decision vector does not fit the NLP
+        raise BipedOptError(
+            f"cannot verify {args.solution}: its decision vector does not fit the problem "
+            f"this bipedopt version builds ({_first_line(err)[:120]}); re-solve it with "
+            "`bipedopt optimize`") from err
+    print(report)
+    return 0 if report.passed else 3
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    """Write the paper's figures of a saved solution."""
+    sol = _load(args.solution)
+    _write_figures(sol, args.figures, args.format)
+    return 0
+
+
+def _cmd_play(args: argparse.Namespace) -> int:
+    """Play a saved solution in meshcat on localhost, or write it as an HTML page."""
+    sol = _load(args.solution)
+    if args.html:
+        from bipedopt.viz import to_html
+
+        print(f"wrote {to_html(sol, args.html, steps=args.steps, rate=args.rate)}")
+        return 0
+    from bipedopt.viz import play
+
+    player = play(sol, steps=args.steps, rate=args.rate, forces=not args.no_forces,
+                  open=args.open)
+    try:
+        if not args.once:
+            print("serving the animation (replay it from the viewer's Animations panel); "
+                  "press Ctrl-C to stop", flush=True)
+            while player.running:
+                time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        player.close()
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}") from err
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a positive number; got {text!r}") from err
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number; got {text!r}")
+    return value
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    formats = tuple(f.strip().lower() for f in text.split(",") if f.strip())
+    bad = [f for f in formats if f not in ("png", "svg", "pdf")]
+    if not formats or bad:
+        raise argparse.ArgumentTypeError(f"expected formats among png,svg,pdf; got {text!r}")
+    return formats
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Print the planar Hydroid's masses, segment lengths, foot geometry, "
         "and Table IV actuator limits.",
     )
+    info.add_argument("solution", nargs="?", default=None, metavar="SOL.npz",
+                      help="a saved solution to summarize instead of the robot")
     info.set_defaults(func=_cmd_info)
     opt = commands.add_parser(
         "optimize", help="optimize a periodic gait at one speed (default: heel-toe, 0.9 m/s)",
@@ -84,8 +237,56 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--distribution", default="qp", choices=("qp", "paper"),
                      help="double-support force distribution in the NLP (qp)")
     opt.add_argument("--out", default=None, help="save the solution to this .npz file")
+    opt.add_argument("--html", default=None, metavar="PAGE.html",
+                     help="write a self-contained HTML animation of the walk")
+    opt.add_argument("--steps", type=_positive_int, default=4,
+                     help="steps shown in the HTML animation (4)")
+    opt.add_argument("--figures", default=None, metavar="DIR",
+                     help="write the paper's figures (stick, feet, torques, reactions) here")
     opt.add_argument("--quiet", action="store_true", help="no progress lines")
     opt.set_defaults(func=_cmd_optimize)
+
+    ver = commands.add_parser(
+        "verify", help="re-certify a saved solution on a dense grid",
+        description="Re-evaluate a saved solution with Pinocchio numerics and the ProxSuite "
+        "distribution QP on a dense grid and print the certification report. Exit code 0 "
+        "when every check passes, 3 when one fails, 1 for an unreadable file.",
+    )
+    ver.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
+    ver.add_argument("--samples", type=_positive_int, default=2000,
+                     help="grid samples per step (2000)")
+    ver.set_defaults(func=_cmd_verify)
+
+    plot = commands.add_parser(
+        "plot", help="write the paper's figures of a saved solution",
+        description="Write the stick diagram (Figs. 9/10), foot orientations (Figs. "
+        "11/13), torques with the Table IV limits (Figs. 12/14) and the ground "
+        "reactions of a saved solution.",
+    )
+    plot.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
+    plot.add_argument("--figures", default="figures", metavar="DIR",
+                      help="output directory (./figures)")
+    plot.add_argument("--format", type=_formats, default=("png",), metavar="FMT[,FMT]",
+                      help="png, svg and/or pdf (png)")
+    plot.set_defaults(func=_cmd_plot)
+
+    play = commands.add_parser(
+        "play", help="play a saved solution in meshcat (or write an HTML page)",
+        description="Start a meshcat server on localhost, print its URL and play several "
+        "steps of a saved solution (legs swapped every step); keep serving until Ctrl-C. "
+        "With --html, write a self-contained animation page instead.",
+    )
+    play.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
+    play.add_argument("--steps", type=_positive_int, default=4, help="number of steps (4)")
+    play.add_argument("--rate", type=_positive_float, default=1.0,
+                      help="playback speed, 1 = real time (1.0)")
+    play.add_argument("--no-forces", action="store_true", help="hide the reaction forces")
+    play.add_argument("--open", action="store_true", help="open the URL in a web browser")
+    play.add_argument("--once", action="store_true",
+                      help="play once and stop the server (default: serve until Ctrl-C)")
+    play.add_argument("--html", default=None, metavar="PAGE.html",
+                      help="write a self-contained HTML animation instead of serving")
+    play.set_defaults(func=_cmd_play)
     return parser
 
 

@@ -115,6 +115,44 @@ class GaitSolution:
 
         return dense_samples(self._problem(), self.x, self.speed, n)
 
+    # -- seeing it (bipedopt.viz) ---------------------------------------------------------
+
+    def play(self, steps: int = 4, rate: float = 1.0, **kwargs):
+        """Play ``steps`` steps in meshcat on localhost; see :func:`bipedopt.viz.play`."""
+        from bipedopt.viz import play
+
+        return play(self, steps, rate, **kwargs)
+
+    def to_html(self, path: str | Path, steps: int = 4, **kwargs) -> Path:
+        """Write a self-contained animation page; see :func:`bipedopt.viz.to_html`."""
+        from bipedopt.viz import to_html
+
+        return to_html(self, path, steps, **kwargs)
+
+    def plot_stick(self, count: int = 12, ax=None):
+        """Stick diagram of the step (Figs. 9/10); see :func:`bipedopt.viz.plot_stick`."""
+        from bipedopt.viz import plot_stick
+
+        return plot_stick(self, count, ax)
+
+    def plot_feet(self, ax=None):
+        """Foot angles qf1, qf2 (Figs. 11/13); see :func:`bipedopt.viz.plot_feet`."""
+        from bipedopt.viz import plot_feet
+
+        return plot_feet(self, ax)
+
+    def plot_torques(self, fig=None):
+        """Torques with Table IV limits (Figs. 12/14); see :func:`bipedopt.viz.plot_torques`."""
+        from bipedopt.viz import plot_torques
+
+        return plot_torques(self, fig)
+
+    def plot_reactions(self, fig=None):
+        """Ground reactions, friction, CoP; see :func:`bipedopt.viz.plot_reactions`."""
+        from bipedopt.viz import plot_reactions
+
+        return plot_reactions(self, fig)
+
     # -- persistence --------------------------------------------------------------------
 
     def save(self, path: str | Path) -> Path:

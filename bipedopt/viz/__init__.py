@@ -1,0 +1,30 @@
+"""Seeing a gait: meshcat playback, a self-contained HTML page, the paper's figures.
+
+* :func:`play` -- live meshcat viewer on localhost, several steps stitched from
+  the periodic step (:func:`walk`), ground, contact markers, reaction forces;
+* :func:`to_html` -- one HTML file that plays the walk with no server or network;
+* :func:`plot_stick`, :func:`plot_feet`, :func:`plot_torques`,
+  :func:`plot_reactions` -- the paper's Figs. 9-14 as matplotlib figures, and
+  :func:`save_figures` to write them all;
+* :func:`screenshot` -- render a page with headless Chromium (tests, docs).
+"""
+
+from bipedopt.viz.browser import find_chromium, screenshot
+from bipedopt.viz.meshcat_player import MeshcatPlayer, SideCamera, ViewerError, play, to_html
+from bipedopt.viz.plots import (
+    FIGURES,
+    plot_feet,
+    plot_reactions,
+    plot_stick,
+    plot_torques,
+    save_figures,
+    sole_centre_of_pressure,
+    stick_points,
+)
+from bipedopt.viz.trajectory import WalkTrajectory, walk
+
+__all__ = [
+    "FIGURES", "MeshcatPlayer", "SideCamera", "ViewerError", "WalkTrajectory", "find_chromium",
+    "play", "plot_feet", "plot_reactions", "plot_stick", "plot_torques", "save_figures",
+    "screenshot", "sole_centre_of_pressure", "stick_points", "to_html", "walk",
+]

@@ -38,7 +38,8 @@ def screenshot(url: str | Path, png: str | Path, *, width: int = 800, height: in
     Args:
         url: ``http://...``, ``file://...`` (a ``#t=...`` fragment is kept) or a path.
         png: the image to write.
-        width, height: window size [px].
+        width: window width [px].
+        height: window height [px].
         budget_ms: virtual time the page gets before the screenshot [ms].
         timeout: wall-clock limit [s].
 

@@ -21,6 +21,7 @@ import io
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import pinocchio as pin
 
 from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.robot.biped import SIDES
-from bipedopt.viz.trajectory import WalkTrajectory, walk
+from bipedopt.viz.trajectory import X_INDEX, WalkTrajectory, walk
 
 BACKGROUND = (1.0, 1.0, 1.0)
 GROUND_COLOUR = (0.93, 0.87, 0.70)  # sand: neither grey nor a leg colour
@@ -83,6 +84,26 @@ class SideCamera:
     distance: float
     height: float
     fov: float = 75.0
+
+    @classmethod
+    def for_range(cls, x_range: tuple[float, float], aspect: float = 4 / 3) -> SideCamera:
+        """A view of ``x_range`` [m] (plus 0.3 m each side) and 1.7 m of height.
+
+        Args:
+            x_range: smallest and largest x to show [m].
+            aspect: width / height of the view.
+        """
+        x0, x1 = float(x_range[0]) - 0.3, float(x_range[1]) + 0.3
+        shown_height = 1.7  # [m]: feet to a little above the trunk
+        tan = math.tan(math.radians(cls.fov) / 2)
+        distance = max(shown_height / 2, (x1 - x0) / (2 * aspect)) / tan
+        return cls(((x0 + x1) / 2, 0.0, 0.6), distance, 0.15)
+
+    @classmethod
+    def for_walk(cls, traj: WalkTrajectory, aspect: float = 4 / 3) -> SideCamera:
+        """The view :class:`MeshcatPlayer` uses for ``traj``: the hip's path +- 0.4 m."""
+        hip_x = traj.q_paper[:, X_INDEX]
+        return cls.for_range((float(hip_x.min()) - 0.4, float(hip_x.max()) + 0.4), aspect)
 
     def project(self, points, width: int, height: int) -> np.ndarray:
         """Pixel coordinates (u right, v down) of world ``points`` (N x 3) [m]."""
@@ -161,8 +182,10 @@ class MeshcatPlayer:
             raise ParameterError("robot.visual_model", None, "a geometry model with visuals",
                                  "Load the URDF with its <visual> tags (Biped.from_urdf with "
                                  "package_dirs pointing at the meshes).")
-        import meshcat
-        from pinocchio.visualize import MeshcatVisualizer
+        with warnings.catch_warnings():  # meshcat 0.3 imports zmq.eventloop.ioloop
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import meshcat
+            from pinocchio.visualize import MeshcatVisualizer
 
         self.robot = robot
         self.forces = bool(forces)
@@ -214,36 +237,28 @@ class MeshcatPlayer:
 
     # -- scene ---------------------------------------------------------------------------
 
-    def setup_scene(self, x_range: tuple[float, float], aspect: float = 4 / 3) -> None:
-        """White background, ground plane over ``x_range`` [m], side camera, markers.
-
-        The camera is placed so that ``x_range`` widened by 0.3 m and the robot's
-        height fit a view of the given aspect ratio (meshcat's 75 deg vertical fov).
-        """
+    def setup_scene(self, camera: SideCamera) -> None:
+        """White background, ground plane, the side ``camera``, contact markers, forces."""
         import meshcat.geometry as mg
 
         v = self.viewer
+        self.camera = camera
         v["/Background"].set_property("top_color", list(BACKGROUND))
         v["/Background"].set_property("bottom_color", list(BACKGROUND))
         v["/Grid"].set_property("visible", False)
-        x0, x1 = float(x_range[0]) - 0.3, float(x_range[1]) + 0.3
-        length = x1 - x0 + 1.0
+        v["/Axes"].set_property("visible", False)
+        half_width = camera.distance * math.tan(math.radians(camera.fov) / 2) * 2.5
         v[f"{ROOT}/ground"].set_object(
-            mg.Box([length, 0.6, 0.02]),
+            mg.Box([2 * half_width, 0.6, 0.02]),
             mg.MeshLambertMaterial(color=_colour(GROUND_COLOUR)))
-        v[f"{ROOT}/ground"].set_transform(_translation([(x0 + x1) / 2, 0.0, -0.01]))
-        height = 1.5  # [m] shown: a little above the trunk
-        half_fov = math.radians(75.0) / 2
-        distance = max(height / 2, (x1 - x0) / (2 * aspect)) / math.tan(half_fov)
+        v[f"{ROOT}/ground"].set_transform(_translation([camera.centre[0], 0.0, -0.01]))
         # meshcat's orbit camera always looks at the world origin: move the scene
-        # (robot, ground, markers under /meshcat) so the walk's centre is there.
+        # (robot, ground, markers under /meshcat) so that the view's centre is there.
         # The camera sits at /Cameras/default/rotated/<object>, in three.js axes
         # (x, z, -y): (0, h, D) is D metres towards -y and h metres up.
-        self.camera = SideCamera(((x0 + x1) / 2, 0.0, 0.55), distance, 0.15)
-        v["/meshcat"].set_transform(_translation([-c for c in self.camera.centre]))
+        v["/meshcat"].set_transform(_translation([-c for c in camera.centre]))
         v["/Cameras/default/rotated/<object>"].set_property(
-            "position", [0.0, self.camera.height, self.camera.distance])
-        v["/Axes"].set_property("visible", False)
+            "position", [0.0, camera.height, camera.distance])
         for side in SIDES:
             v[f"{ROOT}/contacts/{side}"].set_object(
                 mg.Sphere(0.025), mg.MeshLambertMaterial(color=_colour(CONTACT_COLOUR)))
@@ -254,7 +269,7 @@ class MeshcatPlayer:
                 bar.set_transform(_translation([0.0, 0.5, 0.0]))  # from 0 to 1 along y
         self._placed = True
 
-    def _visual_poses(self, q) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    def visual_poses(self, q) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """(meshcat node, world pose 4 x 4, mesh scale) of each visual at ``q``."""
         viz = self.viz
         pin.forwardKinematics(viz.model, viz.data, q)
@@ -278,7 +293,8 @@ class MeshcatPlayer:
     def display(self, q, points=None, wrenches=None) -> None:
         """Show configuration ``q`` (Pinocchio) and, per side, a CoP point and wrench."""
         if not self._placed:
-            self.setup_scene((float(q[0]) - 0.5, float(q[0]) + 0.5))
+            x = float(self.robot.to_paper(q)[X_INDEX])
+            self.setup_scene(SideCamera.for_range((x - 0.5, x + 0.5)))
         self.viz.display(np.asarray(q, dtype=float))
         for side in SIDES:
             point = (points or {}).get(side, np.full(3, np.nan))
@@ -294,8 +310,7 @@ class MeshcatPlayer:
 
     def _prepare(self, traj: WalkTrajectory):
         if not self._placed:
-            hip_x = traj.q_paper[:, 7]
-            self.setup_scene((float(hip_x.min()) - 0.4, float(hip_x.max()) + 0.4))
+            self.setup_scene(SideCamera.for_walk(traj))
         return {s: traj.centre_of_pressure(s) for s in SIDES}
 
     def play(self, traj: WalkTrajectory, fps: float = 30.0) -> None:
@@ -323,7 +338,7 @@ class MeshcatPlayer:
         anim = Animation(default_framerate=fps)
         for i, q in enumerate(traj.q):
             with anim.at_frame(self.viewer, i) as frame:
-                for name, T, scale in self._visual_poses(q):
+                for name, T, scale in self.visual_poses(q):
                     frame[name].set_transform(T)
                     if not np.allclose(scale, 1.0):
                         frame[name].set_property("scale", "vector3", scale.tolist())
@@ -424,7 +439,10 @@ def to_html(solution, path: str | Path, steps: int = 4, rate: float = 1.0, *,
     Args:
         solution: a :class:`~bipedopt.GaitSolution`.
         path: the ``.html`` file to write (parent directories are created).
-        steps, rate, fps, forces: as :func:`play`.
+        steps: number of steps (legs swap every step).
+        rate: playback speed (1 = real time).
+        fps: frames per second.
+        forces: draw the ground reaction forces.
         autoplay: start playing on load (else paused at the first frame).
         start_time: open paused at this animation time [s].
 

@@ -184,12 +184,12 @@ def plot_torques(solution, fig: Figure | None = None) -> Figure:
 
 
 def sole_centre_of_pressure(solution) -> dict[str, np.ndarray]:
-    """Centre of pressure of each foot along its sole [m], NaN off the ground.
+    r"""Centre of pressure of each foot along its sole [m], NaN off the ground.
 
     Signed distance ahead of the sole point under the ankle, in the foot's frame
     (``-l_f`` at the heel, ``L_f - l_f`` at the toe); eq. (31) requires it inside.
 
-    .. math:: l = -m_y / f_{z,\\text{foot}}, \\quad f_\\text{foot} = R^T f
+    .. math:: l = -m_y / f_{z,\text{foot}}, \quad f_\text{foot} = R^T f
 
     with R the rotation of the ``<side>_sole`` frame (the wrench is in world axes).
     """

@@ -55,12 +55,12 @@ class WalkTrajectory:
     robot: object
 
     def centre_of_pressure(self, side: str, min_force: float = 1.0) -> np.ndarray:
-        """Ground point where ``side``'s contact force acts (M x 3) [m]; NaN when unloaded.
+        r"""Ground point where ``side``'s contact force acts (M x 3) [m]; NaN when unloaded.
 
         The point on the ground line z = 0 on the line of action of the wrench
         ``(f_x, f_z, m_y)`` given at the sole frame (world axes):
 
-        .. math:: r_z = -z_{sole}, \\quad r_x = (r_z f_x - m_y) / f_z
+        .. math:: r_z = -z_{sole}, \quad r_x = (r_z f_x - m_y) / f_z
 
         Args:
             side: ``"left"`` or ``"right"``.

@@ -1,0 +1,196 @@
+"""The CLI on saved solutions: info, verify, plot, play, and optimize's --out/--html/--figures.
+
+The solution is the built-in initial guess saved to a file (tests/solutions.py), so
+no test runs the optimizer; ``optimize`` is tested with ``optimize_gait`` replaced.
+"""
+
+import dataclasses
+import re
+import socket
+import subprocess
+import sys
+from urllib.parse import urlparse
+
+import numpy as np
+import pytest
+from solutions import guess_solution
+
+import bipedopt.optimize.solve
+from bipedopt import load_solution
+from bipedopt.cli import main
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    return guess_solution().save(tmp_path_factory.mktemp("sol") / "guess.npz")
+
+
+@pytest.fixture(scope="module")
+def garbage(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bad") / "garbage.npz"
+    path.write_bytes(b"this is not a numpy archive\n" * 10)
+    return path
+
+
+def _one_line_error(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("bipedopt: error: ")
+    return lines[0]
+
+
+# -- info --------------------------------------------------------------------------------
+
+
+def test_info_summarizes_a_saved_solution(saved, capsys):
+    assert main(["info", str(saved)]) == 0
+    out = capsys.readouterr().out
+    sol = guess_solution()
+    assert out.startswith("GaitSolution('heel-toe', v=0.900 m/s, failed")
+    assert f"cost (8) {sol.cost:.2f} N^2.m.s" in out
+    assert f"step length {sol.step_length:.4f} m" in out
+    for k, name in enumerate(sol.robot.actuated_joint_names):
+        peak = np.abs(sol.tau[:, k]).max()
+        assert re.search(rf"{name}\s+{peak:.2f} / {sol.robot.torque_limit[k]:.1f}", out), name
+    assert "smallest constraint margin per family" in out and "impact landing" in out
+
+
+@pytest.mark.parametrize("command", ["info", "verify", "plot", "play"])
+def test_unreadable_files_give_one_line_and_exit_1(command, garbage, tmp_path, capsys):
+    assert main([command, str(tmp_path / "missing.npz")]) == 1
+    assert "missing.npz" in _one_line_error(capsys)
+    assert main([command, str(garbage)]) == 1
+    assert "garbage.npz" in _one_line_error(capsys)
+    assert main([command, str(tmp_path)]) == 1  # a directory
+    _one_line_error(capsys)
+
+
+def test_a_npz_without_metadata_is_rejected(tmp_path, capsys):
+    path = tmp_path / "other.npz"
+    np.savez(path, a=np.zeros(3))
+    assert main(["info", str(path)]) == 1
+    assert "saved by GaitSolution.save" in _one_line_error(capsys)
+
+
+# -- verify ------------------------------------------------------------------------------
+
+
+def test_verify_prints_the_report_and_exits_3_when_a_check_fails(saved, capsys):
+    assert main(["verify", str(saved), "--samples", "200"]) == 3  # the guess is no optimum
+    out = capsys.readouterr().out
+    assert "verification on 200 samples: FAILED" in out
+    for family in ("dynamics", "closure", "torque", "contact"):
+        assert re.search(rf"(ok  |FAIL) {family}", out), family
+
+
+def test_verify_of_a_solution_that_does_not_fit_the_problem_is_one_line(saved, tmp_path,
+                                                                        capsys):
+    sol = load_solution(saved)
+    sol.x = sol.x[:-3]  # as a file written by another bipedopt version
+    path = sol.save(tmp_path / "truncated.npz")
+    assert main(["verify", str(path)]) == 1
+    assert "does not fit the problem" in _one_line_error(capsys)
+
+
+# -- plot --------------------------------------------------------------------------------
+
+
+def test_plot_writes_the_four_figures(saved, tmp_path, capsys):
+    out_dir = tmp_path / "figs"
+    assert main(["plot", str(saved), "--figures", str(out_dir), "--format", "png,svg"]) == 0
+    names = sorted(p.name for p in out_dir.iterdir())
+    assert names == sorted(f"{n}.{f}" for n in ("stick", "feet", "torques", "reactions")
+                           for f in ("png", "svg"))
+    assert capsys.readouterr().out.count("wrote ") == 8
+
+
+def test_plot_into_an_uncreatable_directory_is_one_line(saved, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["plot", str(saved), "--figures", str(blocker / "sub")]) == 1
+    _one_line_error(capsys)
+
+
+# -- play --------------------------------------------------------------------------------
+
+
+def test_play_html_writes_a_page(saved, tmp_path, capsys):
+    page = tmp_path / "walk.html"
+    assert main(["play", str(saved), "--html", str(page), "--steps", "1"]) == 0
+    assert page.stat().st_size > 300_000
+    assert f"wrote {page}" in capsys.readouterr().out
+
+
+def test_play_once_serves_plays_and_stops_the_server(saved, capsys):
+    assert main(["play", str(saved), "--once", "--steps", "1", "--rate", "3"]) == 0
+    out = capsys.readouterr().out
+    match = re.search(r"meshcat viewer: (http://127\.0\.0\.1:\d+/static/)", out)
+    assert match, out
+    url = urlparse(match.group(1))
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        assert s.connect_ex((url.hostname, url.port)) != 0  # the server is gone
+
+
+# -- optimize (optimize_gait replaced by the guess) ----------------------------------------
+
+
+def test_optimize_writes_solution_page_and_figures(monkeypatch, tmp_path, capsys):
+    calls = []
+
+    def fake_optimize_gait(v, gait, **kwargs):
+        calls.append((v, gait, kwargs))
+        sol = guess_solution()
+        return dataclasses.replace(sol, stats={**sol.stats, "solve_seconds": 0.0})
+
+    monkeypatch.setattr(bipedopt.optimize.solve, "optimize_gait", fake_optimize_gait)
+    out, page, figs = tmp_path / "s.npz", tmp_path / "s.html", tmp_path / "figs"
+    code = main(["optimize", "--speed", "0.9", "--gait", "heel-toe", "--quiet", "--out",
+                 str(out), "--html", str(page), "--steps", "2", "--figures", str(figs)])
+    assert code == 3  # the guess's status is "failed"
+    assert calls == [(0.9, "heel-toe", {"knots": None, "distribution": "qp"})]
+    assert load_solution(out).cost == pytest.approx(guess_solution().cost)
+    assert page.stat().st_size > 300_000
+    assert sorted(p.name for p in figs.iterdir()) == ["feet.png", "reactions.png",
+                                                      "stick.png", "torques.png"]
+    stdout = capsys.readouterr().out
+    assert "optimizing heel-toe at 0.9 m/s" in stdout and f"wrote {page}" in stdout
+
+
+# -- usage errors and help -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("argv", [
+    ["verify"], ["plot"], ["play"],
+    ["verify", "x.npz", "--samples", "0"], ["plot", "x.npz", "--format", "bmp"],
+    ["play", "x.npz", "--steps", "0"], ["play", "x.npz", "--rate", "-1"],
+    ["play", "x.npz", "--rate", "fast"], ["optimize", "--steps", "two"],
+    ["info", "a.npz", "b.npz"], ["plot", "x.npz", "--colour"],
+])
+def test_bad_arguments_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert "error:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("command", "options"), [
+    ("info", ["SOL.npz"]), ("verify", ["--samples"]), ("plot", ["--figures", "--format"]),
+    ("play", ["--steps", "--rate", "--once", "--html", "--no-forces"]),
+    ("optimize", ["--html", "--figures", "--out", "--speed", "--gait"]),
+])
+def test_each_subcommand_has_help(command, options, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    for option in options:
+        assert option in out, (command, option)
+
+
+def test_console_entry_point_on_a_saved_solution(saved):
+    result = subprocess.run([sys.executable, "-m", "bipedopt", "info", str(saved)],
+                            capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    assert "peak |torque| per joint" in result.stdout

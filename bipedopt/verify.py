@@ -161,6 +161,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
                             "knee")}
     where = {k: [] for k in viol}
     knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
+    knee_sign = np.array([robot.joint_sign(robot.joint_ids[s][1]) for s in SIDES])
     ground = _grounded(problem)
     points: list[tuple[str, float]] = []  # (phase key, tau) of each grid sample
     limits = (robot.torque_limit, robot.power_limit)  # printed Table IV
@@ -201,7 +202,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
                        ground(i, tau_grid[k])]
             viol["clearance"].append(-min(heights, default=np.inf))
             where["clearance"].append(label)
-            viol["knee"].append(-min(q[k][knees]))
+            viol["knee"].append(-min(knee_sign * q[k][knees]))
             where["knee"].append(label)
     tols = {"closure": (1e-8, "m, m/s, m/s^2"), "torque": (1e-6, "(fraction of limit)"),
             "velocity": (1e-6, "(fraction of limit)"), "power": (1e-6, "(fraction of limit)"),

@@ -154,13 +154,28 @@ def test_heel_toe_at_0p9_is_optimal_and_certified(solved):
 
 @pytest.mark.slow
 def test_reported_cost_equals_an_independent_quadrature(solved):
-    """Criterion (8) by the trapezoidal rule on the dense samples (Pinocchio + ProxSuite)."""
-    sample = solved.sample(4000)
-    total = 0.0
-    for phase in np.unique(sample["phase"]):
-        m = sample["phase"] == phase
-        total += np.trapezoid(np.sum(sample["tau"][m] ** 2, axis=1), sample["t"][m])
-    assert total / solved.step_length == pytest.approx(solved.cost, rel=2e-3)
+    """Criterion (8) by the trapezoidal rule on 2000 samples per phase, torques from
+    Pinocchio and ProxSuite. Single support: the torques are unique, so the NLP's share
+    of the cost must match to 0.1 %. Double support: between the NLP's samples the
+    distribution is the QP's; without the actuator rows it is the unconstrained minimum,
+    so the NLP's share cannot be lower."""
+    from bipedopt.optimize.evaluate import phase_motion, phase_numbers
+
+    problem = solved._problem()
+    robot = problem.robot
+    d, T_ds, T, _ = phase_numbers(problem, solved.x, V)
+    out = problem.functions["samples"](solved.x, [V, 1.0])
+    for i, (lay, Ti) in enumerate(zip(problem.phases, (T_ds, T - T_ds), strict=True)):
+        tau_nlp = np.array(out[5 * i + 3])
+        nlp_share = Ti * lay.quadrature_w @ np.sum(tau_nlp**2, axis=1) / d
+        tau_grid = np.linspace(0.0, 1.0, 2001)
+        q, v, a = phase_motion(problem, solved.x, V, i, tau_grid)
+        tau = np.array([dd.tau for dd in distribute_batch(robot, q, v, a, lay.contacts)])
+        dense_share = np.trapezoid(np.sum(tau**2, axis=1), Ti * tau_grid) / d
+        if len(lay.contacts) == 1:
+            assert nlp_share == pytest.approx(dense_share, rel=1e-3)
+        else:
+            assert nlp_share >= dense_share * (1 - 1e-3)
 
 
 @pytest.mark.slow

@@ -2,10 +2,13 @@
 
 How it is made (documented in docs/results.md):
 
-1. step length ``d = 0.30 + 0.25 v`` [m] and step duration ``T = d / v``; the double
-   support lasts 12 % (flat-foot) or 8 % (heel-toe) of the step;
-2. the hip moves at constant speed v and height 0.78 m from ``x = -d/2`` (t = 0) to
-   ``x = d/2`` (t = T), trunk upright;
+The lengths below are the Hydroid's (legs l1 + l2 = 0.8 m, foot height 0.07 m); for
+another robot they scale with its leg length L = l1 + l2.
+
+1. step length ``d = (0.30 + 0.25 v) L / 0.8`` [m] and step duration ``T = d / v``; the
+   double support lasts 12 % (flat-foot) or 8 % (heel-toe) of the step;
+2. the hip moves at constant speed v and height ``H_f + 0.8875 L`` (0.78 m) from
+   ``x = -d/2`` (t = 0) to ``x = d/2`` (t = T), trunk upright;
 3. the feet: the front foot is flat (gait 1) or rotates about its heel from 0.15 rad to
    flat (gait 2) during double support; the rear foot rotates about its toe by up to
    -0.35 rad, then swings to its next footprint along a smooth path 5 cm above the
@@ -21,7 +24,7 @@ import numpy as np
 
 from bipedopt.gait.catalog import PAPER_ORDER
 
-_HIP_HEIGHT = 0.78  # [m]
+_HIP_HEIGHT = 0.8875  # hip height above the ankles, in leg lengths (0.78 m on the Hydroid)
 _REAR_ROLL = -0.35  # [rad] rear foot angle at toe-off
 _HEEL_ANGLE = 0.15  # [rad] front foot angle at heel strike (gait 2)
 _CLEARANCE = 0.05  # [m]
@@ -40,7 +43,9 @@ class _Reference:
         self.kin = problem.kinematics
         self.heel_gait = "heel" in {c.kind for c in problem.phases[0].contacts}
         self.v = v
-        self.d = 0.30 + 0.25 * v
+        legs = problem.robot.shin_length + problem.robot.thigh_length  # [m]
+        self.hip_height = problem.robot.foot.height + _HIP_HEIGHT * legs
+        self.d = (0.30 + 0.25 * v) * legs / 0.8
         self.T = self.d / v
         self.T_ds = (0.08 if self.heel_gait else 0.12) * self.T
         self.land_angle = _HEEL_ANGLE if self.heel_gait else 0.0
@@ -76,7 +81,7 @@ class _Reference:
 
     def q(self, t) -> np.ndarray:
         """Full paper configuration at time t."""
-        hip = np.array([-self.d / 2 + self.v * t, _HIP_HEIGHT])
+        hip = np.array([-self.d / 2 + self.v * t, self.hip_height])
         left, qf1, right, qf2 = self.feet(t)
         q1, q2, _ = (float(x) for x in self.kin.leg_ik(hip, left))
         q4, q3, _ = (float(x) for x in self.kin.leg_ik(hip, right))

@@ -382,8 +382,10 @@ class _Builder:
                                      ("velocity", qd, r.velocity_limit),
                                      ("power", tau * qd, r.power_limit)):
             self.add(family, label, value / (self.scale * keep * ca.DM(bound)), -1.0, 1.0)
-        knees = [self.robot.model.joints[self.robot.joint_ids[s][1]].idx_q for s in SIDES]
-        self.add("knee", label, q[knees] - self.options.knee_margin)  # no counter-flexion
+        knee_ids = [self.robot.joint_ids[s][1] for s in SIDES]
+        knees = [self.robot.model.joints[j].idx_q for j in knee_ids]
+        sign = ca.DM([self.robot.joint_sign(j) for j in knee_ids])  # flexion > 0 about +y
+        self.add("knee", label, sign * q[knees] - self.options.knee_margin)  # no counter-flexion
 
 
 def _swap_matrix() -> np.ndarray:

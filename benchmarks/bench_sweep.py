@@ -1,0 +1,50 @@
+"""Benchmark the two-gait speed sweep (paper Fig. 8) and its growth with the speed count.
+
+Run:  python benchmarks/bench_sweep.py [--from 0.1] [--to 1.2] [--step 0.01] [--jobs 2]
+      python benchmarks/bench_sweep.py --growth      # time N and 2N speeds, one gait
+
+Prints wall time, points solved, feasible intervals and seconds per point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bipedopt import sweep_speeds
+
+
+def run(gaits, speeds, jobs: int, resolution: float) -> float:
+    t = time.perf_counter()
+    for gait in gaits:
+        res = sweep_speeds(gait, speeds, jobs=jobs, resolution=resolution, progress=True)
+        n = len(res.points)
+        print(f"{gait:<10} {n:4d} points  intervals {res.feasible_intervals()}  "
+              f"ends {[(e['end'], e['families']) for e in res.binding_at_ends()]}")
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--from", dest="lo", type=float, default=0.10)
+    parser.add_argument("--to", dest="hi", type=float, default=1.20)
+    parser.add_argument("--step", type=float, default=0.01)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--resolution", type=float, default=0.005)
+    parser.add_argument("--growth", action="store_true")
+    args = parser.parse_args()
+    speeds = np.round(np.arange(args.lo, args.hi + 1e-9, args.step), 6)
+    if args.growth:
+        for n in (len(speeds) // 4, len(speeds) // 2):
+            sub = speeds[:n]
+            t = run(["heel-toe"], sub, args.jobs, 0.0)
+            print(f"{n} speeds: {t:.1f} s ({t / n:.2f} s per speed)")
+        return
+    t = run(["flat-foot", "heel-toe"], speeds, args.jobs, args.resolution)
+    print(f"two-gait sweep of {len(speeds)} speeds: {t:.1f} s (target <= 120 s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -153,6 +153,33 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """Sweep speeds for one or more gaits; write the CSV, the table and the Fig. 8 plot."""
+    import numpy as np
+
+    from bipedopt.optimize.sweep import plot_sweeps, sweep_speeds
+
+    if not args.step > 0 or not args.to >= args.start > 0:
+        raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
+                            f"{args.step}: need 0 < from <= to and step > 0")
+    speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
+    results = []
+    for gait in args.gait:
+        res = sweep_speeds(gait, speeds, knots=args.knots, resolution=args.resolution,
+                           jobs=args.jobs, out=args.out, progress=not args.quiet)
+        results.append(res)
+        ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
+        print(f"{res.gait}: feasible {ranges}")
+        for end in res.binding_at_ends():
+            print(f"  {end['end']} end {end['speed']:.4f} m/s: {', '.join(end['families']) or '-'}")
+        if res.missing:
+            print(f"  missing (interrupted): {res.missing}")
+    if args.plot:
+        plot_sweeps(results, path=args.plot)
+        print(f"figure {args.plot}")
+    return 0
+
+
 def _cmd_play(args: argparse.Namespace) -> int:
     """Play a saved solution in meshcat on localhost, or write it as an HTML page."""
     sol = _load(args.solution)
@@ -287,6 +314,25 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--html", default=None, metavar="PAGE.html",
                       help="write a self-contained HTML animation instead of serving")
     play.set_defaults(func=_cmd_play)
+    sw = commands.add_parser(
+        "sweep", help="sweep walking speeds: feasible ranges and the Fig. 8 plot",
+        description="Solve each gait over a range of speeds by continuation, bisect the ends "
+        "of the feasible ranges, append every finished point to --out (re-running with "
+        "the same --out resumes), and draw the paper's Fig. 8.",
+    )
+    sw.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
+                    help="gaits to sweep (default: both)")
+    sw.add_argument("--from", dest="start", type=float, default=0.1, help="lowest speed [m/s]")
+    sw.add_argument("--to", type=float, default=1.2, help="highest speed [m/s]")
+    sw.add_argument("--step", type=float, default=0.05, help="speed step [m/s]")
+    sw.add_argument("--resolution", type=float, default=0.005,
+                    help="bisect range ends to this width [m/s] (0: no bisection)")
+    sw.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
+    sw.add_argument("--jobs", type=int, default=1, help="worker processes")
+    sw.add_argument("--out", default=None, help="CSV of the points (resumable)")
+    sw.add_argument("--plot", default=None, help="write the Fig. 8 plot to this file")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
+    sw.set_defaults(func=_cmd_sweep)
     return parser
 
 

@@ -181,3 +181,18 @@ def test_bad_speeds_are_clear_errors(speeds, match):
 def test_unknown_gait_is_a_clear_error():
     with pytest.raises(ChoiceError, match=r"unknown gait 'hopping'"):
         sweep_speeds("hopping", [0.5], solver=fake_solver, progress=False)
+
+
+def test_cli_sweep_bad_range_is_a_one_line_error(capsys):
+    from bipedopt.cli import main
+
+    assert main(["sweep", "--from", "0.5", "--to", "0.2", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "bad speed range --from 0.5 --to 0.2" in err and "Traceback" not in err
+
+
+def test_cli_sweep_unknown_gait_is_a_one_line_error(capsys):
+    from bipedopt.cli import main
+
+    assert main(["sweep", "--gait", "hopping", "--from", "0.3", "--to", "0.3", "--quiet"]) == 1
+    assert "unknown gait 'hopping'" in capsys.readouterr().err

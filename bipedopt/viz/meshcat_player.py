@@ -97,7 +97,7 @@ class SideCamera:
         shown_height = 1.7  # [m]: feet to a little above the trunk
         tan = math.tan(math.radians(cls.fov) / 2)
         distance = max(shown_height / 2, (x1 - x0) / (2 * aspect)) / tan
-        return cls(((x0 + x1) / 2, 0.0, 0.6), distance, 0.15)
+        return cls(((x0 + x1) / 2, 0.0, 0.6), distance, 0.08)
 
     @classmethod
     def for_walk(cls, traj: WalkTrajectory, aspect: float = 4 / 3) -> SideCamera:
@@ -385,6 +385,13 @@ class MeshcatPlayer:
         return html[:cut] + caption + html[cut:]
 
 
+def _check_aspect(aspect) -> float:
+    if isinstance(aspect, bool) or not isinstance(aspect, int | float) \
+            or not math.isfinite(aspect) or aspect <= 0:
+        raise ParameterError("aspect", aspect, "a finite number > 0 (width / height)")
+    return float(aspect)
+
+
 def _escape(text: str) -> str:
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
@@ -416,7 +423,7 @@ def play(solution, steps: int = 4, rate: float = 1.0, *, fps: float = 30.0, view
         (it also stops when Python exits).
     """
     traj = walk(solution, steps, fps, rate)
-    player = MeshcatPlayer(traj.robot, viewer, forces=forces)
+    player = MeshcatPlayer(traj.robot, viewer, forces=forces, quiet=True)
     print(f"meshcat viewer: {player.url}", flush=True)
     if open:
         player.viewer.open()
@@ -430,7 +437,7 @@ def play(solution, steps: int = 4, rate: float = 1.0, *, fps: float = 30.0, view
 
 def to_html(solution, path: str | Path, steps: int = 4, rate: float = 1.0, *,
             fps: float = 30.0, forces: bool = True, autoplay: bool = True,
-            start_time: float | None = None) -> Path:
+            start_time: float | None = None, aspect: float = 4 / 3) -> Path:
     """Write a self-contained HTML page that plays ``steps`` steps of ``solution``.
 
     The page (about 1 MB: meshcat's viewer is embedded) needs no server and no
@@ -445,6 +452,8 @@ def to_html(solution, path: str | Path, steps: int = 4, rate: float = 1.0, *,
         forces: draw the ground reaction forces.
         autoplay: start playing on load (else paused at the first frame).
         start_time: open paused at this animation time [s].
+        aspect: width / height of the window the camera is framed for
+            (:meth:`SideCamera.for_walk`).
 
     Returns:
         The path written.
@@ -452,6 +461,7 @@ def to_html(solution, path: str | Path, steps: int = 4, rate: float = 1.0, *,
     path = Path(path)
     traj = walk(solution, steps, fps, rate)
     with MeshcatPlayer(traj.robot, forces=forces, quiet=True) as player:
+        player.setup_scene(SideCamera.for_walk(traj, _check_aspect(aspect)))
         html = player.static_html(traj, fps, autoplay=autoplay, start_time=start_time,
                                   title=_title(solution))
     try:

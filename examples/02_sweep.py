@@ -3,9 +3,10 @@
 Run: ``python examples/02_sweep.py [--gait heel-toe] [--speeds 0.8,0.9,1.0]``
 (about two minutes per speed). A speed is *feasible* when its status is
 ``"optimal"``; an infeasible speed carries the limit scale lambda* > 1 by which the
-Table IV limits would have to grow. This is a hand-written loop: a full
-``sweep_speeds`` with continuation in both directions is not in the package yet.
-``--quick`` evaluates the built-in guess at each speed instead of solving.
+Table IV limits would have to grow. This is the hand-written loop; for feasible
+ranges with continuation and bisection of the range ends (the paper's Fig. 8) use
+``bipedopt.sweep_speeds`` or ``bipedopt sweep``. ``--quick`` evaluates the
+built-in guess at each speed instead of solving.
 """
 
 import argparse

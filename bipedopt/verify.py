@@ -31,7 +31,7 @@ from bipedopt.dynamics.distribution import distribute_batch, distribution_constr
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
 
 SIDES = ("left", "right")
-SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee")
+SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee", "position")
 """Families checked between the NLP's samples: fixed by adding samples there."""
 
 
@@ -158,7 +158,9 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     lim = {"torque": robot.torque_limit, "velocity": robot.velocity_limit,
            "power": robot.power_limit}
     viol = {k: [] for k in ("closure", "torque", "velocity", "power", "contact", "clearance",
-                            "knee")}
+                            "knee", "position")}
+    pos_lo = np.where(np.isfinite(robot.position_limit[:, 0]), robot.position_limit[:, 0], -np.inf)
+    pos_hi = np.where(np.isfinite(robot.position_limit[:, 1]), robot.position_limit[:, 1], np.inf)
     where = {k: [] for k in viol}
     knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
     knee_sign = np.array([robot.joint_sign(robot.joint_ids[s][1]) for s in SIDES])
@@ -204,9 +206,13 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             where["clearance"].append(label)
             viol["knee"].append(-min(knee_sign * q[k][knees]))
             where["knee"].append(label)
+            qa = q[k][act]
+            viol["position"].append(max(np.max(pos_lo - qa), np.max(qa - pos_hi)))
+            where["position"].append(label)
     tols = {"closure": (1e-8, "m, m/s, m/s^2"), "torque": (1e-6, "(fraction of limit)"),
             "velocity": (1e-6, "(fraction of limit)"), "power": (1e-6, "(fraction of limit)"),
-            "contact": (1e-6, "N, N.m"), "clearance": (1e-7, "m"), "knee": (1e-8, "rad")}
+            "contact": (1e-6, "N, N.m"), "clearance": (1e-7, "m"), "knee": (1e-8, "rad"),
+            "position": (1e-8, "rad")}
     for name, (tol, unit) in tols.items():
         _worst(report, name, viol[name], where[name], tol, unit)
         report.violations[name] = [(key, tau, float(val)) for (key, tau), val in

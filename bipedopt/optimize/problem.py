@@ -36,7 +36,7 @@ from bipedopt.gait.splines import basis, lobatto
 
 DISTRIBUTIONS = ("qp", "paper")
 FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "impulse",
-            "takeoff", "clearance", "knee", "reach", "duration")
+            "takeoff", "clearance", "knee", "position", "reach", "duration")
 _FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
 
 
@@ -382,6 +382,12 @@ class _Builder:
                                      ("velocity", qd, r.velocity_limit),
                                      ("power", tau * qd, r.power_limit)):
             self.add(family, label, value / (self.scale * keep * ca.DM(bound)), -1.0, 1.0)
+        iq = [int(self.robot.model.joints[j].idx_q) for j in self.robot.actuated_joint_ids]
+        lo, hi = self.robot.position_limit[:, 0], self.robot.position_limit[:, 1]
+        finite = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 100.0)
+        if finite.any():  # URDF joint-angle limits
+            sel = [iq[k] for k in np.flatnonzero(finite)]
+            self.add("position", label, q[sel], lo[finite], hi[finite])
         knee_ids = [self.robot.joint_ids[s][1] for s in SIDES]
         knees = [self.robot.model.joints[j].idx_q for j in knee_ids]
         sign = ca.DM([self.robot.joint_sign(j) for j in knee_ids])  # flexion > 0 about +y

@@ -164,12 +164,11 @@ def _visual_corners(robot, q) -> np.ndarray:
     corners = []
     for g, m in zip(robot.visual_model.geometryObjects, gdata.oMg, strict=True):
         shape = g.geometry
-        if hasattr(shape, "halfSide"):  # box
-            half = np.asarray(shape.halfSide)
-        else:  # cylinder about z
-            half = np.array([shape.radius, shape.radius, shape.halfLength])
-        for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3):
-            corners.append(m.act(signs * half))
+        shape.computeLocalAABB()  # coal: boxes, cylinders and meshes alike
+        lo = np.asarray(shape.aabb_local.min_) * g.meshScale
+        hi = np.asarray(shape.aabb_local.max_) * g.meshScale
+        for pick in np.array(np.meshgrid([0, 1], [0, 1], [0, 1])).T.reshape(-1, 3):
+            corners.append(m.act(np.where(pick, hi, lo)))
     return np.array(corners)
 
 
@@ -232,6 +231,31 @@ def test_live_viewer_shows_the_robot_in_headless_chromium(sol, tmp_path):
         png = screenshot(player.url, tmp_path / "live.png", budget_ms=3000)
     masks, _ = _colour_masks(png)
     assert masks["blue"].sum() > 300 and masks["red"].sum() > 300 and masks["grey"].sum() > 300
+
+
+@needs_chromium
+def test_a_robot_with_mesh_visuals_plays_too(tmp_path):
+    """Talos (example-robot-data meshes) reduced to the sagittal plane, its guess step."""
+    from bipedopt.optimize.guess import initial_guess
+    from bipedopt.optimize.solve import cached_problem, make_solution
+    from bipedopt.robot.examples import load_example
+
+    problem = cached_problem(load_example("talos"), "heel-toe", None)
+    sol = make_solution(problem, initial_guess(problem, 0.9), 0.9, "failed", "guess",
+                        float("nan"), {"iterations": 0}, n=120)
+    path = to_html(sol, tmp_path / "talos.html", steps=1)
+    assert path.stat().st_size > 2_000_000  # the meshes are embedded
+    png = screenshot(f"{path.as_uri()}#t=0.2", tmp_path / "talos.png", budget_ms=8000)
+    _, img = _colour_masks(png)
+    traj = walk(sol, 1)
+    camera = SideCamera.for_walk(traj)
+    i = int(round(0.2 * 30))
+    uv = camera.project(_visual_corners(sol.robot, traj.q[i]), 800, 600)
+    lo, hi = np.clip(uv.min(axis=0), 0, None).astype(int), uv.max(axis=0).astype(int)
+    dark = img.max(axis=2) < 0.3  # Talos's black covers; the page is white and sand
+    dark[:24] = False
+    assert dark[lo[1]:hi[1], lo[0]:hi[0]].sum() > 2000
+    assert dark[lo[1]:hi[1], lo[0]:hi[0]].sum() > 0.95 * dark.sum()
 
 
 # -- figures -----------------------------------------------------------------------------

@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.robot.biped import SIDES
-from bipedopt.viz.trajectory import X_INDEX, WalkTrajectory, walk
+from bipedopt.viz.trajectory import X_INDEX, Z_INDEX, WalkTrajectory, walk
 
 BACKGROUND = (1.0, 1.0, 1.0)
 GROUND_COLOUR = (0.93, 0.87, 0.70)  # sand: neither grey nor a leg colour
@@ -86,24 +86,31 @@ class SideCamera:
     fov: float = 75.0
 
     @classmethod
-    def for_range(cls, x_range: tuple[float, float], aspect: float = 4 / 3) -> SideCamera:
-        """A view of ``x_range`` [m] (plus 0.3 m each side) and 1.7 m of height.
+    def for_range(cls, x_range: tuple[float, float], aspect: float = 4 / 3,
+                  hip_height: float = 0.85, near: float = 0.0) -> SideCamera:
+        """A view of ``x_range`` (plus 0.3 m each side) and of 2.1 hip heights [m].
 
         Args:
             x_range: smallest and largest x to show [m].
             aspect: width / height of the view.
+            hip_height: the robot's hip height [m]; the view spans -0.25 to 1.85 times it
+                (feet to above the trunk, for human-like proportions).
+            near: how far the robot reaches towards the camera (-y) [m]; the view is
+                framed on the plane y = -near.
         """
         x0, x1 = float(x_range[0]) - 0.3, float(x_range[1]) + 0.3
-        shown_height = 1.7  # [m]: feet to a little above the trunk
+        shown_height = 2.1 * hip_height
         tan = math.tan(math.radians(cls.fov) / 2)
-        distance = max(shown_height / 2, (x1 - x0) / (2 * aspect)) / tan
-        return cls(((x0 + x1) / 2, 0.0, 0.6), distance, 0.08)
+        distance = max(shown_height / 2, (x1 - x0) / (2 * aspect)) / tan + max(near, 0.0)
+        return cls(((x0 + x1) / 2, 0.0, 0.8 * hip_height), distance, 0.08)
 
     @classmethod
     def for_walk(cls, traj: WalkTrajectory, aspect: float = 4 / 3) -> SideCamera:
         """The view :class:`MeshcatPlayer` uses for ``traj``: the hip's path +- 0.4 m."""
         hip_x = traj.q_paper[:, X_INDEX]
-        return cls.for_range((float(hip_x.min()) - 0.4, float(hip_x.max()) + 0.4), aspect)
+        hip_z = float(traj.q_paper[:, Z_INDEX].max())
+        return cls.for_range((float(hip_x.min()) - 0.4, float(hip_x.max()) + 0.4), aspect,
+                             hip_z if hip_z > 0 else 0.85, _reach_towards_camera(traj))
 
     def project(self, points, width: int, height: int) -> np.ndarray:
         """Pixel coordinates (u right, v down) of world ``points`` (N x 3) [m]."""
@@ -119,6 +126,17 @@ class SideCamera:
         ndc_x = (rel @ right) / (depth * tan * width / height)
         ndc_y = (rel @ up) / (depth * tan)
         return np.column_stack([(ndc_x + 1) / 2 * width, (1 - ndc_y) / 2 * height])
+
+
+def _reach_towards_camera(traj: WalkTrajectory) -> float:
+    """Largest -y [m] of the robot's visual geometry centres in the first frame."""
+    robot = traj.robot
+    if robot.visual_model is None or robot.visual_model.ngeoms == 0:
+        return 0.0
+    data, gdata = robot.model.createData(), robot.visual_model.createData()
+    pin.forwardKinematics(robot.model, data, traj.q[0])
+    pin.updateGeometryPlacements(robot.model, data, robot.visual_model, gdata)
+    return max(0.0, max(-float(m.translation[1]) for m in gdata.oMg))
 
 
 class ViewerError(BipedOptError):
@@ -293,8 +311,10 @@ class MeshcatPlayer:
     def display(self, q, points=None, wrenches=None) -> None:
         """Show configuration ``q`` (Pinocchio) and, per side, a CoP point and wrench."""
         if not self._placed:
-            x = float(self.robot.to_paper(q)[X_INDEX])
-            self.setup_scene(SideCamera.for_range((x - 0.5, x + 0.5)))
+            qp = self.robot.to_paper(q)
+            x, z = float(qp[X_INDEX]), float(qp[Z_INDEX])
+            self.setup_scene(SideCamera.for_range((x - 0.5, x + 0.5), hip_height=z
+                                                  if z > 0 else 0.85))
         self.viz.display(np.asarray(q, dtype=float))
         for side in SIDES:
             point = (points or {}).get(side, np.full(3, np.nan))

@@ -25,6 +25,7 @@ _SWAP = {"qf1": "qf2", "qf2": "qf1", "q1": "q4", "q4": "q1", "q2": "q3", "q3": "
 SWAP_INDEX = np.array([PAPER_COORDINATES.index(_SWAP.get(n, n)) for n in PAPER_COORDINATES])
 """Permutation of the paper coordinates that swaps the legs (eq. (7))."""
 X_INDEX = PAPER_COORDINATES.index("x")
+Z_INDEX = PAPER_COORDINATES.index("y")  # the paper's y is the hip height (world z)
 
 
 @dataclass

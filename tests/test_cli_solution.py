@@ -6,10 +6,8 @@ no test runs the optimizer; ``optimize`` is tested with ``optimize_gait`` replac
 
 import dataclasses
 import re
-import socket
 import subprocess
 import sys
-from urllib.parse import urlparse
 
 import numpy as np
 import pytest
@@ -18,6 +16,7 @@ from solutions import guess_solution
 import bipedopt.optimize.solve
 from bipedopt import load_solution
 from bipedopt.cli import main
+from bipedopt.viz import MeshcatPlayer
 
 
 @pytest.fixture(scope="module")
@@ -122,15 +121,19 @@ def test_play_html_writes_a_page(saved, tmp_path, capsys):
     assert f"wrote {page}" in capsys.readouterr().out
 
 
-def test_play_once_serves_plays_and_stops_the_server(saved, capsys):
+def test_play_once_serves_plays_and_stops_the_server(saved, monkeypatch, capsys):
+    servers = []
+    close = MeshcatPlayer.close
+
+    def recording_close(self):
+        servers.append(self.viewer.window.server_proc)
+        close(self)
+
+    monkeypatch.setattr(MeshcatPlayer, "close", recording_close)
     assert main(["play", str(saved), "--once", "--steps", "1", "--rate", "3"]) == 0
     out = capsys.readouterr().out
-    match = re.search(r"meshcat viewer: (http://127\.0\.0\.1:\d+/static/)", out)
-    assert match, out
-    url = urlparse(match.group(1))
-    with socket.socket() as s:
-        s.settimeout(1.0)
-        assert s.connect_ex((url.hostname, url.port)) != 0  # the server is gone
+    assert re.search(r"meshcat viewer: http://127\.0\.0\.1:\d+/static/", out), out
+    assert len(servers) == 1 and servers[0].poll() is not None  # started, then stopped
 
 
 # -- optimize (optimize_gait replaced by the guess) ----------------------------------------

@@ -6,7 +6,6 @@ periodic step, not an optimum. Screenshots need headless Chromium (Debian
 """
 
 import socket
-import time
 from urllib.parse import urlparse
 
 import matplotlib.image
@@ -129,11 +128,7 @@ def test_live_viewer_plays_a_short_walk_and_closes_its_server(sol, capsys):
         proc = player.viewer.window.server_proc
     finally:
         player.close()
-    assert proc.poll() is not None and not player.running
-    deadline = time.monotonic() + 5.0
-    while _port_open(url) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _port_open(url)
+    assert proc.poll() is not None and not player.running  # the process is gone
     player.close()  # idempotent
 
 

@@ -382,7 +382,7 @@ class MeshcatPlayer:
             autoplay: start playing (looping) on load.
             start_time: open paused at this animation time [s] instead; the page's URL
                 fragment ``#t=SECONDS`` does the same for any page.
-            title: caption shown at the top left (e.g. gait, speed, cost).
+            title: caption shown at the bottom left (e.g. gait, speed, cost).
         """
         self.viz.display(traj.q[0])
         self.viewer.set_animation(self.animation(traj, fps), play=autoplay, repetitions=100000)

@@ -1,4 +1,7 @@
-"""Print the docs/results.md summary of saved solutions: python docs/solution_summary.py a.npz ..."""
+"""Print the docs/results.md summary of saved solutions.
+
+Usage: python docs/solution_summary.py a.npz [b.npz ...]
+"""
 
 import sys
 
@@ -8,6 +11,7 @@ from bipedopt import load_solution
 
 
 def summary(path: str) -> None:
+    """Print status, cost, step, limits, forces and impulses of the solution at ``path``."""
     sol = load_solution(path)
     robot = sol.robot
     print(f"## {path}: {sol!r}")

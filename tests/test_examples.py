@@ -12,7 +12,8 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 def test_every_example_is_listed_in_the_examples_readme():
     listed = (EXAMPLES / "README.md").read_text()
     scripts = sorted(p.name for p in EXAMPLES.glob("*.py"))
-    assert scripts == ["01_optimize.py", "02_sweep.py", "03_playback.py", "04_figures.py"]
+    assert scripts == ["01_optimize.py", "02_sweep.py", "03_playback.py", "04_figures.py",
+                       "05_talos.py"]
     for name in scripts:
         assert f"`{name}`" in listed
 
@@ -22,6 +23,7 @@ def test_every_example_is_listed_in_the_examples_readme():
     ("02_sweep.py", []),
     ("03_playback.py", ["walk.html"]),
     ("04_figures.py", [f"figures/{n}.png" for n in ("stick", "feet", "torques", "reactions")]),
+    ("05_talos.py", ["talos.html"]),
 ])
 def test_example_runs_in_quick_mode(script, expected, tmp_path):
     result = subprocess.run([sys.executable, str(EXAMPLES / script), "--quick"], cwd=tmp_path,

@@ -182,7 +182,8 @@ def _robot_meta(robot) -> dict:
     if robot is None:
         return {}
     spec = robot.spec
-    return {"name": robot.name, "urdf": robot.urdf,
+    example = getattr(robot, "example", None)
+    return {"name": robot.name, "urdf": robot.urdf, "example": example,
             "spec": {"left": spec.left.__dict__, "right": spec.right.__dict__,
                      "base": list(spec.base), "friction": spec.friction,
                      "power_limits": spec.power_limits, "torque_limits": spec.torque_limits,
@@ -194,6 +195,10 @@ def _robot_from_meta(meta: dict):
 
     if not meta or not meta.get("urdf"):
         return Biped.hydroid()
+    if meta.get("example"):  # mesh paths of the saving machine: rebuild from the package
+        from bipedopt.robot.examples import load_example
+
+        return load_example(meta["example"])
     s = meta["spec"]
     spec = BipedSpec(left=LegSpec(**s["left"]), right=LegSpec(**s["right"]),
                      base=tuple(s["base"]), friction=s["friction"],

@@ -119,5 +119,7 @@ def load_example(name: str) -> Biped:
         URDFError: example-robot-data is not installed.
     """
     if name == "talos":
-        return talos()
+        robot = talos()
+        robot.example = "talos"  # saved solutions reload it from example-robot-data
+        return robot
     raise ChoiceError("example robot", name, EXAMPLES)

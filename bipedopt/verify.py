@@ -29,6 +29,7 @@ import pinocchio as pin
 from bipedopt.dynamics.contact import contact_drift, contact_jacobian, contact_set
 from bipedopt.dynamics.distribution import distribute_batch, distribution_constraints
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
+from bipedopt.optimize.problem import touchdown_points
 
 SIDES = ("left", "right")
 SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee", "position")
@@ -228,8 +229,13 @@ def verify(solution, n: int = 2000) -> VerificationReport:
         C, _, _ = distribution_constraints(robot, contacts)
         checks = {"post-impact contact velocity": np.abs(J @ res.v_plus).max(),
                   "impulse cone/CoP (30)-(31)": -(C @ res.impulse).min(initial=np.inf)}
+        pin.computeJointJacobians(model, data, e["q"])
+        phase = problem.gait.phases[problem.gait.transitions.index(transition)]
+        for side, point in touchdown_points(transition, phase):
+            Jp = pin.getFrameJacobian(model, data, robot.frame_ids[side][point],
+                                      pin.LOCAL_WORLD_ALIGNED)
+            checks[f"touch-down {side} {point} moving down"] = (Jp @ e["v_minus"])[2]
         for side, point in transition.takeoff:
-            pin.computeJointJacobians(model, data, e["q"])
             fid = robot.frame_ids[side][point]
             Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
             checks[f"take-off {side} {point}"] = -(Jp @ res.v_plus)[2]

@@ -226,6 +226,18 @@ def test_variant_nlp_builds_with_a_finite_guess(tmp_path):
     assert np.isfinite(x).all() and np.isfinite(g).all()
 
 
+@pytest.mark.slow
+def test_variant_optimizes_to_a_certified_result(tmp_path):
+    """Issue 6: the second robot goes through optimize_gait like the Hydroid."""
+    from bipedopt import optimize_gait, verify
+
+    b = Biped.from_urdf(write(tmp_path, hydroid_urdf(VARIANT)), BipedSpec.hydroid(VARIANT))
+    sol = optimize_gait(0.5, "flat-foot", robot=b)
+    assert sol.status == "optimal", sol.message
+    assert verify(sol, n=1000).passed
+    assert sol.robot is b and sol.step_length > 0
+
+
 # -- bad specs ----------------------------------------------------------------------------------
 
 

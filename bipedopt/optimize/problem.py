@@ -36,7 +36,7 @@ from bipedopt.gait.splines import basis, lobatto
 
 DISTRIBUTIONS = ("qp", "paper")
 FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "impulse",
-            "takeoff", "clearance", "knee", "position", "reach", "duration")
+            "takeoff", "touchdown", "clearance", "knee", "position", "reach", "duration")
 _FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
 
 
@@ -508,6 +508,7 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
 
     # landing impact (eq. (4) or (5)) then leg swap (eq. (7))
     land_contacts = contact_set(gait.landing.impact)
+    _touchdown_rows(b, gait.landing, gait.phases[-1], q_T_pin, v_T_pin, "landing")
     v_plus, imp = b.impact(land_contacts)(q_T_pin, v_T_pin)
     _impulse_rows(b, land_contacts, imp, "landing impulse")
     for side, point in gait.landing.takeoff:
@@ -635,6 +636,8 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
             _, v_end, _ = pk.motion(th1, end_vel, ca.SX.zeros(len(names)), d)
             if transition.impact is not None:
                 ic = contact_set(transition.impact)
+                _touchdown_rows(b, transition, phase, ca.DM(P) @ q_end_p, v_end,
+                                f"{lay.key} end")
                 v_end, imp_i = b.impact(ic)(ca.DM(P) @ q_end_p, v_end)
                 _impulse_rows(b, ic, imp_i, f"{lay.key} end impulse")
             for side, point in transition.takeoff:
@@ -678,6 +681,26 @@ def _hold(kind: str):
     from bipedopt.gait.catalog import Foothold
 
     return Foothold({"flat": "sole"}.get(kind, kind), 0)
+
+
+def touchdown_points(transition, phase) -> list[tuple[str, str]]:
+    """Heel/toe points that touch the ground at ``transition`` (not on it in ``phase``)."""
+    new = _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
+    if transition.at is not None:
+        new |= _points_in_contact(transition.at.support)
+    new -= _points_in_contact(phase.configuration.support)
+    return sorted(p for p in new if p[1] in ("heel", "toe"))
+
+
+def _touchdown_rows(b: _Builder, transition, phase, q, v_minus, label: str) -> None:
+    """The landing points move down (or not at all) just before the impact.
+
+    Without it an impactless landing can approach from below the ground between the
+    last samples (h(1) = 0 with dh/dt(1) > 0).
+    """
+    for side, point in touchdown_points(transition, phase):
+        b.add("touchdown", f"{label} {side} {point}", -b.point_velocity(side, point, q,
+                                                                          v_minus)[2])
 
 
 def _contact_rows(b: _Builder, contacts, C: np.ndarray, lam, label: str) -> None:

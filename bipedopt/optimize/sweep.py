@@ -34,6 +34,7 @@ from bipedopt.gait.catalog import get_gait
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
            "binding", "source", "seconds", "iterations")
 LIMIT_FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "clearance",
+                  "touchdown",
                   "position",
                   "impulse", "takeoff", "knee", "reach", "duration")
 

@@ -29,6 +29,9 @@ POINTS = ("sole", "heel", "toe")
 # Paper coordinate names per side: foot, shin, thigh.
 LEG_COORDINATES = {"left": ("qf1", "q1", "q2"), "right": ("qf2", "q4", "q3")}
 PAPER_ORDER = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
+# Eq. (7): the leg swap maps each paper coordinate to the one it takes its value from.
+LEG_SWAP = {"qf1": "qf2", "qf2": "qf1", "q1": "q4", "q4": "q1", "q2": "q3", "q3": "q2",
+            "q5": "q5", "x": "x", "y": "y"}
 
 
 @dataclass(frozen=True)

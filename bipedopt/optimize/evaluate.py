@@ -13,7 +13,7 @@ import numpy as np
 
 from bipedopt.dynamics.contact import contact_set, impact
 from bipedopt.dynamics.distribution import distribute_batch, paper_distribution
-from bipedopt.gait.catalog import PAPER_ORDER
+from bipedopt.gait.catalog import LEG_SWAP, PAPER_ORDER
 from bipedopt.gait.splines import basis
 
 
@@ -113,8 +113,6 @@ def transition_impacts(problem, x, v: float) -> list[dict]:
 def swap_paper(q_paper: np.ndarray, d: float = 0.0) -> np.ndarray:
     """Eq. (7) leg swap of a paper configuration, x shifted back by ``d``."""
     idx = {n: i for i, n in enumerate(PAPER_ORDER)}
-    pairs = {"qf1": "qf2", "qf2": "qf1", "q1": "q4", "q4": "q1", "q2": "q3", "q3": "q2",
-             "q5": "q5", "x": "x", "y": "y"}
-    out = np.array([q_paper[idx[pairs[n]]] for n in PAPER_ORDER])
+    out = np.array([q_paper[idx[LEG_SWAP[n]]] for n in PAPER_ORDER])
     out[idx["x"]] -= d
     return out

@@ -30,7 +30,15 @@ from bipedopt.dynamics.contact import contact_jacobian_function, contact_set, im
 from bipedopt.dynamics.distribution import distribution_constraints, distribution_terms
 from bipedopt.dynamics.symbolic import SymbolicModel
 from bipedopt.exceptions import ChoiceError, ParameterError
-from bipedopt.gait.catalog import LEG_COORDINATES, PAPER_ORDER, SIDES, Configuration, Gait, get_gait
+from bipedopt.gait.catalog import (
+    LEG_COORDINATES,
+    LEG_SWAP,
+    PAPER_ORDER,
+    SIDES,
+    Configuration,
+    Gait,
+    get_gait,
+)
 from bipedopt.gait.parametrization import REACH_LIMIT, ChainKinematics
 from bipedopt.gait.splines import basis, lobatto
 
@@ -397,9 +405,7 @@ class _Builder:
 def _swap_matrix() -> np.ndarray:
     """Eq. (7) in paper coordinates: exchange leg 1 and leg 2."""
     A = np.zeros((9, 9))
-    pairs = {"qf1": "qf2", "qf2": "qf1", "q1": "q4", "q4": "q1", "q2": "q3", "q3": "q2",
-             "q5": "q5", "x": "x", "y": "y"}
-    for new, old in pairs.items():
+    for new, old in LEG_SWAP.items():
         A[PAPER_ORDER.index(new), PAPER_ORDER.index(old)] = 1.0
     return A
 

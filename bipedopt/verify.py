@@ -260,7 +260,6 @@ def verify(solution, n: int = 2000) -> VerificationReport:
 
 def _anchors(problem, robot, contacts, d):
     """(frame id, expected (x, z)) of each contact point on its foothold."""
-
     out = []
     lay = next(p for p in problem.phases if p.contacts == contacts)
     for side, hold in lay.configuration.support.items():

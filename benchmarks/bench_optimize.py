@@ -6,7 +6,9 @@ Run:  python benchmarks/bench_optimize.py [--speed 0.9] [--neighbour 0.88]
 * warm: cached NLP, warm start from the solution at a neighbouring speed;
 * baseline: the same problem solved as the paper did -- SQP with finite-difference
   gradients (scipy SLSQP on the same numeric CasADi functions of the
-  ``distribution="paper"`` NLP, started from the same warm start).
+  ``distribution="paper"`` NLP with the paper's 31/32 variables, not lifted, started
+  from the same warm start). Warm includes the certification (verify), the baseline
+  does not.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import time
 import numpy as np
 from scipy.optimize import minimize
 
-from bipedopt import optimize_gait
+from bipedopt import ProblemOptions, optimize_gait
 from bipedopt.optimize import solve as solve_module
 from bipedopt.optimize.refine import transfer
 
@@ -66,7 +68,9 @@ def main() -> None:
         t_warm = time.perf_counter() - t
         print(f"{gait:<10} {f'warm (from v={args.neighbour})':<34} {t_warm:8.2f} "
               f"{warm.stats['iterations']:6d} {warm.status:<11} {warm.cost:9.1f}")
-        paper = solve_module.cached_problem(None, gait, None, "paper")
+        # the paper's problem: its 31/32 variables (not lifted), closed-form distribution
+        paper = solve_module.cached_problem(None, gait, None, "paper",
+                                            ProblemOptions(lifted=False))
         x0 = transfer(neighbour, paper)
         base = slsqp_baseline(paper, x0, args.speed)
         print(f"{gait:<10} {'baseline SLSQP + finite differences':<34} {base['seconds']:8.2f} "

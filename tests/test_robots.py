@@ -571,3 +571,18 @@ def test_talos_unreduced_is_rejected(talos):
 def test_unknown_example():
     with pytest.raises(ChoiceError, match=r"unknown example robot 'talso'.*Did you mean 'talos'"):
         load_example("talso")
+
+
+@pytest.mark.slow
+def test_saved_talos_gait_reloads_and_passes_verify():
+    """docs/data/talos_flat_foot_0.5.npz (examples/05_talos.py) re-certified from scratch."""
+    from pathlib import Path
+
+    from bipedopt import load_solution, verify
+
+    path = Path(__file__).resolve().parent.parent / "docs/data/talos_flat_foot_0.5.npz"
+    sol = load_solution(path)
+    assert sol.robot.name == "talos_sagittal" and sol.status == "optimal"
+    assert sol.robot.total_mass == pytest.approx(90.272192, abs=1e-6)
+    report = verify(sol, n=1000)
+    assert report.passed, str(report)

@@ -144,7 +144,11 @@ def test_feasible_intervals_on_synthetic_data():
     got = [(round(a, 6), round(b, 6)) for a, b in res.feasible_intervals()]
     assert got == [(0.2, 0.3), (0.5, 0.7), (0.9, 0.9)]
     ends = res.binding_at_ends()
-    assert ends[0] == {"speed": 0.2, "end": "low", "families": ["power"], "beyond": 0.1}
+    assert ends[0] == {"speed": 0.2, "end": "low", "families": ["power"], "beyond": 0.1,
+                       "failed": []}
+    # 0.8 failed (not certified): the 0.7 end looks on to the next infeasible speed
+    assert ends[3]["speed"] == pytest.approx(0.7) and ends[3]["failed"] == [pytest.approx(0.8)]
+    assert ends[3]["beyond"] is None and ends[3]["families"] == []  # none: own (optimal) binding
     assert ends[-1]["beyond"] is None  # the list ends there
     assert SweepResult("heel-toe", None, []).feasible_intervals() == []
 

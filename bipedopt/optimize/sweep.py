@@ -163,20 +163,29 @@ class SweepResult:
     def binding_at_ends(self) -> list[dict]:
         """For each end of each feasible interval, the families that stop it.
 
-        Taken from the first non-optimal speed beyond that end (its violated
-        families), or, at the end of the swept list, from the end point's binding
-        families. Each entry: ``{"speed", "end": "low"|"high", "families", "beyond"}``.
+        Taken from the first *infeasible* speed beyond that end (its violated
+        families); speeds in between whose solve or certification failed are listed
+        as ``"failed"``. When no infeasible speed follows (the end of the swept list,
+        or only failures), the end point's own binding families are given. Each
+        entry: ``{"speed", "end": "low"|"high", "families", "beyond", "failed"}``.
         """
         speeds = list(self.speeds)
         out = []
         for lo, hi in self.feasible_intervals():
             for end, speed, step in (("low", lo, -1), ("high", hi, 1)):
-                i = speeds.index(speed)
-                j = i + step
-                beyond = self.points[j] if 0 <= j < len(self.points) else None
-                families = beyond.binding if beyond is not None else self.points[i].binding
+                j = speeds.index(speed) + step
+                failed, beyond = [], None
+                while 0 <= j < len(self.points) and self.points[j].status != "optimal":
+                    if self.points[j].status == "infeasible":
+                        beyond = self.points[j]
+                        break
+                    failed.append(self.points[j].speed)
+                    j += step
+                families = beyond.binding if beyond is not None else \
+                    self.points[speeds.index(speed)].binding
                 out.append({"speed": speed, "end": end, "families": list(families),
-                            "beyond": beyond.speed if beyond is not None else None})
+                            "beyond": beyond.speed if beyond is not None else None,
+                            "failed": failed})
         return out
 
     # -- persistence --------------------------------------------------------------------

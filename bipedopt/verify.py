@@ -128,7 +128,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     x, v = np.asarray(solution.x), solution.speed
     report = VerificationReport(n=n)
     d, T_ds, T, _ = phase_numbers(problem, x, v)
-    durations = [T_ds, T - T_ds]
+    durations = problem.gait.durations(T_ds, T)
+    starts = problem.gait.phase_starts(T_ds, T)
     act = robot.actuated_v
 
     # -- NLP samples: dynamics residual and distribution -------------------------------
@@ -182,7 +183,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
         C, _, _ = distribution_constraints(robot, contacts)
         anchors = _anchors(problem, robot, contacts, d)
         for k in range(m):
-            label = f"{lay.name} t={durations[i] * tau_grid[k] + (0 if i == 0 else T_ds):.4f}s"
+            label = f"{lay.name} t={starts[i] + durations[i] * tau_grid[k]:.4f}s"
             J = contact_jacobian(robot, q[k], contacts)
             pin.framesForwardKinematics(model, data, q[k])
             pos_err = max((np.abs(data.oMf[fid].translation[[0, 2]] - anc).max()

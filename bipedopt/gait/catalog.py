@@ -149,6 +149,22 @@ class Gait:
     transitions: tuple[Transition, ...]
     default_knots: dict[str, int]
 
+    def durations(self, T_ds, T) -> list:
+        """Duration of each phase from T_DS and the step duration T (T_SS = T - T_DS, eq. (9))."""
+        return [T_ds if phase.key == "ds" else T - T_ds for phase in self.phases]
+
+    def phase_starts(self, T_ds, T) -> list:
+        """Time at the start of each phase [s] (the first starts at 0)."""
+        starts, t = [], 0.0
+        for duration in self.durations(T_ds, T):
+            starts.append(t)
+            t = t + duration
+        return starts
+
+    def phase_ends(self, T_ds, T) -> list:
+        """Time at the end of each phase [s] (the last ends at T)."""
+        return self.phase_starts(T_ds, T)[1:] + [T]
+
     @property
     def landing(self) -> Transition:
         """The final transition (landing impact with leg swap)."""

@@ -27,7 +27,7 @@ def phase_numbers(problem, x, v: float) -> tuple[float, float, float, list[np.nd
 def phase_motion(problem, x, v: float, i: int, tau: np.ndarray):
     """q, v, a (N x 9, Pinocchio) of phase ``i`` at normalised times ``tau``."""
     d, T_ds, T, params = phase_numbers(problem, x, v)
-    Ti = [T_ds, T - T_ds][i]
+    Ti = problem.gait.durations(T_ds, T)[i]
     lay = problem.phases[i]
     E0, E1, E2 = basis(lay.n_knots, tau)
     Pm = params[i]
@@ -38,8 +38,8 @@ def phase_motion(problem, x, v: float, i: int, tau: np.ndarray):
 
 def _times(problem, x, v: float, n: int):
     d, T_ds, T, _ = phase_numbers(problem, x, v)
-    durations = [T_ds, T - T_ds]
-    starts = [0.0, T_ds]
+    durations = problem.gait.durations(T_ds, T)
+    starts = problem.gait.phase_starts(T_ds, T)
     counts = [max(8, int(round(n * Ti / T))) for Ti in durations]
     return durations, starts, counts
 
@@ -93,7 +93,7 @@ def transition_impacts(problem, x, v: float) -> list[dict]:
     """
     robot = problem.robot
     _, T_ds, T, _ = phase_numbers(problem, x, v)
-    ends = [T_ds, T]
+    ends = problem.gait.phase_ends(T_ds, T)
     out = []
     for i, transition in enumerate(problem.gait.transitions):
         if transition.impact is None:

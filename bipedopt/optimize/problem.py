@@ -527,8 +527,10 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
 
     # -- phases ----------------------------------------------------------------------
     T_total = d / b.v
-    durations = [T_ds, T_total - T_ds]  # DS then SS (catalog order)
-    b.add("duration", "T_ss", durations[1] - options.min_ss_duration)
+    durations = gait.durations(T_ds, T_total)
+    for phase, Ti in zip(gait.phases, durations, strict=True):
+        if phase.key == "ss":
+            b.add("duration", "T_ss", Ti - options.min_ss_duration)
     cost = 0
     q_start_p, v_start_p = q0_p, v0_p
     before = _points_in_contact(_swapped(landing))  # points on the ground at t = 0

@@ -200,3 +200,38 @@ def test_cli_sweep_unknown_gait_is_a_one_line_error(capsys):
 
     assert main(["sweep", "--gait", "hopping", "--from", "0.3", "--to", "0.3", "--quiet"]) == 1
     assert "unknown gait 'hopping'" in capsys.readouterr().err
+
+
+def dying_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+    """The stand-in, except that the worker process dies at high speed (like an OOM kill)."""
+    if v > 0.6:
+        os._exit(1)
+    return fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+
+
+def test_a_dead_worker_is_a_clear_error_and_keeps_the_finished_points(tmp_path):
+    from bipedopt.optimize.sweep import SweepWorkerError
+
+    out = tmp_path / "sweep.csv"
+    speeds = [0.3, 0.35, 0.4, 0.7, 0.75]
+    with ProcessPoolExecutor(max_workers=1) as pool, \
+            pytest.raises(SweepWorkerError, match=r"worker died.*re-run the same command"):
+        sweep_speeds("heel-toe", speeds, solver=dying_solver, out=out, progress=False,
+                     chain_length=3, executor=pool)
+    kept = SweepResult.load(out).points
+    assert {round(p.speed, 6) for p in kept} == {0.3, 0.35, 0.4}
+
+
+def test_problem_cache_is_bounded(monkeypatch):
+    from bipedopt.optimize import solve
+    from bipedopt.optimize.problem import ProblemOptions
+
+    monkeypatch.setattr(solve, "CACHE_SIZE", 2)
+    monkeypatch.setattr(solve, "_CACHE", type(solve._CACHE)())
+    opts = ProblemOptions(lifted=False, nodes_per_interval=2, ds_nodes_per_interval=2)
+    first = solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts)
+    assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is first
+    solve.cached_problem(None, "heel-toe", (4, 3), "paper", opts)
+    solve.cached_problem(None, "heel-toe", (5, 3), "paper", opts)
+    assert len(solve._CACHE) == 2
+    assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is not first  # evicted

@@ -21,6 +21,7 @@ import dataclasses
 import logging
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -33,7 +34,10 @@ from bipedopt.optimize.guess import initial_guess as builtin_guess
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions, build_problem
 from bipedopt.solution import GaitSolution
 
-_CACHE: dict = {}
+_CACHE: OrderedDict = OrderedDict()
+CACHE_SIZE = 6
+"""Built problems kept (least recently used first out): each holds its SX graph and IPOPT
+solvers, a few hundred MB; a sweep's certification builds one per set of added samples."""
 log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
@@ -78,8 +82,12 @@ def cached_problem(robot, gait, knots, distribution="qp",
     knots = Knots.parse(knots, gait)
     options = replace(options or ProblemOptions(), distribution=distribution)
     key = (id(robot), gait.name, knots, options)
-    if key not in _CACHE:
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+    else:
         _CACHE[key] = build_problem(gait, robot=robot, knots=knots, options=options)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
     return _CACHE[key]
 
 

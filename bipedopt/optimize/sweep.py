@@ -22,13 +22,13 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bipedopt.exceptions import ParameterError
+from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.gait.catalog import get_gait
 
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
@@ -37,6 +37,19 @@ LIMIT_FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop"
                   "touchdown",
                   "position",
                   "impulse", "takeoff", "knee", "reach", "duration")
+
+
+class SweepWorkerError(BipedOptError):
+    """A sweep worker process died (e.g. killed for lack of memory).
+
+    The points finished so far are kept in ``out``; re-running the same sweep with the
+    same ``out`` resumes from them.
+    """
+
+    def __init__(self, reason: str):
+        super().__init__(f"a sweep worker died ({reason}); the finished points are kept in "
+                         "the sweep's out= file: re-run the same command to resume (fewer "
+                         "--jobs if memory is short)")
 
 
 @dataclass
@@ -526,3 +539,7 @@ def _run_units(executor: Executor | None, units):
         for fut in futures:
             fut.cancel()
         raise
+    except BrokenExecutor as err:
+        for fut in futures:
+            fut.cancel()
+        raise SweepWorkerError(str(err)) from err

@@ -481,7 +481,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             bar.show(points)
         if resolution:
             units = []
-            ordered = sorted(points, key=lambda p: p.speed)
+            # range ends are between an optimal and an infeasible speed; a "failed" speed
+            # (solver or certification failure) is a hole, not an end: it is skipped
+            ordered = sorted((p for p in points if p.status != "failed"), key=lambda p: p.speed)
             for a, b in zip(ordered, ordered[1:], strict=False):
                 if (a.status == "optimal") != (b.status == "optimal"):
                     units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",

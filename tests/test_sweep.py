@@ -235,3 +235,20 @@ def test_problem_cache_is_bounded(monkeypatch):
     solve.cached_problem(None, "heel-toe", (5, 3), "paper", opts)
     assert len(solve._CACHE) == 2
     assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is not first  # evicted
+
+
+def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+    """The stand-in with a failed (uncertified) speed inside the feasible range."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if abs(v - 0.5) < 1e-9:
+        sol.status = "failed"
+    return sol
+
+
+def test_failed_speeds_are_holes_not_range_ends():
+    res = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=holey_solver,
+                       progress=False, chain_length=6)
+    bisected = [p.speed for p in res.points if p.source == "bisect"]
+    assert bisected and all(v < 0.35 or v > 0.75 for v in bisected)  # only the outer ends
+    ends = [e for e in res.binding_at_ends() if e["failed"]]
+    assert ends and all(e["failed"] == [pytest.approx(0.5)] for e in ends)

@@ -112,12 +112,11 @@ def initial_guess(problem, v: float) -> np.ndarray:
         idx = [PAPER_ORDER.index(n) for n in lay.independent]
         key = lay.key
         x[problem.block(f"{key}.end_velocity").slice] = ref.qdot(t1 - 1e-7, side=-1)[idx]
-        names = [n for n in problem.block(f"{key}.end").labels] if _has(problem, f"{key}.end") \
-            else []
+        names = problem.block(f"{key}.end").labels if problem.has_block(f"{key}.end") else []
         for k, label in enumerate(names):
             x[problem.block(f"{key}.end").start + k] = ref.q(t1 - 1e-9)[
                 PAPER_ORDER.index(label.split("(")[0])]
-        if _has(problem, f"{key}.knots"):
+        if problem.has_block(f"{key}.knots"):
             n = lay.n_knots
             values = [ref.q(t0 + (t1 - t0) * j / (n - 1))[idx] for j in range(1, n - 1)]
             x[problem.block(f"{key}.knots").slice] = np.concatenate(values)
@@ -125,6 +124,3 @@ def initial_guess(problem, v: float) -> np.ndarray:
 
     return fill_wrenches(problem, problem.complete(np.clip(x, problem.lbx, problem.ubx), v), v)
 
-
-def _has(problem, name: str) -> bool:
-    return any(b.name == name for b in problem.blocks)

@@ -274,6 +274,10 @@ class GaitProblem:
         """Upper bounds of g."""
         return np.concatenate([r.ub for r in self.rows])
 
+    def has_block(self, name: str) -> bool:
+        """Whether the decision vector has a block called ``name``."""
+        return any(b.name == name for b in self.blocks)
+
     def block(self, name: str) -> Block:
         """The block called ``name``."""
         for b in self.blocks:

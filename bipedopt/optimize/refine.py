@@ -37,9 +37,9 @@ def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
         key = lay.key
         x[target.block(f"{key}.end_velocity").slice] = \
             x_src[source.block(f"{key}.end_velocity").slice]
-        if _has(target, f"{key}.end"):
+        if target.has_block(f"{key}.end"):
             x[target.block(f"{key}.end").slice] = x_src[source.block(f"{key}.end").slice]
-        if _has(target, f"{key}.knots"):
+        if target.has_block(f"{key}.knots"):
             tau = np.linspace(0.0, 1.0, lay.n_knots)[1:-1]
             E0, _, _ = basis(n_src, tau)
             x[target.block(f"{key}.knots").slice] = (Pm @ E0.T).T.ravel()
@@ -56,7 +56,7 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
     weight = problem.robot.total_mass * 9.81
     for i, lay in enumerate(problem.phases):
         name = f"{lay.key}.wrench"
-        if not _has(problem, name):
+        if not problem.has_block(name):
             continue
         q, qd, qdd = (np.array(out[5 * i + k]) for k in range(3))
         dists = distribute_batch(problem.robot, q, qd, qdd, lay.contacts)
@@ -65,6 +65,3 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
         x[blk.slice] = np.clip(lam, problem.lbx[blk.slice], problem.ubx[blk.slice])
     return x
 
-
-def _has(problem, name: str) -> bool:
-    return any(b.name == name for b in problem.blocks)

@@ -49,6 +49,8 @@ class GaitSolution:
         problem_options: the :class:`~bipedopt.ProblemOptions` of the NLP (as a dict),
             including the samples added by certification.
         robot: the :class:`bipedopt.Biped`.
+        lam_x, lam_g: IPOPT's multipliers of the variable bounds and constraint rows at
+            ``x`` (a warm start of the next speed uses them); None if not solved.
     """
 
     gait: str
@@ -78,6 +80,8 @@ class GaitSolution:
     robot: object = field(default=None, repr=False)
     problem: object = field(default=None, repr=False, compare=False)
     report: object = field(default=None, repr=False, compare=False)
+    lam_x: np.ndarray | None = field(default=None, repr=False, compare=False)
+    lam_g: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -172,6 +176,7 @@ class GaitSolution:
         }
         arrays = {"t": self.t, "q": self.q, "v": self.v, "a": self.a, "tau": self.tau,
                   "phase": self.phase.astype(str), "x": self.x,
+                  **({"lam_x": self.lam_x, "lam_g": self.lam_g} if self.lam_g is not None else {}),
                   **{f"foot_wrench_{s}": w for s, w in self.foot_wrench.items()}}
         with path.open("wb") as f:
             np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -241,4 +246,5 @@ def load_solution(path: str | Path) -> GaitSolution:
         a=arrays["a"], tau=arrays["tau"], phase=arrays["phase"], foot_wrench=wrench,
         impulses=impulses, margins=margins, stats=meta["stats"], knots=meta["knots"],
         x=arrays["x"], distribution=meta["distribution"],
-        problem_options=problem_options, robot=_robot_from_meta(meta["robot"]))
+        problem_options=problem_options, robot=_robot_from_meta(meta["robot"]),
+        lam_x=arrays.get("lam_x"), lam_g=arrays.get("lam_g"))

@@ -105,6 +105,52 @@ def test_save_load_round_trip_is_exact(guess_solution, tmp_path):
     np.testing.assert_allclose(back.sample(300)["q"], sol.q, atol=1e-12)
 
 
+def test_save_load_keeps_the_multipliers(guess_solution, tmp_path):
+    sol = dataclasses.replace(guess_solution, lam_x=np.linspace(-1, 1, guess_solution.x.size),
+                              lam_g=np.arange(7.0))
+    back = load_solution(sol.save(tmp_path / "sol.npz"))
+    np.testing.assert_array_equal(back.lam_x, sol.lam_x)
+    np.testing.assert_array_equal(back.lam_g, sol.lam_g)
+
+
+def test_carry_to_a_problem_with_added_samples_keeps_every_labelled_row():
+    """Certification re-solves with added samples: every old variable and row keeps its
+    label, so the carried point gives the same values on the old rows and the carried
+    multipliers sit on the same rows (zero on the new ones)."""
+    from bipedopt.optimize.refine import carry, transfer_vector
+
+    source = cached_problem(None, "heel-toe", None)
+    target = cached_problem(None, "heel-toe", None, options=dataclasses.replace(
+        source.options, extra_samples=(("ss", 0.5), ("ds", 0.3))))
+    assert target.ng > source.ng
+    x = source.complete(initial_guess(source, V), V)
+    lam_g = np.random.default_rng(0).normal(size=source.ng)
+    x_t, _, lam_t = carry(source, target, x, lam_g=lam_g,
+                          x_default=transfer_vector(source, x, target, V))
+    g_s = np.array(source.functions["g"](x, [V, 1.0])).ravel()
+    g_t = np.array(target.functions["g"](x_t, [V, 1.0])).ravel()
+    new = {(r.family, r.label) for r in target.rows} - {(r.family, r.label) for r in source.rows}
+    assert new and all("[" in label for _, label in new)
+    by_label = {(r.family, r.label): r for r in target.rows}
+    for r in source.rows:
+        t = by_label[(r.family, r.label)]
+        np.testing.assert_allclose(g_t[t.start:t.start + t.size], g_s[r.start:r.start + r.size],
+                                   atol=1e-9, err_msg=f"{r.family} {r.label}")
+        np.testing.assert_array_equal(lam_t[t.start:t.start + t.size],
+                                      lam_g[r.start:r.start + r.size])
+    for key in new:
+        t = by_label[key]
+        assert np.all(lam_t[t.start:t.start + t.size] == 0.0)
+
+
+def test_added_samples_are_snapped_to_the_grid_and_not_repeated():
+    from bipedopt.optimize.solve import SAMPLE_GRID, _snap
+
+    out = _snap({("ss", 0.3011), ("ss", 0.30105), ("ds", 0.5), ("ss", 0.7)}, {("ss", 0.7)})
+    assert out == (("ds", 0.5), ("ss", 0.302))
+    assert all(abs(t / SAMPLE_GRID - round(t / SAMPLE_GRID)) < 1e-9 for _, t in out)
+
+
 def test_load_rejects_a_file_that_is_not_a_solution(tmp_path):
     bad = tmp_path / "x.npz"
     bad.write_bytes(b"not a zip")

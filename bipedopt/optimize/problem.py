@@ -488,7 +488,8 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
         n = knots[phase.key]
         quad = lobatto(n, options.ds_nodes_per_interval if phase.key == "ds"
                        else options.nodes_per_interval)
-        extra = sorted({t for key, t in options.extra_samples if key == phase.key})
+        # in the given order: samples added later get later indices (stable labels)
+        extra = list(dict.fromkeys(t for key, t in options.extra_samples if key == phase.key))
         layouts.append(PhaseLayout(phase.name, phase.key, phase.configuration, names, n,
                                    np.r_[quad.tau, extra],
                                    np.r_[quad.weights, np.zeros(len(extra))],

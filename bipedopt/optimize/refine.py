@@ -65,3 +65,40 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
         x[blk.slice] = np.clip(lam, problem.lbx[blk.slice], problem.ubx[blk.slice])
     return x
 
+
+
+def _x_labels(problem) -> dict[tuple[str, str], int]:
+    return {(b.name, lab): b.start + k for b in problem.blocks for k, lab in enumerate(b.labels)}
+
+
+def _g_labels(problem) -> dict[tuple[str, str, int], int]:
+    return {(r.family, r.label, k): r.start + k for r in problem.rows for k in range(r.size)}
+
+
+def carry(source, target, x=None, lam_x=None, lam_g=None, x_default=None):
+    """Copy values of ``source``'s variables and rows to the same-labelled ones of ``target``.
+
+    For a ``target`` that only adds constraint samples to ``source`` (certification),
+    every old variable and row keeps its label. Variables without a match take
+    ``x_default`` (e.g. :func:`transfer_vector`'s consistent point), multipliers 0.
+
+    Returns:
+        ``(x, lam_x, lam_g)`` of ``target`` (None where the input is None).
+    """
+    xs, xt = _x_labels(source), _x_labels(target)
+    common = [(xt[k], i) for k, i in xs.items() if k in xt]
+    dst_x, src_x = (np.array([c[0] for c in common], dtype=int),
+                    np.array([c[1] for c in common], dtype=int))
+    out_x = out_lx = out_lg = None
+    if x is not None:
+        out_x = np.zeros(target.nx) if x_default is None else np.array(x_default, dtype=float)
+        out_x[dst_x] = np.asarray(x)[src_x]
+    if lam_x is not None:
+        out_lx = np.zeros(target.nx)
+        out_lx[dst_x] = np.asarray(lam_x)[src_x]
+    if lam_g is not None:
+        gs, gt = _g_labels(source), _g_labels(target)
+        out_lg = np.zeros(target.ng)
+        pairs = [(gt[k], i) for k, i in gs.items() if k in gt]
+        out_lg[[p[0] for p in pairs]] = np.asarray(lam_g)[[p[1] for p in pairs]]
+    return out_x, out_lx, out_lg

@@ -1,18 +1,22 @@
 """`optimize_gait`: solve the parametric optimization of one gait at one speed.
 
-Strategy (each stage warm-starts the next; all use IPOPT with exact Hessians):
+Strategy (each stage warm-starts the next; all use IPOPT with exact Hessians). The
+Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
 
-1. A warm start (a neighbouring solution) is solved at the printed limits (s = 1)
-   directly. Otherwise (or if that fails), *homotopy on the limit scale* s: the
-   Table IV limits are multiplied by s, an NLP parameter, and the cost (8) is
-   minimised for s = 3, 2, 1.5, 1.2. Wide limits make the first solve easy.
-2. *Limit scale* λ*: the companion problem "minimise s subject to every
-   constraint" from the last solved stage gives the smallest feasible scale.
-3. If λ* <= 1, the cost is minimised at s = 1 from the companion's (feasible)
-   solution. If λ* > 1 the speed is infeasible: the result carries λ*, the gait
+1. The cost (8) is minimised at the printed limits (s = 1) from the start: the
+   built-in guess, or a neighbouring solution together with its multipliers (IPOPT
+   warm start, small initial barrier parameter).
+2. λ*: the companion problem "minimise s subject to every constraint" gives the
+   smallest feasible scale -- from the optimum of 1 (λ* <= 1: how much margin the
+   limits leave) or, if 1 failed, from the start. If that fails too, a
+   *homotopy on s* (cost minimised for s = 3, 2, 1.5, 1.2, wide limits first) gives
+   it a better start.
+3. If 1 failed and λ* <= 1, the cost is minimised at s = 1 from the companion's
+   (feasible) gait. If λ* > 1 the speed is infeasible: the result carries λ*, the gait
    found at s = λ* and the families violated under the printed limits.
-4. The result is certified by :func:`bipedopt.verify`; only a passing report gives
-   ``status == "optimal"``.
+4. The result is certified by :func:`bipedopt.verify`; where a sampled family fails
+   between samples, samples are added there and the problem re-solved (warm). Only a
+   passing report gives ``status == "optimal"``.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
     "print_time": False,
-    "ipopt.max_iter": 1000,
+    "ipopt.max_iter": 300,
     "ipopt.tol": 1e-8,
     "ipopt.mu_strategy": "adaptive",
     "ipopt.linear_solver": "mumps",
@@ -102,59 +106,87 @@ def _default_robot():
     return _DEFAULT_ROBOT[0]
 
 
-class _Solvers:
-    """IPOPT solvers of a problem (cost problem and companion limit-scale problem).
+WARM_IPOPT = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-5,
+    "ipopt.mu_strategy": "monotone",
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+    "ipopt.warm_start_slack_bound_push": 1e-6,
+}
+"""IPOPT options of a solve started from a neighbour's primal-dual solution."""
 
-    Built lazily (each ``nlpsol`` generates exact Hessians: about a second) and cached
-    on the problem.
+
+@dataclass
+class Result:
+    """One IPOPT solve: primal-dual point, objective and IPOPT's statistics."""
+
+    x: np.ndarray
+    scale: float
+    f: float
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    stats: dict
+
+    @property
+    def success(self) -> bool:
+        """IPOPT converged (to the tolerance or the acceptable level)."""
+        return bool(self.stats["success"])
+
+
+class _Solvers:
+    """IPOPT solvers of a problem, cached on it.
+
+    One NLP serves both problems: the limit scale s (an NLP parameter of the problem)
+    becomes a variable and the objective is ``w_cost cost + w_scale s``. The cost
+    problem fixes s by its bounds (IPOPT removes fixed variables) with weights (1, 0);
+    the companion "minimise s" uses (0, 1). So the exact Hessian is generated once per
+    option set: ``"cold"`` (the defaults) and ``"warm"`` (warm-started multipliers,
+    small initial barrier), built lazily (each ``nlpsol`` generates the Hessian: a
+    second or two).
     """
 
     def __init__(self, problem: GaitProblem, ipopt: dict):
         self.problem = problem
-        self.opts = {**DEFAULT_IPOPT, **ipopt}
+        self.ipopt = dict(ipopt)
         self.key = tuple(sorted(ipopt.items()))
 
-    def _get(self, which: str):
+    def _get(self, kind: str):
         cache = self.problem._solvers
-        if (which, self.key) not in cache:
+        if (kind, self.key) not in cache:
             nlp = self.problem.nlp
-            if which == "cost":
-                cache[which, self.key] = ca.nlpsol("gait_cost", "ipopt", nlp, self.opts)
-            else:
-                s = nlp["p"][1]
-                cache[which, self.key] = ca.nlpsol(
-                    "gait_limit_scale", "ipopt",
-                    {"x": ca.vertcat(nlp["x"], s), "p": nlp["p"][0], "f": s, "g": nlp["g"]},
-                    self.opts)
-        return cache[which, self.key]
+            v, s = nlp["p"][0], nlp["p"][1]
+            w = ca.SX.sym("w", 2)
+            opts = {**DEFAULT_IPOPT, **(WARM_IPOPT if kind == "warm" else {}), **self.ipopt}
+            cache[kind, self.key] = ca.nlpsol(
+                f"gait_{kind}", "ipopt",
+                {"x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w),
+                 "f": w[0] * nlp["f"] + w[1] * s, "g": nlp["g"]}, opts)
+        return cache[kind, self.key]
 
-    @property
-    def cost(self):
-        """The cost-minimisation solver."""
-        return self._get("cost")
-
-    @property
-    def companion(self):
-        """The limit-scale solver."""
-        return self._get("companion")
-
-    def solve_cost(self, x0, v, scale, lam_g=None):
+    def _solve(self, x0, v, weights, s_bounds, s0, dual=None) -> Result:
         pr = self.problem
-        kw = {"x0": x0, "lbx": pr.lbx, "ubx": pr.ubx, "lbg": pr.lbg, "ubg": pr.ubg,
-              "p": [v, scale]}
-        if lam_g is not None:
-            kw["lam_g0"] = lam_g
-        res = self.cost(**kw)
-        st = self.cost.stats()
-        return np.array(res["x"]).ravel(), float(res["f"]), st
-
-    def solve_scale(self, x0, v, scale0):
-        pr = self.problem
-        res = self.companion(x0=np.r_[x0, scale0], lbx=np.r_[pr.lbx, 1e-3],
-                             ubx=np.r_[pr.ubx, 1e3], lbg=pr.lbg, ubg=pr.ubg, p=v)
-        st = self.companion.stats()
+        kw = {"x0": np.r_[x0, s0], "lbx": np.r_[pr.lbx, s_bounds[0]],
+              "ubx": np.r_[pr.ubx, s_bounds[1]], "lbg": pr.lbg, "ubg": pr.ubg,
+              "p": [v, *weights]}
+        kind = "cold"
+        if dual is not None:
+            kind = "warm"
+            kw["lam_x0"], kw["lam_g0"] = np.r_[dual[0], 0.0], dual[1]
+        solver = self._get(kind)
+        res = solver(**kw)
         x = np.array(res["x"]).ravel()
-        return x[:-1], float(x[-1]), st
+        return Result(x[:-1], float(x[-1]), float(res["f"]),
+                      np.array(res["lam_x"]).ravel()[:-1], np.array(res["lam_g"]).ravel(),
+                      dict(solver.stats()))
+
+    def solve_cost(self, x0, v, scale, dual=None) -> Result:
+        """Minimise the cost at limit scale ``scale`` (``dual``: warm-start multipliers)."""
+        return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual)
+
+    def solve_scale(self, x0, v, scale0) -> Result:
+        """The companion problem: the smallest limit scale (``result.scale``)."""
+        return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0)
 
 
 def _check_speed(v) -> float:
@@ -198,64 +230,72 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     problem_options = replace(options.problem, distribution=distribution)
     robot = robot or _default_robot()
     knots_ = Knots.parse(knots, gait_)
+    problem_options = _inherit_samples(problem_options, initial_guess, gait_, knots_)
     t0 = time.perf_counter()
     problem = cached_problem(robot, gait_, knots_, distribution, problem_options)
     build_seconds = time.perf_counter() - t0
     solvers = _Solvers(problem, options.ipopt)
-    x0, warm = _start(problem, initial_guess, v)
+    x0, warm, dual = _start(problem, initial_guess, v)
     stages = []
     t_solve = time.perf_counter()
 
-    def run_cost(x, s):
-        x_new, f, st = solvers.solve_cost(x, v, s)
-        stages.append({"stage": f"cost@{s:g}", "status": st["return_status"],
-                       "iterations": st["iter_count"]})
+    def run_cost(x, s, dual=None) -> Result:
+        res = solvers.solve_cost(x, v, s, dual)
+        st = res.stats
+        stages.append({"stage": f"cost@{s:g}" + (" warm" if dual is not None else ""),
+                       "status": st["return_status"], "iterations": st["iter_count"]})
         log.info("%s v=%.3f: cost at limit scale %g: %s after %d iterations (cost %.1f)",
-                 gait_.name, v, s, st["return_status"], st["iter_count"], f)
-        return x_new, f, st["success"]
+                 gait_.name, v, s, st["return_status"], st["iter_count"], res.f)
+        return res
 
-    def run_scale(x, s0):
-        x_new, scale, st = solvers.solve_scale(x, v, s0)
+    def run_scale(x, s0) -> Result:
+        res = solvers.solve_scale(x, v, s0)
+        st = res.stats
         stages.append({"stage": "limit scale", "status": st["return_status"],
                        "iterations": st["iter_count"]})
         log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
-                 scale, st["return_status"], st["iter_count"])
-        return (x_new, scale) if st["success"] else (None, math.nan)
+                 res.scale, st["return_status"], st["iter_count"])
+        return res
 
-    x_ok, s_ok, solved = x0, None, False
-    limit_scale, x_scale = math.nan, None
-    if warm:  # a warm start is tried at the printed limits first, then for λ* directly
-        x_new, _, solved = run_cost(x0, 1.0)
-        if solved:
-            x_ok, s_ok = x_new, 1.0
-        else:
-            s0 = getattr(initial_guess, "limit_scale", math.nan)
-            x_scale, limit_scale = run_scale(x0, 1.05 * s0 if math.isfinite(s0) and s0 > 1
-                                             else 1.5)
-            if x_scale is not None:
-                x_ok, s_ok = x_scale, max(limit_scale, 1.0)
-    if not solved and x_scale is None:  # continuation on the limit scale, wide to narrow
-        for s in (s for s in options.homotopy if s > 1.0):
-            x_new, _, success = run_cost(x_ok, s)
-            if success:
-                x_ok, s_ok = x_new, s
-    if x_scale is None and (options.limit_scale or not solved):
-        x_scale, limit_scale = run_scale(x_ok, max(s_ok or 3.0, 1.0))
-    if not solved and x_scale is not None and limit_scale <= 1.0:
-        # the companion's gait is feasible at the printed limits: minimise the cost from it
-        x_new, _, success = run_cost(x_scale, 1.0)
-        if success:
-            x_ok, solved = x_new, True
+    # 1. the printed limits directly (from a warm start: with its multipliers), unless
+    #    the start is a clearly infeasible neighbour (then λ* first, from its gait)
+    s_guess = getattr(initial_guess, "limit_scale", math.nan)
+    skip = warm and getattr(initial_guess, "status", "") == "infeasible" and s_guess > 1.02
+    best = None if skip else run_cost(x0, 1.0, dual)
+    if best is not None and not best.success and dual is not None:
+        best = run_cost(x0, 1.0)
+    companion = None
+    if best is None or not best.success:
+        # 2. the companion from the start: the smallest feasible scale λ*, then (if
+        #    λ* <= 1) the cost at the printed limits from that feasible gait
+        s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
+        companion = run_scale(x0, s0)
+        if not companion.success:
+            # 3. continuation on the limit scale, wide to narrow, then the companion
+            x_ok, s_ok = x0, 3.0
+            for s in (s for s in options.homotopy if s > 1.0):
+                res = run_cost(x_ok, s)
+                if res.success:
+                    x_ok, s_ok = res.x, s
+            companion = run_scale(x_ok, s_ok)
+        if companion.success and companion.scale <= 1.0:
+            best = run_cost(companion.x, 1.0)
+    elif options.limit_scale:
+        companion = run_scale(best.x, 1.0)
+    limit_scale = companion.scale if companion is not None and companion.success else math.nan
     solve_seconds = time.perf_counter() - t_solve
+    solved = best is not None and best.success
     if solved:
-        x_final, status = x_ok, "optimal"
+        x_final, status = best.x, "optimal"
         message = "solved: " + ", ".join(f"{s['stage']} {s['status']}" for s in stages)
-    elif x_scale is not None and limit_scale > 1.0:
-        x_final, status = x_scale, "infeasible"
+    elif companion is not None and companion.success and limit_scale > 1.0:
+        x_final, status = companion.x, "infeasible"
         message = (f"infeasible under the printed limits: the limits must be scaled by "
                    f"λ* = {limit_scale:.4f} (gait shown at that scale)")
     else:
-        x_final, status = (x_scale if x_scale is not None else x_ok), "failed"
+        x_final = companion.x if companion is not None and companion.success else (
+            best.x if best is not None else x0)
+        status = "failed"
         message = "no solution found: " + ", ".join(f"{s['stage']} {s['status']}"
                                                     for s in stages)
     stats = {"iterations": int(sum(s["iterations"] for s in stages)), "stages": stages,
@@ -263,11 +303,28 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
              "n_motion": problem.n_motion, "nx": problem.nx, "ng": problem.ng}
     sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
                         options.samples)
-    if status == "optimal":
+    if solved:
+        sol.lam_x, sol.lam_g = best.lam_x, best.lam_g
         t_cert = time.perf_counter()
         sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
         stats["certify_seconds"] = time.perf_counter() - t_cert
     return sol
+
+
+SAMPLE_GRID = 0.002
+"""Samples added by certification are snapped to multiples of this phase fraction, so
+that neighbouring speeds of a sweep add the same samples (one problem, cached)."""
+
+
+def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOptions:
+    """A warm start of the same gait and knots brings the samples its certification added."""
+    if not isinstance(guess, GaitSolution) or guess.gait != gait.name:
+        return options
+    if dict(guess.knots) != {"ss": knots.ss, "ds": knots.ds}:
+        return options
+    added = tuple(tuple(p) for p in guess.problem_options.get("extra_samples", ()))
+    extra = tuple(dict.fromkeys((*options.extra_samples, *added)))
+    return replace(options, extra_samples=extra)
 
 
 def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distribution,
@@ -276,9 +333,10 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
 
     Each round adds constraint-only samples at the worst violations found by the dense
     check (DESIGN: "certify on a fine grid ... add samples where the certification
-    fails"), warm-starts from the current optimum and verifies again.
+    fails"), warm-starts from the current optimum (primal and dual: the added rows
+    start with zero multipliers) and verifies again.
     """
-    from bipedopt.optimize.refine import transfer_vector
+    from bipedopt.optimize.refine import carry, transfer_vector
     from bipedopt.verify import SAMPLED, verify
 
     for round_ in range(options.refine_rounds + 1):
@@ -287,42 +345,73 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
         failing = [c.name for c in report.checks.values() if not c.passed]
         if not failing:
             return sol
-        new = report.violation_samples()
+        old = tuple(problem.options.extra_samples)
+        new = _snap(report.violation_samples(), {*old, *_nodes(problem)})
         if round_ == options.refine_rounds or not set(failing) <= set(SAMPLED) or not new:
             break
-        extra = tuple(sorted(set(problem.options.extra_samples) | new))
         log.info("%s v=%.3f: certification failed (%s); adding %d samples", gait.name, v,
                  ", ".join(failing), len(new))
+        source = problem
         problem = cached_problem(robot, gait, knots, distribution,
-                                 replace(problem.options, extra_samples=extra))
-        x0 = transfer_vector(sol._problem(), sol.x, problem, v)
-        x_new, _, st = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0)
+                                 replace(problem.options, extra_samples=(*old, *new)))
+        x_default = transfer_vector(source, sol.x, problem, v)
+        x0, lam_x, lam_g = carry(source, problem, sol.x, sol.lam_x, sol.lam_g, x_default)
+        dual = (lam_x, lam_g) if sol.lam_g is not None else None
+        res = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0, dual)
+        if not res.success and dual is not None:
+            res = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0)
+        st = res.stats
         stats["stages"].append({"stage": f"cost@1 +{len(new)} samples",
                                 "status": st["return_status"], "iterations": st["iter_count"]})
         stats["iterations"] += st["iter_count"]
-        if not st["success"]:
+        if not res.success:
             break
-        stats["extra_samples"] = len(extra)
-        sol = make_solution(problem, x_new, v, "optimal", sol.message, sol.limit_scale, stats,
+        stats["extra_samples"] = len(problem.options.extra_samples)
+        sol = make_solution(problem, res.x, v, "optimal", sol.message, sol.limit_scale, stats,
                             options.samples)
+        sol.lam_x, sol.lam_g = res.lam_x, res.lam_g
     sol.status = "failed"
     sol.message += "; certification failed: " + "; ".join(sol.report.failures())
     return sol
 
 
-def _start(problem: GaitProblem, guess, v: float) -> tuple[np.ndarray, bool]:
-    """Initial decision vector and whether it is a warm start."""
-    if guess is None:
-        return builtin_guess(problem, v), False
-    if isinstance(guess, GaitSolution):
-        from bipedopt.optimize.refine import transfer
+def _nodes(problem: GaitProblem) -> set[tuple[str, float]]:
+    return {(lay.key, float(t)) for lay in problem.phases for t in lay.quadrature_tau}
 
-        return np.clip(transfer(guess, problem), problem.lbx, problem.ubx), True
+
+def _snap(samples, existing) -> tuple[tuple[str, float], ...]:
+    """Samples snapped to :data:`SAMPLE_GRID`, without those already (nearly) present."""
+    out: list[tuple[str, float]] = []
+    for key, tau in sorted(samples):
+        t = round(round(tau / SAMPLE_GRID) * SAMPLE_GRID, 6)
+        if all(k != key or abs(t - e) > 0.5 * SAMPLE_GRID for k, e in (*existing, *out)):
+            out.append((key, t))
+    return tuple(out)
+
+
+def _start(problem: GaitProblem, guess, v: float):
+    """Initial decision vector, whether it is a warm start, and warm-start multipliers.
+
+    Multipliers are carried only from a solution of this very problem (same rows).
+    """
+    if guess is None:
+        return builtin_guess(problem, v), False, None
+    if isinstance(guess, GaitSolution):
+        from bipedopt.optimize.refine import carry, transfer
+
+        x = np.clip(transfer(guess, problem), problem.lbx, problem.ubx)
+        if guess.lam_g is None:
+            return x, True, None
+        source = guess._problem()
+        if source is problem:
+            return np.clip(guess.x, problem.lbx, problem.ubx), True, (guess.lam_x, guess.lam_g)
+        x, lam_x, lam_g = carry(source, problem, guess.x, guess.lam_x, guess.lam_g, x)
+        return np.clip(x, problem.lbx, problem.ubx), True, (lam_x, lam_g)
     x = np.asarray(guess, dtype=float).ravel()
     if x.shape != (problem.nx,):
         raise ParameterError("initial_guess", f"array of shape {x.shape}",
                              f"a GaitSolution or an array of {problem.nx} values")
-    return x, True
+    return x, True, None
 
 
 def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,

@@ -336,14 +336,26 @@ def _solve_point(gait, speed, guess, knots, robot, source, solver):
     return point, sol
 
 
+RESTART_SCALE = 1.1
+"""A warm-started speed found infeasible with λ* <= this (or failed) is restarted from
+the built-in guess before it is declared infeasible; beyond it (λ* well above 1, deep
+in an infeasible range) the continuation's answer stands."""
+
+
 def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store):
     point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
-    if point.status != "optimal" and guess is not None:  # restart from the built-in guess
+    near = point.status == "failed" or not point.limit_scale > RESTART_SCALE
+    if point.status != "optimal" and guess is not None and near:  # restart: built-in guess
         p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver)
         if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
             point, sol = p2, s2
     store.append(point, sol)
     return point, sol
+
+
+_CONTINUE = ("optimal", "infeasible")
+"""Statuses whose solution warm-starts the next speed of a chain (an infeasible one
+carries its gait at λ*, from which the next λ* is found quickly)."""
 
 
 def _run_chain(gait, speeds, knots, robot, out, solver):
@@ -360,13 +372,13 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
             key = round(float(v), 9)
             if key in done:
                 points.append(done[key])
-                if done[key].status == "optimal":
+                if done[key].status in _CONTINUE:
                     last = store.load_solution(float(v)) or last
             else:
                 point, sol = _solve_with_restarts(gait, float(v), last, knots, robot,
                                                   direction, solver, store)
                 points.append(point)
-                if point.status == "optimal":
+                if point.status in _CONTINUE:
                     last = sol
             if direction == "seed":
                 seed_sol = last

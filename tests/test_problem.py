@@ -19,7 +19,13 @@ from bipedopt.dynamics.distribution import paper_distribution
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers
 from bipedopt.optimize.guess import initial_guess
-from bipedopt.optimize.problem import FAMILIES, Knots, ProblemOptions, build_problem
+from bipedopt.optimize.problem import (
+    FAMILIES,
+    LIFTED_FAMILIES,
+    Knots,
+    ProblemOptions,
+    build_problem,
+)
 from bipedopt.optimize.refine import transfer_vector
 
 GAITS = ("flat-foot", "heel-toe")
@@ -28,12 +34,13 @@ PAPER = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
 
 
 @cache
-def _problem(gait, distribution="qp", knots=None, nodes=5, lifted=False):
+def _problem(gait, distribution="qp", knots=None, nodes=5, lifted=False, lift_dynamics=False):
     """The NLP without lifting (its structure is the paper's); the lifted NLP is checked
     against it in test_lifted_problem_is_the_same_nlp."""
     return build_problem(gait, knots=knots, distribution=distribution,
                          options=ProblemOptions(nodes_per_interval=nodes,
-                                                ds_nodes_per_interval=nodes, lifted=lifted))
+                                                ds_nodes_per_interval=nodes, lifted=lifted,
+                                                lift_dynamics=lift_dynamics))
 
 
 @cache
@@ -248,10 +255,14 @@ def _fd(f, x, h):
 
 
 @pytest.mark.parametrize("gait", GAITS)
-@pytest.mark.parametrize("distribution", ["qp", "paper"])
-def test_gradients_match_finite_differences(gait, distribution):
-    problem = _problem(gait, distribution)
+@pytest.mark.parametrize(("distribution", "lifted", "lift_dynamics"),
+                         [("qp", False, False), ("paper", False, False), ("qp", True, False),
+                          ("qp", True, True)])
+def test_gradients_match_finite_differences(gait, distribution, lifted, lift_dynamics):
+    problem = _problem(gait, distribution, lifted=lifted, lift_dynamics=lift_dynamics)
     x = _guess(gait, distribution)
+    if lifted:
+        x = transfer_vector(_problem(gait, distribution), x, problem, V)
     X, p = problem.nlp["x"], problem.nlp["p"]
     derivs = ca.Function("j", [X, p], [ca.jacobian(problem.nlp["g"], X),
                                        ca.gradient(problem.nlp["f"], X)])
@@ -260,8 +271,11 @@ def test_gradients_match_finite_differences(gait, distribution):
     h = 1e-4
     # cost: relative 1e-5 on every entry above 1e-3 of the largest
     grad_fd = _fd(problem.functions["cost"], x, h).ravel()
-    big = np.abs(grad) > 1e-3 * np.abs(grad).max()
-    assert big.sum() > problem.nx // 2
+    # lifted torques: the cost depends on them (and d, T_DS) only
+    sel = np.r_[tuple(np.arange(problem.nx)[b.slice] for b in problem.lifted_blocks
+                      if b.name.endswith(".torque"))] if lift_dynamics else np.arange(problem.nx)
+    big = np.abs(grad) > 1e-3 * np.abs(grad[sel]).max()
+    assert big.sum() > sel.size // (6 if lifted and not lift_dynamics else 2)
     assert (np.abs(grad - grad_fd)[big] / np.abs(grad[big])).max() < 1e-5
     # constraints: relative 1e-5, plus an absolute floor of 1e-6 x the row's largest entry
     # (at least 1e-6) for the finite-difference round-off of rows with large values
@@ -271,7 +285,8 @@ def test_gradients_match_finite_differences(gait, distribution):
     worst = np.unravel_index(np.argmax(ratio), J.shape)
     row = next(r for r in problem.rows if r.start <= worst[0] < r.start + r.size)
     assert ratio.max() < 1.0, f"{row.family} {row.label}: {J[worst]} vs {J_fd[worst]}"
-    assert (np.abs(J) > floor).sum() > 0.05 * J.size  # the check is not vacuous
+    # the check is not vacuous (the lifted Jacobian is sparse: ~10 entries per column)
+    assert (np.abs(J) > floor).sum() > (5 * J.shape[1] if lifted else 0.05 * J.size)
 
 
 # -- cost quadrature ---------------------------------------------------------------------
@@ -450,24 +465,80 @@ def test_speed_is_a_parameter():
 
 
 @pytest.mark.parametrize("gait", GAITS)
-def test_lifted_problem_is_the_same_nlp(gait):
+@pytest.mark.parametrize("lift_dynamics", [False, True])
+def test_lifted_problem_is_the_same_nlp(gait, lift_dynamics):
     """Lifting adds variables and equality rows only: at a completed point the cost, the
     lifted equalities (zero) and every original row agree with the unlifted NLP."""
     flat = _problem(gait)
-    lifted = _problem(gait, lifted=True)
+    lifted = _problem(gait, lifted=True, lift_dynamics=lift_dynamics)
     x_flat = _guess(gait)
     x = transfer_vector(flat, x_flat, lifted, V)  # motion copied, lifted blocks completed
     assert lifted.n_motion == flat.n_motion
     assert lifted.nx == flat.nx + lifted.n_lifted
+    names = {b.name.split(".", 1)[1] for b in lifted.lifted_blocks}
+    dynamics = {"reaction", "torque", "impact"}
+    assert {"samples", "dependent"} | (dynamics if lift_dynamics else set()) <= names
+    assert lift_dynamics or not names & dynamics
     assert _cost(lifted, x) == pytest.approx(_cost(flat, x_flat), rel=1e-8)
     g_flat = np.array(flat.functions["g"](x_flat, [V, 1.0])).ravel()
     g = np.array(lifted.functions["g"](x, [V, 1.0])).ravel()
-    rows = [r for r in lifted.rows if r.family in ("spline", "continuity")]
-    assert rows and max(np.abs(g[r.start:r.start + r.size]).max() for r in rows) < 1e-9
     original = {(r.family, r.label): r for r in flat.rows}
+    ties = [r for r in lifted.rows if (r.family, r.label) not in original]
+    families = set(LIFTED_FAMILIES) - ({"dynamics", "actuation", "impact"}
+                                       if not lift_dynamics else set())
+    assert {r.family for r in ties} == families  # incl. single-support eq. (28)
+    assert all(np.all(r.lb == 0) and np.all(r.ub == 0) for r in ties)
+    assert max(np.abs(g[r.start:r.start + r.size]).max() for r in ties) < 1e-9
     for r in lifted.rows:
-        if r.family in ("spline", "continuity"):
+        if (r.family, r.label) not in original:
             continue
         o = original[(r.family, r.label)]
         np.testing.assert_allclose(g[r.start:r.start + r.size], g_flat[o.start:o.start + o.size],
                                    rtol=1e-7, atol=1e-7, err_msg=f"{r.family} {r.label}")
+        np.testing.assert_array_equal(r.lb, o.lb)
+        if r.family != "knee":  # the closed legs' knee rows also bound the flexion by pi
+            np.testing.assert_array_equal(r.ub, o.ub)
+
+
+@pytest.mark.parametrize("gait", GAITS)
+def test_lifted_closure_keeps_the_ik_branch(gait, hydroid):
+    """The closure rows of a lifted double-support sample have other solutions for the
+    closed leg's (shin, thigh): the mirrored knee and 2 pi shifts. Each of them violates
+    the knee rows or the variable bounds, so the lifted NLP's feasible set is the IK's."""
+    problem = _problem(gait, lifted=True)
+    x = transfer_vector(_problem(gait), _guess(gait), problem, V)
+    blk = problem.block("ds.dependent")
+    nd = 2  # one closed leg: (shin, thigh)
+    assert [lb.split("[")[0] for lb in blk.labels[:3 * nd]] == \
+        ["q4", "q3", "dq4", "dq3", "ddq4", "ddq3"]
+    l1, l2 = hydroid.shin_length, hydroid.thigh_length
+    rows = {(r.family, r.label): r for r in problem.rows}
+    n_samples = blk.size // (3 * nd)
+    assert n_samples == len(problem.phases[0].quadrature_tau)
+
+    def rows_at(xx, k):
+        g = np.array(problem.functions["g"](xx, [V, 1.0])).ravel()
+        c, kn = rows["closure", f"ds[{k}]"], rows["knee", f"ds[{k}]"]
+        knee = g[kn.start:kn.start + kn.size]
+        ok = np.all(kn.lb <= knee) and np.all(knee <= kn.ub) and \
+            np.all(problem.lbx <= xx) and np.all(xx <= problem.ubx)
+        return g[c.start:c.start + 2], ok  # position-level closure, feasibility
+
+    for k in (0, n_samples // 2, n_samples - 1):
+        i = blk.start + 3 * nd * k
+        shin, thigh = x[i], x[i + 1]
+        res, ok = rows_at(x, k)
+        assert np.abs(res).max() < 1e-12 and ok
+        D = l1 * np.array([np.sin(shin), -np.cos(shin)]) + l2 * np.array([np.sin(thigh),
+                                                                           -np.cos(thigh)])
+        line = np.arctan2(D[0], -D[1])  # the knee mirrored about the hip-ankle line
+        shifts = (-2 * np.pi, 0.0, 2 * np.pi)
+        others = [(s + a, t + b) for s, t in ((shin, thigh), (2 * line - shin, 2 * line - thigh))
+                  for a in shifts for b in shifts if (s, a, b) != (shin, 0.0, 0.0)]
+        assert len(others) == 17
+        for other in others:
+            y = x.copy()
+            y[i:i + 2] = other
+            res, ok = rows_at(y, k)
+            assert np.abs(res).max() < 1e-12  # another solution of the closure ...
+            assert not ok, (k, other)  # ... that the NLP excludes

@@ -45,6 +45,11 @@ from bipedopt.gait.splines import basis, lobatto
 DISTRIBUTIONS = ("qp", "paper")
 FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "impulse",
             "takeoff", "touchdown", "clearance", "knee", "position", "reach", "duration")
+LIFTED_FAMILIES = ("dynamics", "spline", "continuity", "closure", "actuation", "impact")
+"""Equality families of the NLP besides :data:`FAMILIES` (eq. (11) and the lifting ties)."""
+LIFTED_BLOCKS = (".start", ".start_velocity", ".end_lifted", ".samples", ".dependent",
+                 ".reaction", ".torque", ".impact")
+"""Name endings of the lifted variable blocks (functions of the other variables)."""
 _FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
 
 
@@ -117,8 +122,16 @@ class ProblemOptions:
         extra_samples: ``(phase key, tau)`` pairs of constraint-only samples (no cost
             weight), added where a certification found a violation between samples.
         lifted: lift each sample's spline values and each phase's boundary state into
-            variables tied by equality rows (families ``"spline"``, ``"continuity"``):
-            same optimum, a sparse and ~7x cheaper exact Hessian.
+            variables tied by equality rows (families ``"spline"``, ``"continuity"``),
+            and the closed-chain legs' angles of the double-support samples, tied by the
+            holonomic closure (family ``"closure"``): same optimum, a sparse and much
+            cheaper exact Hessian (heel-toe: 1.2 M SX instructions; 2.1 M with the
+            closed form of the closed chain).
+        lift_dynamics: with ``lifted``, also lift each sample's joint torques (family
+            ``"actuation"``), the single-support wrench (``"dynamics"``, eq. (28)) and the
+            impacts' velocities and impulses (``"impact"``): the exact Hessian is another
+            ~3x cheaper (0.4 M), but IPOPT took ~50 % more iterations from the built-in guess
+            (and found another local optimum at 0.7 m/s, heel-toe), so it is off.
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -135,6 +148,7 @@ class ProblemOptions:
     knee_margin: float = 0.005
     extra_samples: tuple[tuple[str, float], ...] = ()
     lifted: bool = True
+    lift_dynamics: bool = False
 
     def __post_init__(self):
         if self.rear_toe_impulse not in ("zero", "cone"):
@@ -256,8 +270,7 @@ class GaitProblem:
     @property
     def lifted_blocks(self) -> list[Block]:
         """Blocks of lifted variables, in definition order."""
-        return [b for b in self.blocks if b.name.endswith((".start", ".start_velocity",
-                                                           ".end_lifted", ".samples"))]
+        return [b for b in self.blocks if b.name.endswith(LIFTED_BLOCKS)]
 
     @property
     def ng(self) -> int:
@@ -288,7 +301,7 @@ class GaitProblem:
     def families(self) -> list[str]:
         """Constraint families present, in :data:`FAMILIES` order."""
         present = {r.family for r in self.rows}
-        return [f for f in (*FAMILIES, "dynamics", "spline", "continuity") if f in present]
+        return [f for f in (*FAMILIES, *LIFTED_FAMILIES) if f in present]
 
     def margins(self, g: np.ndarray) -> dict[str, tuple[float, str]]:
         """Smallest margin per family (> 0 satisfied) and the label where it occurs."""
@@ -361,6 +374,10 @@ class _Builder:
                              np.broadcast_to(ub, n).astype(float)))
         self.ng += n
 
+    def block(self, name: str) -> Block:
+        """The block called ``name``."""
+        return next(blk for blk in self.blocks if blk.name == name)
+
     def jacobian(self, contacts):
         key = tuple(contacts)
         if key not in self._jac_cache:
@@ -373,6 +390,27 @@ class _Builder:
             self._impact_cache[key] = impact_function(self.robot, contacts, self.sym)
         return self._impact_cache[key]
 
+    def impact_map(self, contacts, q, v_minus, name: str):
+        """Post-impact velocity and impulse (eqs. (3)-(6)) at ``(q, v_minus)``.
+
+        Lifted (``options.lifted``): a variable block ``name`` tied by the impact
+        equations ``M (v+ - v-) = J^T i``, ``J v+ = 0`` (family ``"impact"``), whose
+        Hessian is far cheaper than that of the symbolically solved KKT system.
+        """
+        if not (self.options.lifted and self.options.lift_dynamics):
+            return self.impact(contacts)(q, v_minus)
+        v_plus, imp = self.impact(contacts)(q, v_minus)
+        nv, ni = v_plus.shape[0], imp.shape[0]
+        labels = [f"dq{j}+" for j in range(nv)] + [f"i{j}" for j in range(ni)]
+        z = self.lift(name, labels, ca.vertcat(v_plus, imp),
+                      np.r_[np.full(nv, 60.0), np.full(ni, 1e3)], tie=False)
+        v_plus, imp = z[:nv], z[nv:]
+        J = self.jacobian(contact_set(contacts))(q)
+        M = self.sym.mass_matrix(q)
+        self.add("impact", name, ca.vertcat(M @ (v_plus - v_minus) - J.T @ imp, J @ v_plus),
+                 0.0, 0.0)
+        return v_plus, imp
+
     def point_height(self, side: str, point: str, q):
         name = self.robot.model.frames[self.robot.frame_ids[side][point]].name
         return self.sym.frame_position(name)(q)[2]
@@ -381,11 +419,14 @@ class _Builder:
         name = self.robot.model.frames[self.robot.frame_ids[side][point]].name
         return self.sym.frame_velocity(name)(q, v)[0]
 
-    def limits(self, q, v, tau, label: str) -> None:
+    def limits(self, q, v, tau, label: str, closed: tuple[str, ...] = ()) -> None:
         """Table IV torque, velocity and power limits, scaled by the limit scale.
 
         Each is one two-sided row in units of its (scaled, margined) limit:
-        ``-1 <= value / (s (1 - margin) limit) <= 1``.
+        ``-1 <= value / (s (1 - margin) limit) <= 1``. The knee rows of the ``closed``
+        sides (lifted closed-chain legs) also keep the flexion below pi: with the lower
+        bound this selects the IK's branch among the closure's solutions (the IK's
+        flexion, pi minus the knee's interior angle, is always below pi).
         """
         r = self.robot
         keep = 1.0 - self.options.limit_margin
@@ -403,7 +444,9 @@ class _Builder:
         knee_ids = [self.robot.joint_ids[s][1] for s in SIDES]
         knees = [self.robot.model.joints[j].idx_q for j in knee_ids]
         sign = ca.DM([self.robot.joint_sign(j) for j in knee_ids])  # flexion > 0 about +y
-        self.add("knee", label, sign * q[knees] - self.options.knee_margin)  # no counter-flexion
+        ub = [np.pi - self.options.knee_margin if s in closed else np.inf for s in SIDES]
+        self.add("knee", label, sign * q[knees] - self.options.knee_margin, 0.0,
+                 np.array(ub))  # no counter-flexion
 
 
 def _swap_matrix() -> np.ndarray:
@@ -519,7 +562,7 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
     # landing impact (eq. (4) or (5)) then leg swap (eq. (7))
     land_contacts = contact_set(gait.landing.impact)
     _touchdown_rows(b, gait.landing, gait.phases[-1], q_T_pin, v_T_pin, "landing")
-    v_plus, imp = b.impact(land_contacts)(q_T_pin, v_T_pin)
+    v_plus, imp = b.impact_map(land_contacts, q_T_pin, v_T_pin, "landing.impact")
     _impulse_rows(b, land_contacts, imp, "landing impulse")
     for side, point in gait.landing.takeoff:
         b.add("takeoff", f"landing {side} {point}",
@@ -604,7 +647,42 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
         C, _, _ = distribution_constraints(robot, contacts)
         rec = {"q": [], "v": [], "a": [], "tau": [], "lam": []}
         samples.append(rec)
+        m_s = len(lay.quadrature_tau)
+        closed = options.lifted and pk.closed_motion is not None
+        if closed:
+            # Lift the closed-chain legs' angles (the IK outputs) of every sample, tied by
+            # the holonomic closure at position, velocity and acceleration level: the
+            # differentiated closed form (4th derivatives of acos/atan2 compositions in
+            # the Hessian) is replaced by a few trigonometric rows.
+            nd = len(pk.dependent)
+            Phi = b.lift(f"{key}.dependent", [f"{w}{nm}[{k}]" for k in range(m_s)
+                                              for w in ("", "d", "dd") for nm in pk.dependent],
+                         ca.vertcat(*(ca.vertcat(*pk.dependent_motion(
+                             Z[3 * nn * k:3 * nn * k + nn], Z[3 * nn * k + nn:3 * nn * k + 2 * nn],
+                             Z[3 * nn * k + 2 * nn:3 * nn * (k + 1)], d)) for k in range(m_s))),
+                         np.tile(np.r_[np.full(nd, 3.0), np.full(nd, 60.0), np.full(nd, 5000.0)],
+                                 m_s), tie=False)
+        lift_tau = options.lifted and options.lift_dynamics
+        reaction = lift_tau and not double
+        if reaction:
+            # single support: the unique wrench (eq. (28)) as variables tied by the base
+            # equations, instead of a symbolic solve inside every row and the cost
+            nc = sum(c.dim for c in contacts)
+            lam_all = b.var(f"{key}.reaction", [f"{c}.{comp}[{k}]" for k in range(m_s)
+                                                for c in contacts for comp in c.components],
+                            -5.0, 5.0)
+            reaction_defs = []
+        act = [int(j) for j in robot.actuated_v]
+        if lift_tau:
+            # the joint torques (eq. (12)) as variables in units of their Table IV limits:
+            # the cost and the torque rows become quadratic and linear in them
+            tau_unit = ca.DM(robot.torque_limit)
+            tau_all = b.var(f"{key}.torque", [f"tau_{robot.model.names[int(j)]}[{k}]"
+                                              for k in range(m_s)
+                                              for j in robot.actuated_joint_ids], -100.0, 100.0)
+            torque_defs = []
         for k, tau_k in enumerate(lay.quadrature_tau):
+            label = f"{lay.key}[{k}]"
             if options.lifted:
                 zk = Z[3 * nn * k:3 * nn * (k + 1)]
                 th, dth, ddth = zk[:nn], zk[nn:2 * nn], zk[2 * nn:]
@@ -612,12 +690,23 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                 th = Pm @ ca.DM(E0[k])
                 dth = Pm @ ca.DM(E1[k]) / Ti
                 ddth = Pm @ ca.DM(E2[k]) / Ti**2
-            q, v, a = pk.motion(th, dth, ddth, d)
-            label = f"{lay.key}[{k}]"
+            if closed:
+                pk_ = Phi[3 * nd * k:3 * nd * (k + 1)]
+                q, v, a, closure = pk.closed_motion(th, dth, ddth, pk_[:nd], pk_[nd:2 * nd],
+                                                    pk_[2 * nd:], d)
+                b.add("closure", label, closure, 0.0, 0.0)
+                if tau_k == 1.0 and "end_state" not in rec:
+                    rec["end_state"] = (q, v)  # = the closed form at (th1, end_vel)
+            else:
+                q, v, a = pk.motion(th, dth, ddth, d)
             h = b.sym.rnea(q, v, a)
             J = Jf(q)
             H, g_, Aeq, beq = distribution_terms(robot, J, h)
-            if not double:
+            if reaction:
+                lam = weight * lam_all[k * nc:(k + 1) * nc]
+                reaction_defs.append(ca.solve(Aeq, beq) / weight)
+                b.add("dynamics", label, (Aeq @ lam - beq) / weight, 0.0, 0.0)  # eq. (28)
+            elif not double:
                 lam = ca.solve(Aeq, beq)  # single support: unique wrench, eq. (28)
             elif options.distribution == "qp":
                 lam = weight * lam_all[k * nc:(k + 1) * nc]  # variables in units of m g
@@ -626,13 +715,18 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                 m = Aeq.shape[0]
                 K = ca.blockcat([[H, Aeq.T], [Aeq, ca.SX.zeros(m, m)]])
                 lam = ca.solve(K, ca.vertcat(-g_, beq))[:H.shape[0]]
-            act = [int(j) for j in robot.actuated_v]
             tau = h[act] - J[:, act].T @ lam  # eq. (12)
+            if lift_tau:
+                na = len(act)
+                torque_defs.append(tau / tau_unit)
+                b.add("actuation", label, tau / tau_unit - tau_all[k * na:(k + 1) * na], 0.0, 0.0)
+                tau = tau_unit * tau_all[k * na:(k + 1) * na]
             cost += Ti * lay.quadrature_w[k] * ca.sumsqr(tau)
             for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
                 rec[name].append(value.T)
             _contact_rows(b, contacts, C, lam, label)
-            b.limits(q, v, tau, label)
+            b.limits(q, v, tau, label, tuple(kin.closed_legs(phase.configuration))
+                     if closed else ())
             b.add("reach", label, REACH_LIMIT - pk.reach(th, d))
             excluded = on_ground | (before if tau_k == 0.0 else set()) | \
                 (after if tau_k == 1.0 else set())
@@ -642,15 +736,23 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                         b.add("clearance", f"{label} {side} {point}",
                               b.point_height(side, point, q)
                               - options.clearance_margin * 4 * tau_k * (1 - tau_k))
+        if reaction:
+            b.lifted.append((b.block(f"{key}.reaction"), ca.vertcat(*reaction_defs)))
+        if lift_tau:
+            b.lifted.append((b.block(f"{key}.torque"), ca.vertcat(*torque_defs)))
         # transition at the end of this phase (the landing is handled above)
         if i < len(gait.phases) - 1:
-            q_end_p = pk.configuration(th1, d)
-            _, v_end, _ = pk.motion(th1, end_vel, ca.SX.zeros(len(names)), d)
+            if "end_state" in rec:  # the last sample is the phase end (spline rows)
+                q_end, v_end = rec.pop("end_state")
+                q_end_p = ca.DM(Pinv) @ q_end
+            else:
+                q_end_p = pk.configuration(th1, d)
+                _, v_end, _ = pk.motion(th1, end_vel, ca.SX.zeros(len(names)), d)
             if transition.impact is not None:
                 ic = contact_set(transition.impact)
                 _touchdown_rows(b, transition, phase, ca.DM(P) @ q_end_p, v_end,
                                 f"{lay.key} end")
-                v_end, imp_i = b.impact(ic)(ca.DM(P) @ q_end_p, v_end)
+                v_end, imp_i = b.impact_map(ic, ca.DM(P) @ q_end_p, v_end, f"{lay.key}.impact")
                 _impulse_rows(b, ic, imp_i, f"{lay.key} end impulse")
             for side, point in transition.takeoff:
                 b.add("takeoff", f"{lay.key} end {side} {point}",
@@ -680,6 +782,9 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                 expr = ca.substitute([expr], syms[:j], values)[0]
             values.append(expr)
         functions["lift"] = ca.Function("lift", [x, p], [ca.vertcat(*values)])
+    # GaitProblem.complete fills the lifted blocks in their order in x
+    assert [blk.name for blk, _ in b.lifted] == [blk.name for blk in b.blocks
+                                                 if blk.name.endswith(LIFTED_BLOCKS)]
     problem = GaitProblem(
         robot=robot, gait=gait, knots=knots, options=options, blocks=b.blocks,
         n_motion=n_motion, nx=x.shape[0], rows=b.rows, lbx=np.array(b.lbx),

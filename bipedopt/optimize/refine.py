@@ -47,8 +47,12 @@ def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
 
 
 def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
-    """Set the DS wrench variables of ``x`` to the distribution QP of its motion."""
-    x = np.array(x, dtype=float)
+    """Set the DS wrench variables of ``x`` to the distribution QP of its motion.
+
+    The lifted blocks are completed before (the samples' motion) and after (the
+    torques depend on the wrenches).
+    """
+    x = problem.complete(x, v)
     blocks = [b for b in problem.blocks if b.name.endswith(".wrench")]
     if not blocks:
         return x
@@ -63,5 +67,5 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
         lam = np.concatenate([dd.lam for dd in dists]) / weight
         blk = problem.block(name)
         x[blk.slice] = np.clip(lam, problem.lbx[blk.slice], problem.ubx[blk.slice])
-    return x
+    return problem.complete(x, v)
 

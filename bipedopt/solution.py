@@ -103,6 +103,7 @@ class GaitSolution:
             opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
             self.problem = cached_problem(self.robot, self.gait, self.knots, self.distribution,
                                           ProblemOptions(**opts))
+            self.x = _insert_dependent(self.problem, np.asarray(self.x), self.speed)
         return self.problem
 
     def sample(self, n: int = 400) -> dict:
@@ -205,6 +206,26 @@ def _robot_from_meta(meta: dict):
                      power_limits=s["power_limits"], torque_limits=s["torque_limits"],
                      velocity_limits=s["velocity_limits"])
     return Biped.from_urdf_string(meta["urdf"], spec, name=meta["name"])
+
+
+def _insert_dependent(problem, x: np.ndarray, v: float) -> np.ndarray:
+    """``x`` in ``problem``'s layout, from a file saved before the closed chain was lifted.
+
+    Such a vector is the same without the ``.dependent`` blocks: they are inserted with
+    their definitions. Any other size is returned unchanged (and does not fit).
+    """
+    dependent = [b for b in problem.blocks if b.name.endswith(".dependent")]
+    if not dependent or x.size != problem.nx - sum(b.size for b in dependent):
+        return x
+    keep = np.ones(problem.nx, dtype=bool)
+    for b in dependent:
+        keep[b.slice] = False
+    out = np.zeros(problem.nx)
+    out[keep] = x
+    full = problem.complete(out, v)
+    for b in dependent:
+        out[b.slice] = full[b.slice]
+    return out
 
 
 def load_solution(path: str | Path) -> GaitSolution:

@@ -92,6 +92,23 @@ def test_verify_of_a_solution_that_does_not_fit_the_problem_is_one_line(saved, t
     assert "does not fit the problem" in _one_line_error(capsys)
 
 
+def test_a_solution_saved_before_the_closure_lifting_still_fits(saved, tmp_path):
+    """Files written before the closed chain's angles were lifted lack the ``.dependent``
+    blocks: they are inserted on loading, the other entries kept as they are."""
+    sol = load_solution(saved)
+    problem = sol._problem()
+    keep = np.ones(problem.nx, dtype=bool)
+    for b in problem.blocks:
+        if b.name.endswith(".dependent"):
+            keep[b.slice] = False
+    assert 0 < (~keep).sum() < problem.nx
+    old = load_solution(saved)
+    old.x = sol.x[keep]
+    back = load_solution(old.save(tmp_path / "before.npz"))
+    back._problem()
+    np.testing.assert_allclose(back.x, sol.x, rtol=0, atol=1e-12)
+
+
 # -- plot --------------------------------------------------------------------------------
 
 

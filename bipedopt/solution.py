@@ -51,6 +51,8 @@ class GaitSolution:
         robot: the :class:`bipedopt.Biped`.
         lam_x, lam_g: IPOPT's multipliers of the variable bounds and constraint rows at
             ``x`` (a warm start of the next speed uses them); None if not solved.
+        companion: the λ* solve (problem, primal-dual result) in this process, from
+            which the next speed's λ* is warm-started; not saved.
     """
 
     gait: str
@@ -82,6 +84,7 @@ class GaitSolution:
     report: object = field(default=None, repr=False, compare=False)
     lam_x: np.ndarray | None = field(default=None, repr=False, compare=False)
     lam_g: np.ndarray | None = field(default=None, repr=False, compare=False)
+    companion: object = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:

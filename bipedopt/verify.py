@@ -32,6 +32,9 @@ from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, 
 from bipedopt.optimize.problem import touchdown_points
 
 SIDES = ("left", "right")
+ROW_TOLERANCE = 1e-6
+"""IPOPT's constraint tolerance on the NLP's normalised rows (``constr_viol_tol`` of
+:data:`bipedopt.optimize.solve.DEFAULT_IPOPT`)."""
 SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee", "position")
 """Families checked between the NLP's samples: fixed by adding samples there."""
 
@@ -146,8 +149,11 @@ def verify(solution, n: int = 2000) -> VerificationReport:
         weighted = lay.quadrature_w > 0  # constraint-only samples do not enter the cost
         q_s, v_s, a_s, tau_s = q_s[weighted], v_s[weighted], a_s[weighted], tau_s[weighted]
         if len(lay.contacts) > 1 and problem.options.distribution == "qp":
-            # the NLP's per-sample problem: Table IV limits with the NLP's margin
-            keep = 1.0 - problem.options.limit_margin
+            # the NLP's per-sample problem: Table IV limits with the NLP's margin, met to
+            # the NLP's row tolerance (a gait pressed against a limit in double support
+            # leaves the QP a feasible set of about that width: exactly at the limit,
+            # ProxSuite declares it infeasible)
+            keep = (1.0 - problem.options.limit_margin) * (1.0 + ROW_TOLERANCE)
             nlp_limits = (keep * robot.torque_limit, keep * robot.power_limit)
             qp = distribute_batch(robot, q_s, v_s, a_s, lay.contacts, limits=nlp_limits)
             for k, dd in enumerate(qp):

@@ -48,6 +48,10 @@ DEFAULT_IPOPT = {
     "print_time": False,
     "ipopt.max_iter": 300,
     "ipopt.tol": 1e-8,
+    # the rows are normalised (limits, weight): a gait IPOPT accepts violates none by more
+    # than 1e-6 (the acceptable level's default, 1e-2, let 1 % torque overshoots through)
+    "ipopt.constr_viol_tol": 1e-6,
+    "ipopt.acceptable_constr_viol_tol": 1e-6,
     "ipopt.mu_strategy": "adaptive",
     "ipopt.linear_solver": "mumps",
     "ipopt.sb": "yes",
@@ -184,9 +188,9 @@ class _Solvers:
         """Minimise the cost at limit scale ``scale`` (``dual``: warm-start multipliers)."""
         return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual)
 
-    def solve_scale(self, x0, v, scale0) -> Result:
+    def solve_scale(self, x0, v, scale0, dual=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""
-        return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0)
+        return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0, dual)
 
 
 def _check_speed(v) -> float:
@@ -249,10 +253,18 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         return res
 
     def run_scale(x, s0) -> Result:
-        res = solvers.solve_scale(x, v, s0)
+        res = None
+        prev = getattr(initial_guess, "companion", None)
+        if warm and prev is not None and prev[0] is problem:  # the neighbour's λ* problem
+            res = solvers.solve_scale(prev[1].x, v, prev[1].scale,
+                                      (prev[1].lam_x, prev[1].lam_g))
+            stages.append({"stage": "limit scale warm", "status": res.stats["return_status"],
+                           "iterations": res.stats["iter_count"]})
+        if res is None or not res.success:
+            res = solvers.solve_scale(x, v, s0)
+            stages.append({"stage": "limit scale", "status": res.stats["return_status"],
+                           "iterations": res.stats["iter_count"]})
         st = res.stats
-        stages.append({"stage": "limit scale", "status": st["return_status"],
-                       "iterations": st["iter_count"]})
         log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
                  res.scale, st["return_status"], st["iter_count"])
         return res
@@ -303,6 +315,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
              "n_motion": problem.n_motion, "nx": problem.nx, "ng": problem.ng}
     sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
                         options.samples)
+    if companion is not None and companion.success:
+        sol.companion = (problem, companion)
     if solved:
         sol.lam_x, sol.lam_g = best.lam_x, best.lam_g
         t_cert = time.perf_counter()
@@ -367,8 +381,10 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
         if not res.success:
             break
         stats["extra_samples"] = len(problem.options.extra_samples)
+        companion = sol.companion
         sol = make_solution(problem, res.x, v, "optimal", sol.message, sol.limit_scale, stats,
                             options.samples)
+        sol.companion = companion
         sol.lam_x, sol.lam_g = res.lam_x, res.lam_g
     sol.status = "failed"
     sol.message += "; certification failed: " + "; ".join(sol.report.failures())

@@ -163,11 +163,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
                             f"{args.step}: need 0 < from <= to and step > 0")
     speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
-    results = []
-    for gait in args.gait:
-        res = sweep_speeds(gait, speeds, knots=args.knots, resolution=args.resolution,
-                           jobs=args.jobs, out=args.out, progress=not args.quiet)
-        results.append(res)
+    kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
+          "progress": not args.quiet}
+    if args.jobs > 1 and len(args.gait) > 1:
+        # one pool for all the gaits, so that no worker idles while one gait finishes
+        from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool, \
+                ThreadPoolExecutor(max_workers=len(args.gait)) as threads:
+            futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kw)
+                       for gait in args.gait]
+            results = [f.result() for f in futures]
+    else:
+        results = [sweep_speeds(gait, speeds, jobs=args.jobs, **kw) for gait in args.gait]
+    for res in results:
         ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
         print(f"{res.gait}: feasible {ranges}")
         for end in res.binding_at_ends():

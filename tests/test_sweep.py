@@ -252,3 +252,24 @@ def test_failed_speeds_are_holes_not_range_ends():
     assert bisected and all(v < 0.35 or v > 0.75 for v in bisected)  # only the outer ends
     ends = [e for e in res.binding_at_ends() if e["failed"]]
     assert ends and all(e["failed"] == [pytest.approx(0.5)] for e in ends)
+
+
+def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_path, monkeypatch,
+                                                                         capsys):
+    """--jobs 2 with two gaits shares one process pool between the gaits (threads submit
+    their chains to it); the points equal a sequential sweep's."""
+    from bipedopt.cli import main
+    from bipedopt.optimize import sweep
+
+    monkeypatch.setattr(sweep, "_default_solver", lambda: fake_solver)  # forked workers see it
+    args = ["sweep", "--gait", "heel-toe", "flat-foot", "--from", "0.2", "--to", "0.9",
+            "--step", "0.05", "--quiet"]
+    assert main([*args, "--jobs", "2", "--out", str(tmp_path / "pool.csv")]) == 0
+    assert main([*args, "--jobs", "1", "--out", str(tmp_path / "seq.csv")]) == 0
+    for gait in ("heel-toe", "flat-foot"):
+        pool = SweepResult.load(tmp_path / "pool.csv", gait)
+        seq = SweepResult.load(tmp_path / "seq.csv", gait)
+        assert pool.feasible_intervals() == seq.feasible_intervals() != []
+        np.testing.assert_array_equal(pool.speeds, seq.speeds)
+        np.testing.assert_array_equal(pool.cost, seq.cost)
+    assert capsys.readouterr().out.count("feasible") == 4

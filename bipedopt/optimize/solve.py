@@ -46,7 +46,7 @@ log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
     "print_time": False,
-    "ipopt.max_iter": 300,
+    "ipopt.max_iter": 1000,
     "ipopt.tol": 1e-8,
     # the rows are normalised (limits, weight): a gait IPOPT accepts violates none by more
     # than 1e-6 (the acceptable level's default, 1e-2, let 1 % torque overshoots through)
@@ -138,6 +138,50 @@ class Result:
         return bool(self.stats["success"])
 
 
+COST_ITERATIONS = 300
+"""Iteration cap of a cost solve (IPOPT's own ``max_iter``, 1000, caps the λ* solve):
+feasible speeds converge in fewer; at an infeasible speed the λ* companion takes over."""
+
+
+class _IterationLimit(ca.Callback):
+    """IPOPT iteration callback that stops a solve after ``limit`` iterations.
+
+    IPOPT's options are fixed when the solver is created; this sets a cap per call.
+    """
+
+    def __init__(self, nx: int, ng: int):
+        ca.Callback.__init__(self)
+        self.nx, self.ng = nx, ng
+        self.limit, self.count = 10**9, 0
+        self.construct("iteration_limit", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.count += 1
+        return [1 if self.count > self.limit else 0]
+
+
 class _Solvers:
     """IPOPT solvers of a problem, cached on it.
 
@@ -161,14 +205,17 @@ class _Solvers:
             nlp = self.problem.nlp
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
-            opts = {**DEFAULT_IPOPT, **(WARM_IPOPT if kind == "warm" else {}), **self.ipopt}
-            cache[kind, self.key] = ca.nlpsol(
+            limit = _IterationLimit(self.problem.nx + 1, self.problem.ng)
+            opts = {**DEFAULT_IPOPT, **(WARM_IPOPT if kind == "warm" else {}), **self.ipopt,
+                    "iteration_callback": limit}
+            solver = ca.nlpsol(
                 f"gait_{kind}", "ipopt",
                 {"x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w),
                  "f": w[0] * nlp["f"] + w[1] * s, "g": nlp["g"]}, opts)
+            cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
 
-    def _solve(self, x0, v, weights, s_bounds, s0, dual=None) -> Result:
+    def _solve(self, x0, v, weights, s_bounds, s0, dual=None, limit=None) -> Result:
         pr = self.problem
         kw = {"x0": np.r_[x0, s0], "lbx": np.r_[pr.lbx, s_bounds[0]],
               "ubx": np.r_[pr.ubx, s_bounds[1]], "lbg": pr.lbg, "ubg": pr.ubg,
@@ -177,7 +224,8 @@ class _Solvers:
         if dual is not None:
             kind = "warm"
             kw["lam_x0"], kw["lam_g0"] = np.r_[dual[0], 0.0], dual[1]
-        solver = self._get(kind)
+        solver, cap = self._get(kind)
+        cap.limit, cap.count = (limit or 10**9), 0
         res = solver(**kw)
         x = np.array(res["x"]).ravel()
         return Result(x[:-1], float(x[-1]), float(res["f"]),
@@ -186,7 +234,7 @@ class _Solvers:
 
     def solve_cost(self, x0, v, scale, dual=None) -> Result:
         """Minimise the cost at limit scale ``scale`` (``dual``: warm-start multipliers)."""
-        return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual)
+        return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual, COST_ITERATIONS)
 
     def solve_scale(self, x0, v, scale0, dual=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""

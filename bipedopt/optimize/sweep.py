@@ -431,7 +431,7 @@ class _Progress:
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
-                 chain_length: int = 12, jobs: int | None = None, solver=None) -> SweepResult:
+                 chain_length: int = 30, jobs: int | None = None, solver=None) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -448,7 +448,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         out: CSV file: every finished point is appended as it finishes; a re-run
             with the same file skips them (resumption).
         progress: print a progress line on stderr.
-        chain_length: speeds per continuation chain (work unit).
+        chain_length: speeds per continuation chain (work unit). Each chain starts
+            cold once (10-40 s) and then warm (2-4 s per speed): the default gives
+            0.10-1.20 m/s at step 0.01 four chains per gait.
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
             tests inject a cheap one).

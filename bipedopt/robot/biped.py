@@ -639,7 +639,8 @@ class Biped:
         if arr.shape != (self.model.nq,):
             raise DimensionError(what, (self.model.nq,), arr.shape,
                                  f"Pinocchio coordinates of {self.name}: {self.coordinate_names}.")
-        _check_finite(arr, what, self.coordinate_names)
+        if not np.isfinite(arr).all():
+            _check_finite(arr, what, self.coordinate_names)
         return arr
 
     @property

@@ -164,7 +164,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                             f"{args.step}: need 0 < from <= to and step > 0")
     speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
-          "progress": not args.quiet}
+          "progress": not args.quiet, "polish": args.polish}
     if args.jobs > 1 and len(args.gait) > 1:
         # one pool for all the gaits, so that no worker idles while one gait finishes
         from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
@@ -340,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=int, default=1, help="worker processes")
     sw.add_argument("--out", default=None, help="CSV of the points (resumable)")
     sw.add_argument("--plot", default=None, help="write the Fig. 8 plot to this file")
+    sw.add_argument("--polish", action="store_true",
+                    help="continue across chain boundaries both ways while that finds "
+                    "cheaper gaits (removes jumps between independently seeded chains)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
     return parser

@@ -273,3 +273,52 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
         np.testing.assert_array_equal(pool.speeds, seq.speeds)
         np.testing.assert_array_equal(pool.cost, seq.cost)
     assert capsys.readouterr().out.count("feasible") == 4
+
+
+def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+    """A two-branch stand-in: a cold solve lands on branch 1 (cost + 0.5) at v >= 0.5 and
+    on branch 0 below; a warm solve stays on its guess's branch (stored in ds_duration)."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if initial_guess is not None:
+        branch = round((initial_guess.ds_duration - 0.1) / 0.1)
+    else:
+        branch = int(v >= 0.5)
+    sol.ds_duration = 0.1 + 0.1 * branch
+    sol.cost += 0.5 * branch
+    return sol
+
+
+def _branches(res):
+    ok = res.status == "optimal"
+    return np.round((res.ds_duration[ok] - 0.1) / 0.1).astype(int)
+
+
+def test_polish_crosses_chain_boundaries_to_the_cheaper_branch(tmp_path, call_log):
+    plain = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
+                         progress=False, chain_length=5)
+    assert set(_branches(plain)) == {0, 1}  # the chain seeded above 0.5 is on branch 1
+    out = tmp_path / "sweep.csv"
+    polished = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
+                            progress=False, chain_length=5, polish=True, out=out)
+    assert set(_branches(polished)) == {0}
+    ok = polished.status == "optimal"
+    np.testing.assert_allclose(polished.cost[ok], (polished.speeds[ok] - 0.4) ** 2 + 1.0)
+    assert plain.feasible_intervals() == polished.feasible_intervals()
+    # one record per speed in the result; re-running the same out solves nothing
+    assert len(polished.speeds) == len(set(np.round(polished.speeds, 9)))
+    n_calls = len(_calls(call_log))
+    again = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
+                         progress=False, chain_length=5, polish=True, out=out)
+    assert len(_calls(call_log)) == n_calls
+    np.testing.assert_array_equal(again.cost, polished.cost)
+
+
+def test_polish_gives_the_same_result_with_a_process_pool():
+    kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5,
+          "polish": True}
+    here = sweep_speeds("heel-toe", SPEEDS, **kw)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        there = sweep_speeds("heel-toe", SPEEDS, executor=pool, **kw)
+    np.testing.assert_array_equal(here.speeds, there.speeds)
+    np.testing.assert_array_equal(here.cost, there.cost)
+    np.testing.assert_array_equal(here.status, there.status)

@@ -124,7 +124,7 @@ class SweepResult:
     missing: list[float] = field(default_factory=list)
 
     def __post_init__(self):
-        self.points = sorted(self.points, key=lambda p: p.speed)
+        self.points = sorted(_unique(self.points), key=lambda p: p.speed)
 
     def _array(self, name: str) -> np.ndarray:
         return np.array([getattr(p, name) for p in self.points])
@@ -301,17 +301,25 @@ class _Store:
     def done(self) -> dict[float, SweepPoint]:
         if self.path is None:
             return {}
-        return {round(float(r["speed"]), 9): SweepPoint.from_row(r) for r in _read_rows(self.path)
-                if r["gait"] == self.gait}
+        points = _unique([SweepPoint.from_row(r) for r in _read_rows(self.path)
+                          if r["gait"] == self.gait])
+        return {round(p.speed, 9): p for p in points}
 
-    def solution_path(self, speed: float) -> Path | None:
-        return None if self.dir is None else self.dir / f"{self.gait}_{speed:.6f}.npz"
+    def sources(self, prefix: str) -> dict[float, str]:
+        """Speed -> source of the rows whose source starts with ``prefix``."""
+        if self.path is None:
+            return {}
+        return {round(float(r["speed"]), 9): r["source"] for r in _read_rows(self.path)
+                if r["gait"] == self.gait and r["source"].startswith(prefix)}
 
-    def append(self, point: SweepPoint, sol) -> None:
+    def solution_path(self, speed: float, tag: str = "") -> Path | None:
+        return None if self.dir is None else self.dir / f"{self.gait}_{speed:.6f}{tag}.npz"
+
+    def append(self, point: SweepPoint, sol, tag: str = "") -> None:
         if self.path is None:
             return
         if sol is not None:
-            sol.save(self.solution_path(point.speed))
+            sol.save(self.solution_path(point.speed, tag))
         with self.path.open("a", newline="") as f:
             fcntl.flock(f, fcntl.LOCK_EX)
             csv.DictWriter(f, fieldnames=["gait", *COLUMNS]).writerow({"gait": self.gait,
@@ -319,10 +327,10 @@ class _Store:
             f.flush()
             fcntl.flock(f, fcntl.LOCK_UN)
 
-    def load_solution(self, speed: float):
+    def load_solution(self, speed: float, tag: str = ""):
         from bipedopt.solution import load_solution
 
-        path = self.solution_path(speed)
+        path = self.solution_path(speed, tag)
         return load_solution(path) if path is not None and path.exists() else None
 
 
@@ -385,6 +393,77 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     return points
 
 
+def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):
+    """Work unit: continue from ``start`` into the neighbouring chain while it pays.
+
+    From the chain-phase solution at ``start``, solve ``speeds`` (walking away from
+    ``start``) warm, one after the other, while that finds cheaper optimal gaits than
+    the previous round did (``costs``: its cost per speed, NaN if not optimal). Rows are
+    marked ``"polish<round> <start>"`` (cheaper) or ``"... (no gain)"``; solutions are
+    saved under a name of their own (``.polish<round>-<start>``), so that the units of a
+    round never read each other's results (the same result on any executor); between
+    rounds :func:`_adopt_polish` makes the best ones the speeds' solutions.
+    """
+    store = _Store(out, gait)
+    source, tag = f"polish{round_} {start:.6f}", f".polish{round_}-{start:.6f}"
+    done = store.sources(source)
+    last = store.load_solution(start)
+    points = []
+    for v, cost in zip(speeds, costs, strict=True):
+        if last is None:
+            break
+        key = round(float(v), 9)
+        if key in done:  # resumption: this unit solved v before
+            if done[key] != source:
+                break
+            last = store.load_solution(float(v), tag)
+            continue
+        point, sol = _solve_point(gait, float(v), last, knots, robot, source, solver)
+        better = point.status == "optimal" and not point.cost >= cost - 1e-6 * abs(cost)
+        if not better:
+            point.source = f"{source} (no gain)"
+        store.append(point, sol if better else None, tag)
+        points.append(point)
+        if not better:
+            break
+        last = sol
+    return points
+
+
+def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
+    """Where a polish unit found a speed's best gait, make it that speed's solution file."""
+    import shutil
+
+    for p in points:
+        if p.source.startswith("polish") and not p.source.endswith("(no gain)"):
+            which, start = p.source.split()[:2]
+            src = store.solution_path(p.speed, f".{which}-{start}")
+            if src is not None and src.exists():
+                shutil.copyfile(src, store.solution_path(p.speed))
+
+
+POLISH_ROUNDS = 5
+"""Polish rounds at most (a round crosses each chain boundary once each way)."""
+
+
+def _polish_units(g, points, chains, knots, robot, out, solver, round_):
+    by_speed = {round(p.speed, 9): p for p in points}
+
+    def cost(v):
+        p = by_speed.get(round(float(v), 9))
+        return p.cost if p is not None and p.status == "optimal" else math.nan
+
+    units = []
+    for lower, upper in zip(chains, chains[1:], strict=False):
+        for start, run in ((lower[-1], list(upper)), (upper[0], list(lower[::-1]))):
+            p = by_speed.get(round(float(start), 9))
+            if p is not None and p.status in _CONTINUE:
+                units.append((_run_polish, (g, float(start), [float(v) for v in run],
+                                            [cost(v) for v in run], knots, robot, out,
+                                            solver, round_)))
+    return units
+
+
 def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     """Work unit: bisect the boundary between ``lo`` and ``hi`` (``lo_ok``: lo feasible)."""
     store = _Store(out, gait)
@@ -431,7 +510,8 @@ class _Progress:
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
-                 chain_length: int = 30, jobs: int | None = None, solver=None) -> SweepResult:
+                 chain_length: int = 30, jobs: int | None = None, solver=None,
+                 polish: bool = False) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -454,6 +534,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
             tests inject a cheap one).
+        polish: after the chains, continue across every chain boundary both ways while
+            that finds cheaper optimal gaits (chains are seeded independently, and
+            continuation follows one local branch); each speed keeps its best record.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
@@ -488,11 +571,28 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
     bar = _Progress(len(speeds), progress, g)
     points: list[SweepPoint] = []
+    store = _Store(out, g)
+
+    def tick():
+        bar.show(_unique(points + list(store.done().values())))
+
     try:
         for batch in _run_units(executor, [(_run_chain, (g, c, knots, robot, out, solver))
-                                           for c in chains]):
+                                           for c in chains], tick if progress else None):
             points.extend(batch)
             bar.show(points)
+        for round_ in range(1, POLISH_ROUNDS + 1) if polish else ():
+            units = _polish_units(g, _unique(points), chains, knots, robot, out, solver, round_)
+            for batch in _run_units(executor, units, tick if progress else None):
+                points = _unique(points + batch)
+                bar.show(points)
+            points = _unique(points + list(store.done().values()))
+            _adopt_polish(store, points)
+            gains = [src for src in store.sources(f"polish{round_} ").values()
+                     if not src.endswith("(no gain)")]
+            if not gains:
+                break
+        points = _unique(points)
         if resolution:
             units = []
             # range ends are between an optimal and an infeasible speed; a "failed" speed
@@ -502,7 +602,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
                 if (a.status == "optimal") != (b.status == "optimal"):
                     units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",
                                                    resolution, knots, robot, out, solver)))
-            for batch in _run_units(executor, units):
+            for batch in _run_units(executor, units, tick if progress else None):
                 points.extend(batch)
                 bar.show(points)
     except KeyboardInterrupt:
@@ -523,10 +623,25 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     return SweepResult(g, _knots_dict(knots), _unique(points))
 
 
+def _rank(p: SweepPoint) -> tuple[int, float]:
+    """Preference among records of one speed (smaller first).
+
+    Optimal (lower cost first), then infeasible (lower λ* first), then failed.
+    """
+    if p.status == "optimal":
+        return 0, p.cost
+    if p.status == "infeasible":
+        return 1, p.limit_scale if math.isfinite(p.limit_scale) else math.inf
+    return 2, 0.0
+
+
 def _unique(points: list[SweepPoint]) -> list[SweepPoint]:
-    by_speed = {}
+    """One record per speed: the best (see :func:`_rank`; the later one on a tie)."""
+    by_speed: dict[float, SweepPoint] = {}
     for p in points:
-        by_speed[round(p.speed, 9)] = p
+        key = round(p.speed, 9)
+        if key not in by_speed or _rank(p) <= _rank(by_speed[key]):
+            by_speed[key] = p
     return list(by_speed.values())
 
 
@@ -539,18 +654,27 @@ def _knots_dict(knots):
     return {"ss": int(ss), "ds": int(ds)}
 
 
-def _run_units(executor: Executor | None, units):
-    """Run work units here or on ``executor``; yield each unit's points as it finishes."""
+def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0):
+    """Run work units here or on ``executor``; yield each unit's points as it finishes.
+
+    ``tick()`` is called every ``every`` seconds while units run on the executor (the
+    progress line counts the points already appended to the store).
+    """
     if executor is None:
         for fn, args in units:
             yield fn(*args)
         return
     futures: list[Future] = [executor.submit(fn, *args) for fn, args in units]
-    from concurrent.futures import as_completed
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     try:
-        for fut in as_completed(futures):
-            yield fut.result()
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=every, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield fut.result()
+            if not done and tick is not None:
+                tick()
     except KeyboardInterrupt:
         for fut in futures:
             fut.cancel()

@@ -1,7 +1,8 @@
 """Benchmark the two-gait speed sweep (paper Fig. 8) and its growth with the speed count.
 
 Run:  python benchmarks/bench_sweep.py [--from 0.1] [--to 1.2] [--step 0.01] [--jobs 2]
-      python benchmarks/bench_sweep.py --growth      # time N and 2N speeds, one gait
+      python benchmarks/bench_sweep.py --growth      # one gait, the range at 4x and 2x
+                                                      # the step: N and 2N speeds
 
 Prints wall time, points solved, feasible intervals and seconds per point.
 """
@@ -34,13 +35,18 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--resolution", type=float, default=0.005)
     parser.add_argument("--growth", action="store_true")
+    parser.add_argument("--full", action="store_true",
+                        help="--growth: also time the range at the full step (4N speeds)")
     args = parser.parse_args()
     speeds = np.round(np.arange(args.lo, args.hi + 1e-9, args.step), 6)
     if args.growth:
-        for n in (len(speeds) // 4, len(speeds) // 2):
-            sub = speeds[:n]
+        # the same range at 4x and 2x the step (and 1x with --full): N, 2N (4N) speeds,
+        # one gait, no bisection
+        for factor in (4, 2, 1) if args.full else (4, 2):
+            sub = np.round(np.arange(args.lo, args.hi + 1e-9, factor * args.step), 6)
             t = run(["heel-toe"], sub, args.jobs, 0.0)
-            print(f"{n} speeds: {t:.1f} s ({t / n:.2f} s per speed)")
+            print(f"step {factor * args.step:.3f}: {len(sub)} speeds: {t:.1f} s "
+                  f"({t / len(sub):.2f} s per speed)")
         return
     t = run(["flat-foot", "heel-toe"], speeds, args.jobs, args.resolution)
     print(f"two-gait sweep of {len(speeds)} speeds: {t:.1f} s (target <= 120 s)")

@@ -301,6 +301,11 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         return res
 
     def run_scale(x, s0) -> Result:
+        """λ*: warm from the neighbour's λ* solve if any, else from x.
+
+        A warm λ* above a scale at which x is known feasible is a local minimum: then
+        it starts again from x.
+        """
         res = None
         prev = getattr(initial_guess, "companion", None)
         if warm and prev is not None and prev[0] is problem:  # the neighbour's λ* problem
@@ -308,6 +313,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                                       (prev[1].lam_x, prev[1].lam_g))
             stages.append({"stage": "limit scale warm", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
+            if res.success and feasible_at is not None and res.scale > feasible_at:
+                res = None  # a local minimum above a scale known feasible: start from x
         if res is None or not res.success:
             res = solvers.solve_scale(x, v, s0)
             stages.append({"stage": "limit scale", "status": res.stats["return_status"],
@@ -324,7 +331,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     best = None if skip else run_cost(x0, 1.0, dual)
     if best is not None and not best.success and dual is not None:
         best = run_cost(x0, 1.0)
-    companion = None
+    companion, feasible_at = None, None
     if best is None or not best.success:
         # 2. the companion from the start: the smallest feasible scale λ*, then (if
         #    λ* <= 1) the cost at the printed limits from that feasible gait
@@ -341,6 +348,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         if companion.success and companion.scale <= 1.0:
             best = run_cost(companion.x, 1.0)
     elif options.limit_scale:
+        feasible_at = 1.0  # best.x is feasible at the printed limits
         companion = run_scale(best.x, 1.0)
     limit_scale = companion.scale if companion is not None and companion.success else math.nan
     solve_seconds = time.perf_counter() - t_solve

@@ -636,11 +636,11 @@ def _rank(p: SweepPoint) -> tuple[int, float]:
 
 
 def _unique(points: list[SweepPoint]) -> list[SweepPoint]:
-    """One record per speed: the best (see :func:`_rank`; the later one on a tie)."""
+    """One record per speed: the best (see :func:`_rank`; the earlier one on a tie)."""
     by_speed: dict[float, SweepPoint] = {}
     for p in points:
         key = round(p.speed, 9)
-        if key not in by_speed or _rank(p) <= _rank(by_speed[key]):
+        if key not in by_speed or _rank(p) < _rank(by_speed[key]):
             by_speed[key] = p
     return list(by_speed.values())
 

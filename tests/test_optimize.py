@@ -247,3 +247,18 @@ def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
     report = verify(bad, n=500)
     assert not report.checks["clearance"].passed
     assert report.checks["closure"].passed
+
+
+def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
+    """IPOPT's options are fixed per solver; the per-call cap is an iteration callback."""
+    from bipedopt.optimize import solve
+
+    problem = cached_problem(None, "heel-toe", None)
+    x0 = initial_guess(problem, V)
+    monkeypatch.setattr(solve, "COST_ITERATIONS", 3)
+    res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
+    assert res.stats["return_status"] == "User_Requested_Stop" and not res.success
+    assert res.stats["iter_count"] <= 3
+    monkeypatch.setattr(solve, "COST_ITERATIONS", 10**6)  # the same solver, uncapped
+    res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
+    assert res.stats["iter_count"] > 3

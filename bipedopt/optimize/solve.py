@@ -7,8 +7,9 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
    built-in guess, or a neighbouring solution together with its multipliers (IPOPT
    warm start, small initial barrier parameter).
 2. λ*: the companion problem "minimise s subject to every constraint" gives the
-   smallest feasible scale -- from the optimum of 1 (λ* <= 1: how much margin the
-   limits leave) or, if 1 failed, from the start. If that fails too, a
+   smallest feasible scale -- from the certified optimum of 1 (λ* <= 1: how much
+   margin the limits leave; computed after step 4, on the certified problem) or, if 1
+   failed, from the start. If that fails too, a
    *homotopy on s* (cost minimised for s = 3, 2, 1.5, 1.2, wide limits first) gives
    it a better start.
 3. If 1 failed and λ* <= 1, the cost is minimised at s = 1 from the companion's
@@ -300,23 +301,31 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  gait_.name, v, s, st["return_status"], st["iter_count"], res.f)
         return res
 
-    def run_scale(x, s0) -> Result:
-        """λ*: warm from the neighbour's λ* solve if any, else from x.
+    def run_scale(x, s0, on=None) -> Result:
+        """λ* on the problem ``on`` (default: this one).
 
-        A warm λ* above a scale at which x is known feasible is a local minimum: then
+        Warm from the neighbour's λ* solve if that was on the same problem, else from
+        x. A warm λ* above a scale at which x is known feasible is a local minimum: then
         it starts again from x.
         """
         res = None
+        on = on or problem
+        solvers_ = solvers if on is problem else _Solvers(on, options.ipopt)
         prev = getattr(initial_guess, "companion", None)
-        if warm and prev is not None and prev[0] is problem:  # the neighbour's λ* problem
-            res = solvers.solve_scale(prev[1].x, v, prev[1].scale,
-                                      (prev[1].lam_x, prev[1].lam_g))
+        if warm and prev is not None and prev[0] is on:  # the neighbour's λ* problem
+            res = solvers_.solve_scale(prev[1].x, v, prev[1].scale,
+                                       (prev[1].lam_x, prev[1].lam_g))
             stages.append({"stage": "limit scale warm", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
             if res.success and feasible_at is not None and res.scale > feasible_at:
                 res = None  # a local minimum above a scale known feasible: start from x
         if res is None or not res.success:
-            res = solvers.solve_scale(x, v, s0)
+            # from a gait feasible at s0, IPOPT's default start (barrier 0.1) first
+            # inflates s to centre the many tight limit rows (flat-foot 0.6 m/s: up to
+            # s = 5.7, 373 iterations); the warm options with zero multipliers do not
+            # (76 iterations, the same λ*)
+            zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at else None
+            res = solvers_.solve_scale(x, v, s0, zero)
             stages.append({"stage": "limit scale", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
         st = res.stats
@@ -347,9 +356,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
             companion = run_scale(x_ok, s_ok)
         if companion.success and companion.scale <= 1.0:
             best = run_cost(companion.x, 1.0)
-    elif options.limit_scale:
-        feasible_at = 1.0  # best.x is feasible at the printed limits
-        companion = run_scale(best.x, 1.0)
+    # (a speed solved at the printed limits gets λ* after its certification, on the
+    # certified problem: one IPOPT solver fewer when certification adds samples)
     limit_scale = companion.scale if companion is not None and companion.success else math.nan
     solve_seconds = time.perf_counter() - t_solve
     solved = best is not None and best.success
@@ -378,6 +386,15 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         t_cert = time.perf_counter()
         sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
         stats["certify_seconds"] = time.perf_counter() - t_cert
+        if options.limit_scale:
+            t_scale = time.perf_counter()
+            feasible_at = 1.0  # the solution is feasible at the printed limits
+            final = sol._problem()
+            companion = run_scale(sol.x, 1.0, on=final)
+            if companion.success:
+                sol.limit_scale, sol.companion = companion.scale, (final, companion)
+            stats["solve_seconds"] += time.perf_counter() - t_scale
+            stats["iterations"] = int(sum(s["iterations"] for s in stages))
     return sol
 
 

@@ -194,6 +194,9 @@ def solved():
 def test_heel_toe_at_0p9_is_optimal_and_certified(solved):
     assert solved.status == "optimal", solved.message
     assert solved.limit_scale <= 1.0
+    problem = solved._problem()  # the certified NLP, with any samples certification added
+    assert (solved.stats["nx"], solved.stats["ng"]) == (problem.nx, problem.ng)
+    assert solved.x.size == problem.nx
     report = verify(solved, n=3000)  # an independent, finer grid than optimize_gait's
     assert report.passed, str(report)
 

@@ -454,6 +454,7 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
         if not res.success:
             break
         stats["extra_samples"] = len(problem.options.extra_samples)
+        stats["nx"], stats["ng"] = problem.nx, problem.ng  # the certified NLP's size
         companion = sol.companion
         sol = make_solution(problem, res.x, v, "optimal", sol.message, sol.limit_scale, stats,
                             options.samples)

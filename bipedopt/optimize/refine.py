@@ -106,3 +106,20 @@ def carry(source, target, x=None, lam_x=None, lam_g=None, x_default=None):
         pairs = [(gt[k], i) for k, i in gs.items() if k in gt]
         out_lg[[p[0] for p in pairs]] = np.asarray(lam_g)[[p[1] for p in pairs]]
     return out_x, out_lx, out_lg
+
+
+def warm_point(source, x, lam_x, lam_g, target, v: float):
+    """Primal point and multipliers of ``target`` from a solution of ``source``.
+
+    The same problem: the solution itself. Otherwise the motion is transferred
+    (:func:`transfer_vector`) and every same-labelled variable and row is carried over
+    (:func:`carry`). Returns ``(x, dual)``, dual = ``(lam_x, lam_g)`` or None when the
+    solution has no multipliers.
+    """
+    if source is target:
+        return np.array(x, dtype=float), (None if lam_g is None else (lam_x, lam_g))
+    x_default = transfer_vector(source, np.asarray(x), target, v)
+    if lam_g is None:
+        return x_default, None
+    x_t, lx, lg = carry(source, target, x, lam_x, lam_g, x_default)
+    return x_t, (lx, lg)

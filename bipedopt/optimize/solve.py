@@ -386,10 +386,12 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         t_cert = time.perf_counter()
         sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
         stats["certify_seconds"] = time.perf_counter() - t_cert
-        if options.limit_scale:
+        final = sol._problem()
+        if options.limit_scale and not (sol.companion is not None and sol.companion[0] is final):
+            # (λ* is already known when the start went through it and certification
+            # added no samples)
             t_scale = time.perf_counter()
             feasible_at = 1.0  # the solution is feasible at the printed limits
-            final = sol._problem()
             companion = run_scale(sol.x, 1.0, on=final)
             if companion.success:
                 sol.limit_scale, sol.companion = companion.scale, (final, companion)
@@ -423,7 +425,7 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
     fails"), warm-starts from the current optimum (primal and dual: the added rows
     start with zero multipliers) and verifies again.
     """
-    from bipedopt.optimize.refine import carry, transfer_vector
+    from bipedopt.optimize.refine import warm_point
     from bipedopt.verify import SAMPLED, verify
 
     for round_ in range(options.refine_rounds + 1):
@@ -441,12 +443,11 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
         source = problem
         problem = cached_problem(robot, gait, knots, distribution,
                                  replace(problem.options, extra_samples=(*old, *new)))
-        x_default = transfer_vector(source, sol.x, problem, v)
-        x0, lam_x, lam_g = carry(source, problem, sol.x, sol.lam_x, sol.lam_g, x_default)
-        dual = (lam_x, lam_g) if sol.lam_g is not None else None
-        res = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0, dual)
+        x0, dual = warm_point(source, sol.x, sol.lam_x, sol.lam_g, problem, v)
+        solvers = _Solvers(problem, options.ipopt)
+        res = solvers.solve_cost(x0, v, 1.0, dual)
         if not res.success and dual is not None:
-            res = _Solvers(problem, options.ipopt).solve_cost(x0, v, 1.0)
+            res = solvers.solve_cost(x0, v, 1.0)
         st = res.stats
         stats["stages"].append({"stage": f"cost@1 +{len(new)} samples",
                                 "status": st["return_status"], "iterations": st["iter_count"]})
@@ -487,16 +488,13 @@ def _start(problem: GaitProblem, guess, v: float):
     if guess is None:
         return builtin_guess(problem, v), False, None
     if isinstance(guess, GaitSolution):
-        from bipedopt.optimize.refine import carry, transfer
+        from bipedopt.optimize.refine import transfer, warm_point
 
-        x = np.clip(transfer(guess, problem), problem.lbx, problem.ubx)
-        if guess.lam_g is None:
-            return x, True, None
-        source = guess._problem()
-        if source is problem:
-            return np.clip(guess.x, problem.lbx, problem.ubx), True, (guess.lam_x, guess.lam_g)
-        x, lam_x, lam_g = carry(source, problem, guess.x, guess.lam_x, guess.lam_g, x)
-        return np.clip(x, problem.lbx, problem.ubx), True, (lam_x, lam_g)
+        if guess.lam_g is None or guess.gait != problem.gait.name:  # (transfer says why)
+            return np.clip(transfer(guess, problem), problem.lbx, problem.ubx), True, None
+        x, dual = warm_point(guess._problem(), guess.x, guess.lam_x, guess.lam_g, problem,
+                             guess.speed)
+        return np.clip(x, problem.lbx, problem.ubx), True, dual
     x = np.asarray(guess, dtype=float).ravel()
     if x.shape != (problem.nx,):
         raise ParameterError("initial_guess", f"array of shape {x.shape}",

@@ -124,6 +124,26 @@ def test_batch_equals_loop(hydroid, rng, contacts):
         np.testing.assert_allclose(b.tau, s.tau, rtol=0, atol=1e-10)
 
 
+@pytest.mark.parametrize("foot", ["flat", "heel", "toe"])
+def test_batch_single_support_equals_qp(hydroid, rng, foot):
+    """One foot: the batch takes lambda from the base rows; ProxSuite's QP agrees."""
+    contacts = {"left": foot}
+    q = single_support_posture(hydroid)
+    samples = [(q, *consistent_motion(hydroid, q, contacts, rng, v_scale=s, a_scale=s))
+               for s in (0.5, 0.5, 0.5, 8.0, 8.0, 8.0)]
+    qs, vs, accs = (np.array(x) for x in zip(*samples, strict=True))
+    batch = distribute_batch(hydroid, qs, vs, accs, contacts)
+    loop = [distribute(hydroid, *sample, contacts) for sample in samples]
+    # a flat foot meets or violates its rows; a point contact (2 components for 3 base
+    # equations) in general cannot produce a random base motion at all
+    expected = {"ok", "infeasible"} if foot == "flat" else {"infeasible"}
+    assert {d.status for d in loop} == expected
+    for b, s in zip(batch, loop, strict=True):
+        assert (b.status, b.failing) == (s.status, s.failing)
+        np.testing.assert_allclose(b.lam, s.lam, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(b.tau, s.tau, rtol=0, atol=1e-8)
+
+
 # (d) single support: the unique solution ------------------------------------------------
 
 

@@ -219,10 +219,11 @@ def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
 
 
 def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraints,
-              limits: tuple[np.ndarray, np.ndarray] | None = None) -> DistributionQP:
+              limits: tuple[np.ndarray, np.ndarray] | None = None,
+              data: pin.Data | None = None) -> DistributionQP:
     q = robot.check_q(q)
     v, a = check_vector(robot, v, "v"), check_vector(robot, a, "a")
-    data = robot.model.createData()
+    data = data if data is not None else robot.model.createData()
     h = pin.rnea(robot.model, data, q, v, a).copy()
     pin.computeJointJacobians(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
@@ -436,6 +437,23 @@ def _diagnose(robot: Biped, qp: DistributionQP, tol: float, solver: str,
                    iterations=iterations, failing=tuple(failing or present))
 
 
+def _determined(robot: Biped, qp: DistributionQP, tol: float) -> Distribution | None:
+    """The distribution of a QP whose equalities fix lambda (A of full column rank).
+
+    Its feasible set is that lambda (when the inequalities hold) or empty, so this is
+    the QP's solution or, when rows fail, the diagnosis of :func:`_diagnose` (the
+    families violated at the only lambda meeting the dynamics; "dynamics" when A
+    lambda = b has no solution). None when A is rank deficient (the QP decides).
+    """
+    if np.linalg.matrix_rank(qp.A) < qp.n:
+        return None
+    lam = np.linalg.lstsq(qp.A, qp.b, rcond=None)[0]
+    if _inf(qp.A @ lam - qp.b) > tol * max(1.0, _inf(qp.b)):  # as in _diagnose
+        return _result(robot, qp, lam, tol=tol, solver="least-squares:determined",
+                       failing=("dynamics",))
+    return _result(robot, qp, lam, tol=tol, solver="determined")
+
+
 def _unconstrained_contacts(robot: Biped, qp: DistributionQP, tol: float) -> Distribution:
     """Flight (no contact): Gamma = h_a, feasible iff h_b = 0."""
     return _result(robot, qp, np.zeros(0), tol=tol, solver="no-contact")
@@ -565,12 +583,20 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
                                       solver="least-violation:" + info.status.name)
                 out[i] = limited
         return out
-    qps = [_build_qp(robot, q, v, a, contacts, mu, constraints)
+    data = robot.model.createData()
+    qps = [_build_qp(robot, q, v, a, contacts, mu, constraints, data=data)
            for q, v, a in zip(qs, vs, accs, strict=True)]
     if not qps:
         return []
     if qps[0].n == 0:
         return [_unconstrained_contacts(robot, qp, tol) for qp in qps]
+    if qps[0].n <= qps[0].A.shape[0]:
+        # no redundancy (one foot: its wrench has no more components than the base has
+        # degrees of freedom): the base dynamics A lambda = b alone fix lambda, and the
+        # QP's feasible set is that point or empty -- no QP to solve
+        out = [_determined(robot, qp, tol) for qp in qps]
+        if all(o is not None for o in out):
+            return out
     batch = _dense.BatchQP(len(qps))
     for qp in qps:
         solver = batch.init_qp_in_place(qp.n, qp.A.shape[0], qp.C.shape[0])

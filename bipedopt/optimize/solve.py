@@ -54,6 +54,10 @@ DEFAULT_IPOPT = {
     "ipopt.constr_viol_tol": 1e-6,
     "ipopt.acceptable_constr_viol_tol": 1e-6,
     "ipopt.mu_strategy": "adaptive",
+    # near the optimum the dual infeasibility stalls at ~1e-7 (rounding in the exact
+    # Hessian); IPOPT's default then idles 15 iterations before accepting -- 3 suffice
+    # (heel-toe 0.89 m/s warm: 43 -> 30 iterations, cost equal to 2e-10)
+    "ipopt.acceptable_iter": 3,
     "ipopt.linear_solver": "mumps",
     "ipopt.sb": "yes",
 }
@@ -114,12 +118,20 @@ def _default_robot():
 WARM_IPOPT = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.mu_init": 1e-5,
-    "ipopt.mu_strategy": "monotone",
     "ipopt.warm_start_bound_push": 1e-6,
     "ipopt.warm_start_mult_bound_push": 1e-6,
     "ipopt.warm_start_slack_bound_push": 1e-6,
 }
-"""IPOPT options of a solve started from a neighbour's primal-dual solution."""
+"""IPOPT options of a solve started from a neighbour's primal-dual solution.
+
+The barrier parameter stays adaptive (:data:`DEFAULT_IPOPT`): with the monotone rule a
+neighbour's start takes twice the iterations (heel-toe 0.89 m/s from 0.9: 30 + 28
+cost and λ* iterations vs 15 + 15; flat-foot 0.59 from 0.6: 42 + 24 vs 13 + 9)."""
+FEASIBLE_IPOPT = {**WARM_IPOPT, "ipopt.mu_strategy": "monotone"}
+"""IPOPT options of the λ* solve started from a feasible gait without multipliers (zero
+duals): the monotone barrier keeps s near its start (flat-foot 0.6 m/s: 57 iterations;
+adaptive: 119)."""
+SOLVER_KINDS = {"cold": {}, "warm": WARM_IPOPT, "feasible": FEASIBLE_IPOPT}
 
 
 @dataclass
@@ -189,10 +201,11 @@ class _Solvers:
     One NLP serves both problems: the limit scale s (an NLP parameter of the problem)
     becomes a variable and the objective is ``w_cost cost + w_scale s``. The cost
     problem fixes s by its bounds (IPOPT removes fixed variables) with weights (1, 0);
-    the companion "minimise s" uses (0, 1). So the exact Hessian is generated once per
-    option set: ``"cold"`` (the defaults) and ``"warm"`` (warm-started multipliers,
-    small initial barrier), built lazily (each ``nlpsol`` generates the Hessian: a
-    second or two).
+    the companion "minimise s" uses (0, 1). The solvers of the :data:`SOLVER_KINDS`
+    (``"cold"``: the defaults; ``"warm"``: warm-started multipliers, small initial
+    barrier; ``"feasible"``: the same, monotone barrier) are built lazily and share
+    one set of derivative Functions (exact Hessian of the Lagrangian, constraint
+    Jacobian, gradient): generating them takes 1.5-2 s, a further solver 0.2 s.
     """
 
     def __init__(self, problem: GaitProblem, ipopt: dict):
@@ -207,23 +220,28 @@ class _Solvers:
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
             limit = _IterationLimit(self.problem.nx + 1, self.problem.ng)
-            opts = {**DEFAULT_IPOPT, **(WARM_IPOPT if kind == "warm" else {}), **self.ipopt,
-                    "iteration_callback": limit}
+            derivatives = cache.get("derivatives", {})
+            opts = {**DEFAULT_IPOPT, **SOLVER_KINDS[kind], **self.ipopt,
+                    "iteration_callback": limit, **derivatives}
             solver = ca.nlpsol(
                 f"gait_{kind}", "ipopt",
                 {"x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w),
                  "f": w[0] * nlp["f"] + w[1] * s, "g": nlp["g"]}, opts)
+            if not derivatives:
+                cache["derivatives"] = {name: solver.get_function(f"nlp_{fn}") for name, fn in
+                                        (("hess_lag", "hess_l"), ("jac_g", "jac_g"),
+                                         ("grad_f", "grad_f"))}
             cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
 
-    def _solve(self, x0, v, weights, s_bounds, s0, dual=None, limit=None) -> Result:
+    def _solve(self, x0, v, weights, s_bounds, s0, dual=None, limit=None,
+               kind=None) -> Result:
         pr = self.problem
         kw = {"x0": np.r_[x0, s0], "lbx": np.r_[pr.lbx, s_bounds[0]],
               "ubx": np.r_[pr.ubx, s_bounds[1]], "lbg": pr.lbg, "ubg": pr.ubg,
               "p": [v, *weights]}
-        kind = "cold"
+        kind = kind or ("cold" if dual is None else "warm")
         if dual is not None:
-            kind = "warm"
             kw["lam_x0"], kw["lam_g0"] = np.r_[dual[0], 0.0], dual[1]
         solver, cap = self._get(kind)
         cap.limit, cap.count = (limit or 10**9), 0
@@ -237,9 +255,9 @@ class _Solvers:
         """Minimise the cost at limit scale ``scale`` (``dual``: warm-start multipliers)."""
         return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual, COST_ITERATIONS)
 
-    def solve_scale(self, x0, v, scale0, dual=None) -> Result:
+    def solve_scale(self, x0, v, scale0, dual=None, kind=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""
-        return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0, dual)
+        return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0, dual, kind=kind)
 
 
 def _check_speed(v) -> float:
@@ -325,7 +343,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
             # s = 5.7, 373 iterations); the warm options with zero multipliers do not
             # (76 iterations, the same λ*)
             zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at else None
-            res = solvers_.solve_scale(x, v, s0, zero)
+            res = solvers_.solve_scale(x, v, s0, zero, kind="feasible" if zero else None)
             stages.append({"stage": "limit scale", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
         st = res.stats

@@ -16,6 +16,7 @@ from bipedopt.dynamics.contact import (
     contact_drift_function,
     contact_jacobian,
     contact_jacobian_function,
+    contact_motion,
     contact_set,
     impact,
     impact_function,
@@ -115,6 +116,26 @@ def test_drift_matches_finite_differences(hydroid, rng, contacts):
         fd = (_constrained_velocities(hydroid, q + eps * v, v, contacts)
               - _constrained_velocities(hydroid, q - eps * v, v, contacts)) / (2 * eps)
         worst = max(worst, np.max(np.abs(drift - fd)) / max(1.0, np.max(np.abs(drift))))
+    assert worst < 1e-6
+
+
+@pytest.mark.parametrize("contacts", SINGLE_CONTACTS + [GAIT1_LANDING, GAIT2_LANDING],
+                         ids=str)
+def test_contact_motion_matches_finite_differences(hydroid, rng, contacts):
+    """(J v, J a + J̇ v): the points' velocity and its time derivative along (q, v, a)."""
+    eps, worst = 1e-6, 0.0
+    data = hydroid.model.createData()
+    for _ in range(5):
+        q = rng.uniform(-1.0, 1.0, hydroid.model.nq)
+        v, a = rng.standard_normal(hydroid.model.nv), rng.standard_normal(hydroid.model.nv)
+        vel, acc = contact_motion(hydroid, data, q, v, a, contacts)
+        np.testing.assert_allclose(vel, _constrained_velocities(hydroid, q, v, contacts),
+                                   rtol=0, atol=1e-12)
+        fd = (_constrained_velocities(hydroid, q + eps * v + eps**2 / 2 * a, v + eps * a,
+                                      contacts)
+              - _constrained_velocities(hydroid, q - eps * v + eps**2 / 2 * a, v - eps * a,
+                                        contacts)) / (2 * eps)
+        worst = max(worst, np.max(np.abs(acc - fd)) / max(1.0, np.max(np.abs(acc))))
     assert worst < 1e-6
 
 

@@ -228,6 +228,34 @@ def test_reported_cost_equals_an_independent_quadrature(solved):
 
 
 @pytest.mark.slow
+def test_grid_contact_and_torque_checks_match_the_proxsuite_qp(solved):
+    """verify's grid: one-foot wrenches from the base rows, two feet from the batch QP.
+
+    Reference: :func:`distribute` (ProxSuite, one sample at a time) on the same grid;
+    the worst contact margin and torque ratio must agree.
+    """
+    from bipedopt.dynamics.distribution import distribute, distribution_constraints
+    from bipedopt.optimize.evaluate import phase_motion, phase_numbers
+
+    n = 300
+    report = verify(solved, n=n)
+    problem = solved._problem()
+    robot = problem.robot
+    _, T_ds, T, _ = phase_numbers(problem, solved.x, V)
+    limits = (robot.torque_limit, robot.power_limit)
+    contact, torque = -np.inf, -np.inf
+    for i, (lay, Ti) in enumerate(zip(problem.phases, (T_ds, T - T_ds), strict=True)):
+        grid = np.linspace(0.0, 1.0, max(20, int(round(n * Ti / T))))
+        C = distribution_constraints(robot, lay.contacts)[0]
+        for q, v, a in zip(*phase_motion(problem, solved.x, V, i, grid), strict=True):
+            dd = distribute(robot, q, v, a, lay.contacts, limits=limits)
+            contact = max(contact, -(C @ dd.lam).min())
+            torque = max(torque, (np.abs(dd.tau) / robot.torque_limit).max() - 1.0)
+    assert report.checks["contact"].value == pytest.approx(contact, abs=1e-6)
+    assert report.checks["torque"].value == pytest.approx(torque, abs=1e-6)
+
+
+@pytest.mark.slow
 def test_corrupted_wrenches_fail_the_dynamics_check(solved):
     bad = dataclasses.replace(solved, x=solved.x.copy())
     blk = solved._problem().block("ds.wrench")

@@ -169,10 +169,10 @@ def contact_jacobian(robot: Biped, q, contacts) -> np.ndarray:
     data = robot.model.createData()
     pin.computeJointJacobians(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
-    return _jacobian_from_data(robot, data, contacts)
+    return jacobian_from_data(robot, data, contacts)
 
 
-def _jacobian_from_data(robot: Biped, data: pin.Data, contacts: ContactSet) -> np.ndarray:
+def jacobian_from_data(robot: Biped, data: pin.Data, contacts: ContactSet) -> np.ndarray:
     """J from ``data`` after computeJointJacobians + updateFramePlacements."""
     rows = [pin.getFrameJacobian(robot.model, data, contact_frame(robot, c), _LWA)
             [list(_ROWS[c.kind])] for c in contacts]
@@ -217,6 +217,29 @@ def contact_drift(robot: Biped, q, v, contacts) -> np.ndarray:
         acc = pin.getFrameClassicalAcceleration(model, data, contact_frame(robot, c), _LWA)
         out.append(acc.vector[list(_ROWS[c.kind])])
     return np.concatenate(out) if out else np.zeros(0)
+
+
+def contact_motion(robot: Biped, data: pin.Data, q, v, a, contacts):
+    """Constrained velocities J v and accelerations J a + J̇ v (nc,) each, in one pass.
+
+    Runs ``forwardKinematics(q, v, a)`` and ``updateFramePlacements`` on ``data`` (so
+    ``data.oMf`` holds the frame placements afterwards). Both vanish for a motion that
+    keeps the contacts (eqs. (2), (A4), (A8), (A12)).
+
+    Returns:
+        ``(velocity, acceleration)`` [m/s, rad/s; m/s^2, rad/s^2], rows per contact in
+        set order as in :func:`contact_jacobian`.
+    """
+    model = robot.model
+    pin.forwardKinematics(model, data, q, v, a)
+    pin.updateFramePlacements(model, data)
+    vel, acc = [], []
+    for c in contact_set(contacts):
+        fid, rows = contact_frame(robot, c), list(_ROWS[c.kind])
+        vel.append(pin.getFrameVelocity(model, data, fid, _LWA).vector[rows])
+        acc.append(pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[rows])
+    empty = np.zeros(0)
+    return (np.concatenate(vel) if vel else empty), (np.concatenate(acc) if acc else empty)
 
 
 def transfer_to_sole(robot: Biped, q, contacts, lam) -> dict[str, np.ndarray]:

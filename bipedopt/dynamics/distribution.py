@@ -42,10 +42,10 @@ import proxsuite
 
 from bipedopt.dynamics.contact import (
     ContactSet,
-    _jacobian_from_data,
     check_vector,
     contact_set,
     contact_slices,
+    jacobian_from_data,
     sole_levers,
     split_by_foot,
     transfer_with_levers,
@@ -227,7 +227,7 @@ def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraint
     h = pin.rnea(robot.model, data, q, v, a).copy()
     pin.computeJointJacobians(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
-    J = _jacobian_from_data(robot, data, contacts)
+    J = jacobian_from_data(robot, data, contacts)
     H, g, A, b = distribution_terms(robot, J, h)
     C, families, sides = constraints
     l = np.zeros(C.shape[0])

@@ -322,17 +322,22 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     def run_scale(x, s0, on=None) -> Result:
         """λ* on the problem ``on`` (default: this one).
 
-        Warm from the neighbour's λ* solve if that was on the same problem, else from
-        x. A warm λ* above a scale at which x is known feasible is a local minimum: then
-        it starts again from x.
+        Warm from the neighbour's λ* solve (primal-dual; carried over by labels when
+        certification added samples since), else from x. A warm λ* above a scale at
+        which x is known feasible is a local minimum: then it starts again from x.
         """
+        from bipedopt.optimize.refine import warm_point
+
         res = None
         on = on or problem
         solvers_ = solvers if on is problem else _Solvers(on, options.ipopt)
         prev = getattr(initial_guess, "companion", None)
-        if warm and prev is not None and prev[0] is on:  # the neighbour's λ* problem
-            res = solvers_.solve_scale(prev[1].x, v, prev[1].scale,
-                                       (prev[1].lam_x, prev[1].lam_g))
+        if warm and prev is not None and prev[0].robot is on.robot \
+                and prev[0].gait.name == on.gait.name and prev[0].knots == on.knots:
+            x_prev, dual = warm_point(prev[0], prev[1].x, prev[1].lam_x, prev[1].lam_g, on,
+                                      v)
+            res = solvers_.solve_scale(np.clip(x_prev, on.lbx, on.ubx), v, prev[1].scale,
+                                       dual)
             stages.append({"stage": "limit scale warm", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
             if res.success and feasible_at is not None and res.scale > feasible_at:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 
@@ -18,11 +19,18 @@ from bipedopt import sweep_speeds
 
 
 def run(gaits, speeds, jobs: int, resolution: float) -> float:
+    """Sweep ``gaits`` as ``bipedopt sweep --jobs`` does: one process pool for all."""
     t = time.perf_counter()
-    for gait in gaits:
-        res = sweep_speeds(gait, speeds, jobs=jobs, resolution=resolution, progress=True)
+    with ProcessPoolExecutor(max_workers=jobs) as pool, \
+            ThreadPoolExecutor(max_workers=len(gaits)) as threads:
+        futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool,
+                                  resolution=resolution, progress=False) for gait in gaits]
+        results = [f.result() for f in futures]
+    for gait, res in zip(gaits, results, strict=True):
         n = len(res.points)
-        print(f"{gait:<10} {n:4d} points  intervals {res.feasible_intervals()}  "
+        solved = sum(p.seconds for p in res.points)
+        print(f"{gait:<10} {n:4d} points ({solved:.0f} s of solves)  intervals "
+              f"{res.feasible_intervals()}  "
               f"ends {[(e['end'], e['families']) for e in res.binding_at_ends()]}")
     return time.perf_counter() - t
 

@@ -33,6 +33,8 @@ def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
         raise KeyboardInterrupt
     feasible = LOW <= v <= HIGH
     scale = 0.9 if feasible else 1.0 + abs(v - (LOW + HIGH) / 2)
+    if os.environ.get("BIPEDOPT_TEST_NEAR"):  # infeasible, but only just, everywhere
+        scale = 0.9 if feasible else 1.05
     n = 3
     return GaitSolution(
         gait=gait, speed=v, status="optimal" if feasible else "infeasible", message="fake",
@@ -105,6 +107,21 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert sum(extra.values()) == 1 and not (counts(ref_log) - counts(run_log))
     stored = SweepResult.load(out).points
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
+
+
+def test_a_walk_restarts_only_its_first_infeasible_speed(call_log, monkeypatch):
+    """Past a speed whose restart confirmed it infeasible, no more cold restarts."""
+    monkeypatch.setenv("BIPEDOPT_TEST_NEAR", "1")
+    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver,
+                       progress=False, chain_length=len(SPEEDS))
+    cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
+    seed = SPEEDS[len(SPEEDS) // 2]
+    first_out = [SPEEDS[SPEEDS > HIGH].min(), SPEEDS[SPEEDS < LOW].max()]
+    assert cold == pytest.approx(sorted([seed, *first_out]))
+    tried = sorted(p.speed for p in res.points if p.source.endswith("(restart tried)"))
+    assert tried == pytest.approx(sorted(first_out))
+    assert res.feasible_intervals() == [(SPEEDS[SPEEDS >= LOW].min(),
+                                         SPEEDS[SPEEDS <= HIGH].max())]
 
 
 def test_same_result_with_a_process_pool(call_log):

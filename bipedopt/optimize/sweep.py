@@ -65,8 +65,9 @@ class SweepPoint:
         binding: the constraint families that bind (optimal: margin ~ 0) or stay
             violated (infeasible), most relevant first.
         source: how it was solved (``"seed"``, ``"up"``, ``"down"``, ``"restart"``,
-            ``"bisect"``).
-        seconds, iterations: solve effort.
+            ``"bisect"``; ``" (restart tried)"`` appended when a restart from the
+            built-in guess found nothing better).
+        seconds, iterations: solve effort (every attempt: warm and restart).
     """
 
     speed: float
@@ -350,15 +351,42 @@ the built-in guess before it is declared infeasible; beyond it (λ* well above 1
 in an infeasible range) the continuation's answer stands."""
 
 
-def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store):
-    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+RESTART_TRIED = " (restart tried)"
+"""Appended to the source of a record whose restart found nothing better."""
+
+
+def _restarted(point: SweepPoint) -> bool:
+    return point.source == "restart" or point.source.endswith(RESTART_TRIED)
+
+
+def _wants_restart(point: SweepPoint) -> bool:
+    """A warm result that is not optimal and not deep in an infeasible range."""
     near = point.status == "failed" or not point.limit_scale > RESTART_SCALE
-    if point.status != "optimal" and guess is not None and near:  # restart: built-in guess
+    return point.status != "optimal" and near
+
+
+def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store,
+                         restart: bool = True):
+    """Solve warm from ``guess``; if that is not optimal, restart from the built-in guess.
+
+    The restart is skipped when ``restart`` is False, deep in an infeasible range
+    (λ* > :data:`RESTART_SCALE`) or without a guess (the first solve was already cold).
+    The record's seconds and iterations count both attempts. Returns ``(point, sol,
+    restarted)``.
+    """
+    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+    restarted = restart and guess is not None and _wants_restart(point)
+    if restarted:
         p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver)
+        first = point
         if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
             point, sol = p2, s2
+        else:
+            point.source += RESTART_TRIED
+        point.seconds, point.iterations = first.seconds + p2.seconds, \
+            first.iterations + p2.iterations
     store.append(point, sol)
-    return point, sol
+    return point, sol, restarted
 
 
 _CONTINUE = ("optimal", "infeasible")
@@ -376,18 +404,26 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     seed_sol = None
     for direction, run in order:
         last = seed_sol if direction != "seed" else None
+        # once a restart has confirmed an infeasible speed, the speeds beyond it (walking
+        # out of the feasible range) are not restarted until one is feasible again: the
+        # bisection restarts around each range end, and a cold restart costs 10-30 s
+        confirmed = False
         for v in run:
             key = round(float(v), 9)
             if key in done:
                 points.append(done[key])
+                restarted = _restarted(done[key])  # (as the first run went)
                 if done[key].status in _CONTINUE:
                     last = store.load_solution(float(v)) or last
+                confirmed = (confirmed or restarted) and done[key].status != "optimal"
             else:
-                point, sol = _solve_with_restarts(gait, float(v), last, knots, robot,
-                                                  direction, solver, store)
+                point, sol, restarted = _solve_with_restarts(
+                    gait, float(v), last, knots, robot, direction, solver, store,
+                    restart=not confirmed)
                 points.append(point)
                 if point.status in _CONTINUE:
                     last = sol
+                confirmed = (confirmed or restarted) and point.status != "optimal"
             if direction == "seed":
                 seed_sol = last
     return points
@@ -471,8 +507,8 @@ def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     good = store.load_solution(lo if lo_ok else hi)
     while hi - lo > resolution + 1e-12:
         mid = round(0.5 * (lo + hi), 9)
-        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
-                                          store)
+        point, sol, _ = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
+                                             store)
         points.append(point)
         if (point.status == "optimal") == lo_ok:
             lo = mid

@@ -1,6 +1,7 @@
 """Benchmark the two-gait speed sweep (paper Fig. 8) and its growth with the speed count.
 
 Run:  python benchmarks/bench_sweep.py [--from 0.1] [--to 1.2] [--step 0.01] [--jobs 2]
+          [--chain-length 60] [--out points.csv]
       python benchmarks/bench_sweep.py --growth      # one gait, the range at 4x and 2x
                                                       # the step: N and 2N speeds
 
@@ -12,19 +13,22 @@ from __future__ import annotations
 import argparse
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
 from bipedopt import sweep_speeds
 
 
-def run(gaits, speeds, jobs: int, resolution: float) -> float:
+def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = 60,
+        out=None) -> float:
     """Sweep ``gaits`` as ``bipedopt sweep --jobs`` does: one process pool for all."""
     t = time.perf_counter()
     with ProcessPoolExecutor(max_workers=jobs) as pool, \
             ThreadPoolExecutor(max_workers=len(gaits)) as threads:
         futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool,
-                                  resolution=resolution, progress=False) for gait in gaits]
+                                  resolution=resolution, chain_length=chain_length,
+                                  out=out, progress=False) for gait in gaits]
         results = [f.result() for f in futures]
     for gait, res in zip(gaits, results, strict=True):
         n = len(res.points)
@@ -42,6 +46,10 @@ def main() -> None:
     parser.add_argument("--step", type=float, default=0.01)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--resolution", type=float, default=0.005)
+    parser.add_argument("--chain-length", type=int, default=60,
+                        help="speeds per continuation chain (the work unit)")
+    parser.add_argument("--out", default=None,
+                        help="keep the points in this CSV (a fresh file: no resumption)")
     parser.add_argument("--growth", action="store_true")
     parser.add_argument("--full", action="store_true",
                         help="--growth: also time the range at the full step (4N speeds)")
@@ -52,11 +60,14 @@ def main() -> None:
         # one gait, no bisection
         for factor in (4, 2, 1) if args.full else (4, 2):
             sub = np.round(np.arange(args.lo, args.hi + 1e-9, factor * args.step), 6)
-            t = run(["heel-toe"], sub, args.jobs, 0.0)
+            t = run(["heel-toe"], sub, args.jobs, 0.0, args.chain_length)
             print(f"step {factor * args.step:.3f}: {len(sub)} speeds: {t:.1f} s "
                   f"({t / len(sub):.2f} s per speed)")
         return
-    t = run(["flat-foot", "heel-toe"], speeds, args.jobs, args.resolution)
+    if args.out and Path(args.out).exists():
+        parser.error(f"--out {args.out} exists: the benchmark times a sweep from scratch")
+    t = run(["flat-foot", "heel-toe"], speeds, args.jobs, args.resolution, args.chain_length,
+            args.out)
     print(f"two-gait sweep of {len(speeds)} speeds: {t:.1f} s (target <= 120 s)")
 
 

@@ -164,7 +164,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                             f"{args.step}: need 0 < from <= to and step > 0")
     speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
-          "progress": not args.quiet, "polish": args.polish}
+          "progress": not args.quiet, "polish": args.polish,
+          "chain_length": args.chain_length}
     if args.jobs > 1 and len(args.gait) > 1:
         # one pool for all the gaits, so that no worker idles while one gait finishes
         from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
@@ -343,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--polish", action="store_true",
                     help="continue across chain boundaries both ways while that finds "
                     "cheaper gaits (removes jumps between independently seeded chains)")
+    sw.add_argument("--chain-length", type=_positive_int, default=60, metavar="N",
+                    help="speeds per continuation chain, the work unit; each chain starts "
+                    "cold once (60)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
     return parser

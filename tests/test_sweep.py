@@ -22,7 +22,7 @@ LOW, HIGH = 0.315, 0.782  # [m/s] the stand-in's feasible range
 CALLS = "BIPEDOPT_TEST_CALLS"  # file where the stand-in logs every solve
 
 
-def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
     """Feasible iff LOW <= v <= HIGH; cost (v - 0.4)^2 + 1; logs the call."""
     log = os.environ.get(CALLS)
     if log:
@@ -107,6 +107,13 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert sum(extra.values()) == 1 and not (counts(ref_log) - counts(run_log))
     stored = SweepResult.load(out).points
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
+
+
+def test_chains_start_at_the_sweeps_middle_or_their_end_nearest_to_it(call_log):
+    sweep_speeds("flat-foot", SPEEDS, resolution=0.01, solver=fake_solver, progress=False,
+                 chain_length=6)  # chains 0.20-0.45, 0.50-0.75, 0.80-0.90; middle 0.55
+    cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
+    assert cold == pytest.approx([0.45, 0.55, 0.80])
 
 
 def test_a_walk_restarts_only_its_first_infeasible_speed(call_log, monkeypatch):
@@ -219,7 +226,7 @@ def test_cli_sweep_unknown_gait_is_a_one_line_error(capsys):
     assert "unknown gait 'hopping'" in capsys.readouterr().err
 
 
-def dying_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+def dying_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
     """The stand-in, except that the worker process dies at high speed (like an OOM kill)."""
     if v > 0.6:
         os._exit(1)
@@ -254,7 +261,7 @@ def test_problem_cache_is_bounded(monkeypatch):
     assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is not first  # evicted
 
 
-def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
     """The stand-in with a failed (uncertified) speed inside the feasible range."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
     if abs(v - 0.5) < 1e-9:
@@ -292,7 +299,7 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
     assert capsys.readouterr().out.count("feasible") == 4
 
 
-def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None):
+def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
     """A two-branch stand-in: a cold solve lands on branch 1 (cost + 0.5) at v >= 0.5 and
     on branch 0 below; a warm solve stays on its guess's branch (stored in ds_duration)."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)

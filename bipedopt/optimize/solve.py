@@ -69,7 +69,8 @@ class SolveOptions:
 
     Attributes:
         problem: transcription options (:class:`ProblemOptions`).
-        homotopy: limit scales of the cold-start continuation, ending at 1.
+        homotopy: limit scales of the fallback continuation, ending at 1 (none above
+            1: no fallback).
         limit_scale: compute λ* (one more solve) also for feasible speeds.
         verify_samples: grid size of the certification.
         ipopt: extra IPOPT options (merged over :data:`DEFAULT_IPOPT`).
@@ -369,7 +370,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         #    λ* <= 1) the cost at the printed limits from that feasible gait
         s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
         companion = run_scale(x0, s0)
-        if not companion.success:
+        if not companion.success and any(s > 1.0 for s in options.homotopy):
             # 3. continuation on the limit scale, wide to narrow, then the companion
             x_ok, s_ok = x0, 3.0
             for s in (s for s in options.homotopy if s > 1.0):

@@ -2,8 +2,9 @@
 
 :func:`sweep_speeds` solves a gait over a list of speeds by *continuation*: the list
 is cut into contiguous segments of at most ``chain_length`` speeds; each segment is one
-work unit that solves its middle speed cold (built-in guess), then walks up and down
-from it, warm-starting every speed from its neighbour's optimum. A speed that fails
+work unit that solves one speed cold (built-in guess) -- the sweep's middle speed if the
+segment holds it, else the segment's end nearest to it -- then walks up and down from
+it, warm-starting every speed from its neighbour's optimum. A speed that fails
 from its neighbour is retried from the built-in guess before it is declared
 infeasible. Then every boundary between a feasible and an infeasible speed is
 bisected to ``resolution`` (one work unit per boundary). The decomposition depends on
@@ -335,9 +336,10 @@ class _Store:
         return load_solution(path) if path is not None and path.exists() else None
 
 
-def _solve_point(gait, speed, guess, knots, robot, source, solver):
+def _solve_point(gait, speed, guess, knots, robot, source, solver, options=None):
     t = time.perf_counter()
-    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess)
+    kw = {} if options is None else {"options": options}
+    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess, **kw)
     point = SweepPoint(speed=float(speed), status=sol.status, cost=float(sol.cost),
                        step_length=float(sol.step_length), ds_duration=float(sol.ds_duration),
                        limit_scale=float(sol.limit_scale), binding=_binding(sol), source=source,
@@ -377,7 +379,12 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
     point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
     restarted = restart and guess is not None and _wants_restart(point)
     if restarted:
-        p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver)
+        # the warm attempt already gave λ*: the restart only looks for an optimum, so
+        # without optimize_gait's fallback homotopy (up to 60 s at an infeasible speed)
+        from bipedopt.optimize.solve import SolveOptions
+
+        p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver,
+                              SolveOptions(homotopy=()))
         first = point
         if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
             point, sol = p2, s2
@@ -394,12 +401,27 @@ _CONTINUE = ("optimal", "infeasible")
 carries its gait at λ*, from which the next λ* is found quickly)."""
 
 
-def _run_chain(gait, speeds, knots, robot, out, solver):
-    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it."""
+def _seed_index(chain, middle: float) -> int:
+    """Index of the speed where a chain starts cold.
+
+    ``middle`` (the sweep's middle speed) if the chain holds it, else the chain's end
+    nearest to it: the middle of a speed range is where a gait is most likely feasible,
+    and neighbouring chains then start from neighbouring speeds.
+    """
+    if chain[0] <= middle <= chain[-1]:
+        return int(np.argmin(np.abs(np.asarray(chain) - middle)))
+    return len(chain) - 1 if chain[-1] < middle else 0
+
+
+def _run_chain(gait, speeds, knots, robot, out, solver, seed=None):
+    """Work unit: the segment ``speeds``, cold at index ``seed``, warm up and down from it.
+
+    ``seed`` defaults to the segment's middle.
+    """
     store = _Store(out, gait)
     done = store.done()
     points = []
-    mid = len(speeds) // 2
+    mid = len(speeds) // 2 if seed is None else seed
     order = [("seed", [speeds[mid]]), ("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])]
     seed_sol = None
     for direction, run in order:
@@ -546,7 +568,7 @@ class _Progress:
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
-                 chain_length: int = 30, jobs: int | None = None, solver=None,
+                 chain_length: int = 60, jobs: int | None = None, solver=None,
                  polish: bool = False) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
@@ -565,11 +587,13 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             with the same file skips them (resumption).
         progress: print a progress line on stderr.
         chain_length: speeds per continuation chain (work unit). Each chain starts
-            cold once (10-40 s) and then warm (2-4 s per speed): the default gives
-            0.10-1.20 m/s at step 0.01 four chains per gait.
+            cold once (10-40 s) and then warm (1-2 s per speed): the default gives
+            0.10-1.20 m/s at step 0.01 two chains per gait, started at 0.65 and 0.70.
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
-            tests inject a cheap one).
+            tests inject a cheap one), called as ``solver(v, gait, robot=, knots=,
+            initial_guess=)``; restarts also pass ``options=`` (a
+            :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
         polish: after the chains, continue across every chain boundary both ways while
             that finds cheaper optimal gaits (chains are seeded independently, and
             continuation follows one local branch); each speed keeps its best record.
@@ -613,8 +637,10 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         bar.show(_unique(points + list(store.done().values())))
 
     try:
-        for batch in _run_units(executor, [(_run_chain, (g, c, knots, robot, out, solver))
-                                           for c in chains], tick if progress else None):
+        middle = speeds[len(speeds) // 2]
+        units = [(_run_chain, (g, c, knots, robot, out, solver, _seed_index(c, middle)))
+                 for c in chains]
+        for batch in _run_units(executor, units, tick if progress else None):
             points.extend(batch)
             bar.show(points)
         for round_ in range(1, POLISH_ROUNDS + 1) if polish else ():

@@ -1,7 +1,7 @@
 """Benchmark the two-gait speed sweep (paper Fig. 8) and its growth with the speed count.
 
 Run:  python benchmarks/bench_sweep.py [--from 0.1] [--to 1.2] [--step 0.01] [--jobs 2]
-          [--chain-length 60] [--out points.csv]
+          [--chain-length 30] [--out points.csv]
       python benchmarks/bench_sweep.py --growth      # one gait, the range at 4x and 2x
                                                       # the step: N and 2N speeds
 
@@ -20,7 +20,7 @@ import numpy as np
 from bipedopt import sweep_speeds
 
 
-def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = 60,
+def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = 30,
         out=None) -> float:
     """Sweep ``gaits`` as ``bipedopt sweep --jobs`` does: one process pool for all."""
     t = time.perf_counter()
@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--step", type=float, default=0.01)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--resolution", type=float, default=0.005)
-    parser.add_argument("--chain-length", type=int, default=60,
+    parser.add_argument("--chain-length", type=int, default=30,
                         help="speeds per continuation chain (the work unit)")
     parser.add_argument("--out", default=None,
                         help="keep the points in this CSV (a fresh file: no resumption)")

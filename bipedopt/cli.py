@@ -344,9 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--polish", action="store_true",
                     help="continue across chain boundaries both ways while that finds "
                     "cheaper gaits (removes jumps between independently seeded chains)")
-    sw.add_argument("--chain-length", type=_positive_int, default=60, metavar="N",
+    sw.add_argument("--chain-length", type=_positive_int, default=30, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
-                    "cold once (60)")
+                    "cold once (30)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
     return parser

@@ -109,13 +109,6 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
 
 
-def test_chains_start_at_the_sweeps_middle_or_their_end_nearest_to_it(call_log):
-    sweep_speeds("flat-foot", SPEEDS, resolution=0.01, solver=fake_solver, progress=False,
-                 chain_length=6)  # chains 0.20-0.45, 0.50-0.75, 0.80-0.90; middle 0.55
-    cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
-    assert cold == pytest.approx([0.45, 0.55, 0.80])
-
-
 def test_a_walk_restarts_only_its_first_infeasible_speed(call_log, monkeypatch):
     """Past a speed whose restart confirmed it infeasible, no more cold restarts."""
     monkeypatch.setenv("BIPEDOPT_TEST_NEAR", "1")

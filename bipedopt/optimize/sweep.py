@@ -2,9 +2,8 @@
 
 :func:`sweep_speeds` solves a gait over a list of speeds by *continuation*: the list
 is cut into contiguous segments of at most ``chain_length`` speeds; each segment is one
-work unit that solves one speed cold (built-in guess) -- the sweep's middle speed if the
-segment holds it, else the segment's end nearest to it -- then walks up and down from
-it, warm-starting every speed from its neighbour's optimum. A speed that fails
+work unit that solves its middle speed cold (built-in guess), then walks up and down
+from it, warm-starting every speed from its neighbour's optimum. A speed that fails
 from its neighbour is retried from the built-in guess before it is declared
 infeasible. Then every boundary between a feasible and an infeasible speed is
 bisected to ``resolution`` (one work unit per boundary). The decomposition depends on
@@ -401,27 +400,12 @@ _CONTINUE = ("optimal", "infeasible")
 carries its gait at λ*, from which the next λ* is found quickly)."""
 
 
-def _seed_index(chain, middle: float) -> int:
-    """Index of the speed where a chain starts cold.
-
-    ``middle`` (the sweep's middle speed) if the chain holds it, else the chain's end
-    nearest to it: the middle of a speed range is where a gait is most likely feasible,
-    and neighbouring chains then start from neighbouring speeds.
-    """
-    if chain[0] <= middle <= chain[-1]:
-        return int(np.argmin(np.abs(np.asarray(chain) - middle)))
-    return len(chain) - 1 if chain[-1] < middle else 0
-
-
-def _run_chain(gait, speeds, knots, robot, out, solver, seed=None):
-    """Work unit: the segment ``speeds``, cold at index ``seed``, warm up and down from it.
-
-    ``seed`` defaults to the segment's middle.
-    """
+def _run_chain(gait, speeds, knots, robot, out, solver):
+    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it."""
     store = _Store(out, gait)
     done = store.done()
     points = []
-    mid = len(speeds) // 2 if seed is None else seed
+    mid = len(speeds) // 2
     order = [("seed", [speeds[mid]]), ("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])]
     seed_sol = None
     for direction, run in order:
@@ -568,7 +552,7 @@ class _Progress:
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
-                 chain_length: int = 60, jobs: int | None = None, solver=None,
+                 chain_length: int = 30, jobs: int | None = None, solver=None,
                  polish: bool = False) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
@@ -588,7 +572,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         progress: print a progress line on stderr.
         chain_length: speeds per continuation chain (work unit). Each chain starts
             cold once (10-40 s) and then warm (1-2 s per speed): the default gives
-            0.10-1.20 m/s at step 0.01 two chains per gait, started at 0.65 and 0.70.
+            0.10-1.20 m/s at step 0.01 four chains per gait. Fewer, longer chains are
+            faster but explore fewer local optima (the problem is multi-modal: one chain
+            per gait put heel-toe 0.31-0.77 m/s on a branch 15-20 % costlier).
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
             tests inject a cheap one), called as ``solver(v, gait, robot=, knots=,
@@ -637,9 +623,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         bar.show(_unique(points + list(store.done().values())))
 
     try:
-        middle = speeds[len(speeds) // 2]
-        units = [(_run_chain, (g, c, knots, robot, out, solver, _seed_index(c, middle)))
-                 for c in chains]
+        units = [(_run_chain, (g, c, knots, robot, out, solver)) for c in chains]
         for batch in _run_units(executor, units, tick if progress else None):
             points.extend(batch)
             bar.show(points)

@@ -42,7 +42,7 @@ ROW_TOLERANCE = 1e-6
 :data:`bipedopt.optimize.solve.DEFAULT_IPOPT`)."""
 CONTACT_TOLERANCE = 1e-6
 """Tolerance of the contact family (unilateral, friction, CoP rows) on the grid, as a
-fraction of the robot's weight m g (Hydroid: 2.9e-4 N): the relative tolerance of the
+fraction of the robot's weight m g (Hydroid: 4.4e-4 N): the relative tolerance of the
 torque, velocity and power families (fractions of their limits). An absolute 1e-6 N
 failed gaits whose rear-toe force, vanishing at take-off, dips to -3.8e-6 N between
 two samples 0.001 of the phase apart (heel-toe 0.47 m/s, IPOPT at its acceptable level)."""

@@ -149,6 +149,9 @@ def test_added_samples_are_snapped_to_the_grid_and_not_repeated():
     out = _snap({("ss", 0.3011), ("ss", 0.30105), ("ds", 0.5), ("ss", 0.7)}, {("ss", 0.7)})
     assert out == (("ds", 0.5), ("ss", 0.302))
     assert all(abs(t / SAMPLE_GRID - round(t / SAMPLE_GRID)) < 1e-9 for _, t in out)
+    # a violation the grid cannot separate from a sample gets the finer grid
+    assert _snap({("ds", 0.5008)}, {("ds", 0.5)}) == (("ds", 0.5008),)
+    assert _snap({("ds", 0.50001)}, {("ds", 0.5)}) == ()
 
 
 def test_load_rejects_a_file_that_is_not_a_solution(tmp_path):

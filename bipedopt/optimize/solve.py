@@ -494,13 +494,26 @@ def _nodes(problem: GaitProblem) -> set[tuple[str, float]]:
     return {(lay.key, float(t)) for lay in problem.phases for t in lay.quadrature_tau}
 
 
-def _snap(samples, existing) -> tuple[tuple[str, float], ...]:
-    """Samples snapped to :data:`SAMPLE_GRID`, without those already (nearly) present."""
+FINE_SAMPLE_GRID = 0.0002
+"""The grid of a violation that the :data:`SAMPLE_GRID` cannot separate from the samples
+already there (heel-toe 0.11 m/s: a 1.7e-3 N pull in a 0.8 s double support, within
+0.001 of the phase from a sample)."""
+
+
+def _snap(samples, existing, grid: float | None = None) -> tuple[tuple[str, float], ...]:
+    """Samples snapped to ``grid``, without those already (nearly) present.
+
+    ``grid`` defaults to :data:`SAMPLE_GRID`, then, if that leaves no new sample,
+    :data:`FINE_SAMPLE_GRID`.
+    """
     out: list[tuple[str, float]] = []
+    step = grid or SAMPLE_GRID
     for key, tau in sorted(samples):
-        t = round(round(tau / SAMPLE_GRID) * SAMPLE_GRID, 6)
-        if all(k != key or abs(t - e) > 0.5 * SAMPLE_GRID for k, e in (*existing, *out)):
+        t = round(round(tau / step) * step, 6)
+        if all(k != key or abs(t - e) > 0.5 * step for k, e in (*existing, *out)):
             out.append((key, t))
+    if not out and grid is None:
+        return _snap(samples, existing, FINE_SAMPLE_GRID)
     return tuple(out)
 
 

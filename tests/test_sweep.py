@@ -109,19 +109,18 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
 
 
-def test_a_walk_restarts_only_its_first_infeasible_speed(call_log, monkeypatch):
-    """Past a speed whose restart confirmed it infeasible, no more cold restarts."""
+def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
+    """Each speed found (just) infeasible from its neighbour is retried cold; the record
+    counts both attempts and says that the restart found nothing better."""
     monkeypatch.setenv("BIPEDOPT_TEST_NEAR", "1")
     res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver,
                        progress=False, chain_length=len(SPEEDS))
     cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
-    seed = SPEEDS[len(SPEEDS) // 2]
-    first_out = [SPEEDS[SPEEDS > HIGH].min(), SPEEDS[SPEEDS < LOW].max()]
-    assert cold == pytest.approx(sorted([seed, *first_out]))
+    outside = [v for v in SPEEDS if not LOW <= v <= HIGH]
+    assert cold == pytest.approx(sorted([SPEEDS[len(SPEEDS) // 2], *outside]))
     tried = sorted(p.speed for p in res.points if p.source.endswith("(restart tried)"))
-    assert tried == pytest.approx(sorted(first_out))
-    assert res.feasible_intervals() == [(SPEEDS[SPEEDS >= LOW].min(),
-                                         SPEEDS[SPEEDS <= HIGH].max())]
+    assert tried == pytest.approx(outside)
+    assert all(p.iterations == 2 for p in res.points if p.speed in tried)  # both attempts
 
 
 def test_same_result_with_a_process_pool(call_log):

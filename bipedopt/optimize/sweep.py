@@ -356,27 +356,21 @@ RESTART_TRIED = " (restart tried)"
 """Appended to the source of a record whose restart found nothing better."""
 
 
-def _restarted(point: SweepPoint) -> bool:
-    return point.source == "restart" or point.source.endswith(RESTART_TRIED)
-
-
 def _wants_restart(point: SweepPoint) -> bool:
     """A warm result that is not optimal and not deep in an infeasible range."""
     near = point.status == "failed" or not point.limit_scale > RESTART_SCALE
     return point.status != "optimal" and near
 
 
-def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store,
-                         restart: bool = True):
+def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store):
     """Solve warm from ``guess``; if that is not optimal, restart from the built-in guess.
 
-    The restart is skipped when ``restart`` is False, deep in an infeasible range
-    (λ* > :data:`RESTART_SCALE`) or without a guess (the first solve was already cold).
-    The record's seconds and iterations count both attempts. Returns ``(point, sol,
-    restarted)``.
+    The restart is skipped deep in an infeasible range (λ* > :data:`RESTART_SCALE`) or
+    without a guess (the first solve was already cold). The record's seconds and
+    iterations count both attempts. Returns ``(point, sol, restarted)``.
     """
     point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
-    restarted = restart and guess is not None and _wants_restart(point)
+    restarted = guess is not None and _wants_restart(point)
     if restarted:
         # the warm attempt already gave λ*: the restart only looks for an optimum, so
         # without optimize_gait's fallback homotopy (up to 60 s at an infeasible speed)
@@ -410,26 +404,18 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     seed_sol = None
     for direction, run in order:
         last = seed_sol if direction != "seed" else None
-        # once a restart has confirmed an infeasible speed, the speeds beyond it (walking
-        # out of the feasible range) are not restarted until one is feasible again: the
-        # bisection restarts around each range end, and a cold restart costs 10-30 s
-        confirmed = False
         for v in run:
             key = round(float(v), 9)
             if key in done:
                 points.append(done[key])
-                restarted = _restarted(done[key])  # (as the first run went)
                 if done[key].status in _CONTINUE:
                     last = store.load_solution(float(v)) or last
-                confirmed = (confirmed or restarted) and done[key].status != "optimal"
             else:
-                point, sol, restarted = _solve_with_restarts(
-                    gait, float(v), last, knots, robot, direction, solver, store,
-                    restart=not confirmed)
+                point, sol, _ = _solve_with_restarts(gait, float(v), last, knots, robot,
+                                                     direction, solver, store)
                 points.append(point)
                 if point.status in _CONTINUE:
                     last = sol
-                confirmed = (confirmed or restarted) and point.status != "optimal"
             if direction == "seed":
                 seed_sol = last
     return points

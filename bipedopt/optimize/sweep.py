@@ -367,11 +367,10 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
 
     The restart is skipped deep in an infeasible range (λ* > :data:`RESTART_SCALE`) or
     without a guess (the first solve was already cold). The record's seconds and
-    iterations count both attempts. Returns ``(point, sol, restarted)``.
+    iterations count both attempts. Returns ``(point, sol)``.
     """
     point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
-    restarted = guess is not None and _wants_restart(point)
-    if restarted:
+    if guess is not None and _wants_restart(point):
         # the warm attempt already gave λ*: the restart only looks for an optimum, so
         # without optimize_gait's fallback homotopy (up to 60 s at an infeasible speed)
         from bipedopt.optimize.solve import SolveOptions
@@ -386,7 +385,7 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
         point.seconds, point.iterations = first.seconds + p2.seconds, \
             first.iterations + p2.iterations
     store.append(point, sol)
-    return point, sol, restarted
+    return point, sol
 
 
 _CONTINUE = ("optimal", "infeasible")
@@ -411,8 +410,8 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
                 if done[key].status in _CONTINUE:
                     last = store.load_solution(float(v)) or last
             else:
-                point, sol, _ = _solve_with_restarts(gait, float(v), last, knots, robot,
-                                                     direction, solver, store)
+                point, sol = _solve_with_restarts(gait, float(v), last, knots, robot,
+                                                  direction, solver, store)
                 points.append(point)
                 if point.status in _CONTINUE:
                     last = sol
@@ -499,8 +498,8 @@ def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     good = store.load_solution(lo if lo_ok else hi)
     while hi - lo > resolution + 1e-12:
         mid = round(0.5 * (lo + hi), 9)
-        point, sol, _ = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
-                                             store)
+        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
+                                          store)
         points.append(point)
         if (point.status == "optimal") == lo_ok:
             lo = mid

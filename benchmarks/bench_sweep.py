@@ -12,24 +12,19 @@ from __future__ import annotations
 
 import argparse
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from bipedopt import sweep_speeds
+from bipedopt.optimize.sweep import sweep_gaits
 
 
 def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = 30,
         out=None) -> float:
     """Sweep ``gaits`` as ``bipedopt sweep --jobs`` does: one process pool for all."""
     t = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool, \
-            ThreadPoolExecutor(max_workers=len(gaits)) as threads:
-        futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool,
-                                  resolution=resolution, chain_length=chain_length,
-                                  out=out, progress=False) for gait in gaits]
-        results = [f.result() for f in futures]
+    results = sweep_gaits(gaits, speeds, jobs=jobs, resolution=resolution,
+                          chain_length=chain_length, out=out, progress=False)
     for gait, res in zip(gaits, results, strict=True):
         n = len(res.points)
         solved = sum(p.seconds for p in res.points)

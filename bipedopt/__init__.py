@@ -8,7 +8,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from bipedopt.optimize.problem import Knots, ProblemOptions, build_problem
 from bipedopt.optimize.solve import SolveOptions, optimize_gait
-from bipedopt.optimize.sweep import SweepResult, plot_sweeps, sweep_speeds
+from bipedopt.optimize.sweep import SweepResult, plot_sweeps, sweep_gaits, sweep_speeds
 from bipedopt.robot.biped import Biped, BipedSpec, LegSpec
 from bipedopt.robot.hydroid import HydroidParameters
 from bipedopt.solution import GaitSolution, load_solution
@@ -22,5 +22,6 @@ except PackageNotFoundError:  # imported from a source tree that was not install
 __all__ = [
     "Biped", "BipedSpec", "GaitSolution", "HydroidParameters", "Knots", "LegSpec",
     "ProblemOptions", "SolveOptions", "VerificationReport", "__version__", "build_problem",
-    "SweepResult", "load_solution", "optimize_gait", "plot_sweeps", "sweep_speeds", "verify",
+    "SweepResult", "load_solution", "optimize_gait", "plot_sweeps", "sweep_gaits",
+    "sweep_speeds", "verify",
 ]

@@ -157,7 +157,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     """Sweep speeds for one or more gaits; write the CSV, the table and the Fig. 8 plot."""
     import numpy as np
 
-    from bipedopt.optimize.sweep import plot_sweeps, sweep_speeds
+    from bipedopt.optimize.sweep import plot_sweeps, sweep_gaits
 
     if not args.step > 0 or not args.to >= args.start > 0:
         raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
@@ -166,17 +166,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
           "progress": not args.quiet, "polish": args.polish,
           "chain_length": args.chain_length}
-    if args.jobs > 1 and len(args.gait) > 1:
-        # one pool for all the gaits, so that no worker idles while one gait finishes
-        from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool, \
-                ThreadPoolExecutor(max_workers=len(args.gait)) as threads:
-            futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kw)
-                       for gait in args.gait]
-            results = [f.result() for f in futures]
-    else:
-        results = [sweep_speeds(gait, speeds, jobs=args.jobs, **kw) for gait in args.gait]
+    results = sweep_gaits(args.gait, speeds, jobs=args.jobs, **kw)
     for res in results:
         ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
         print(f"{res.gait}: feasible {ranges}")

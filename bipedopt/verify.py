@@ -208,12 +208,11 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             label = f"{lay.name} t={starts[i] + durations[i] * tau_grid[k]:.4f}s"
             if determined:
                 tau, lam = _one_foot(robot, data, q[k], qd[k], qdd[k], contacts)
-                margins = C @ lam
-                failing = tuple(dict.fromkeys(f for f, r in zip(families, margins, strict=True)
-                                              if r < 0))
             else:
-                tau, lam, failing = ds[k].tau, ds[k].lam, ds[k].failing
-                margins = C @ lam
+                tau, lam = ds[k].tau, ds[k].lam
+            margins = C @ lam
+            failing = ds[k].failing if ds is not None else tuple(
+                dict.fromkeys(f for f, r in zip(families, margins, strict=True) if r < 0))
             vel, acc = contact_motion(robot, data, q[k], qd[k], qdd[k], contacts)
             pos_err = max((np.abs(data.oMf[fid].translation[[0, 2]] - anc).max()
                            for fid, anc in anchors), default=0.0)

@@ -642,7 +642,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         solved = set(done) | {round(p.speed, 9) for p in points}
         missing = [float(v) for v in speeds if round(float(v), 9) not in solved]
         print(f"\ninterrupted: {len(missing)} speeds missing: {missing}", file=sys.stderr)
-        result = SweepResult(g, _knots_dict(knots), _unique(points), missing)
+        result = SweepResult(g, _knots_dict(knots), points, missing)
         return result
     finally:
         if own is not None:
@@ -651,7 +651,30 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             tmp.cleanup()
         if progress:
             print(file=sys.stderr)
-    return SweepResult(g, _knots_dict(knots), _unique(points))
+    return SweepResult(g, _knots_dict(knots), points)
+
+
+def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> list[SweepResult]:
+    """:func:`sweep_speeds` for several gaits; with ``jobs > 1`` they share one pool.
+
+    Each gait's sweep runs in a thread that submits its work units to one local
+    ``ProcessPoolExecutor`` of ``jobs`` workers, so that no worker idles while one gait
+    finishes; the points equal those of sequential sweeps. ``kwargs`` go to
+    :func:`sweep_speeds` (not ``executor``: pass one to :func:`sweep_speeds` per gait).
+
+    Returns:
+        One :class:`SweepResult` per gait, in the order of ``gaits``.
+    """
+    gaits = list(gaits)
+    if not (jobs and jobs > 1 and len(gaits) > 1):
+        return [sweep_speeds(gait, speeds, jobs=jobs, **kwargs) for gait in gaits]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=jobs) as pool, \
+            ThreadPoolExecutor(max_workers=len(gaits)) as threads:
+        futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kwargs)
+                   for gait in gaits]
+        return [f.result() for f in futures]
 
 
 def _rank(p: SweepPoint) -> tuple[int, float]:

@@ -296,3 +296,30 @@ def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
     monkeypatch.setattr(solve, "COST_ITERATIONS", 10**6)  # the same solver, uncapped
     res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
     assert res.stats["iter_count"] > 3
+
+
+@pytest.mark.slow
+def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
+    """From a neighbour near its limits, λ* is solved first (warm from the neighbour's
+    companion); past the range end no cost solve runs. Reference: the rows of the NLP at
+    scale λ* (all within their bounds) and, at a feasible speed, the cost-first path."""
+    from bipedopt.optimize import solve
+
+    monkeypatch.setattr(solve, "NEAR_LIMIT", 1.0)
+    cost_first = optimize_gait(0.91, "heel-toe", initial_guess=solved)
+    assert [s["stage"] for s in cost_first.stats["stages"]][0] == "cost@1 warm"
+    monkeypatch.setattr(solve, "NEAR_LIMIT", 0.9)  # the 0.9 m/s gait has λ* ≈ 0.96
+    scale_first = optimize_gait(0.91, "heel-toe", initial_guess=solved)
+    assert [s["stage"] for s in scale_first.stats["stages"]][0] == "limit scale warm"
+    assert scale_first.status == cost_first.status == "optimal"
+    assert scale_first.cost == pytest.approx(cost_first.cost, rel=1e-6)
+    assert scale_first.limit_scale == pytest.approx(cost_first.limit_scale, rel=1e-6)
+
+    past = optimize_gait(0.97, "heel-toe", initial_guess=scale_first)
+    assert past.status == "infeasible" and past.limit_scale > 1.0
+    assert [s["stage"] for s in past.stats["stages"]] == ["limit scale warm"]
+    problem = past._problem()
+    g = np.array(problem.functions["g"](past.x, [0.97, past.limit_scale])).ravel()
+    assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
+    g1 = np.array(problem.functions["g"](past.x, [0.97, 1.0])).ravel()
+    assert np.any(g1 > problem.ubg + 1e-6) or np.any(g1 < problem.lbg - 1e-6)

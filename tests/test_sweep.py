@@ -109,18 +109,57 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
 
 
-def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
-    """Each speed found (just) infeasible from its neighbour is retried cold; the record
-    counts both attempts and says that the restart found nothing better."""
+def _near_sweep(monkeypatch, out=None):
+    """Stand-in just infeasible (λ* = 1.05) outside its range; one chain, seeded at 0.55."""
     monkeypatch.setenv("BIPEDOPT_TEST_NEAR", "1")
-    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver,
+    options = []
+
+    def solver(v, gait, *, initial_guess=None, options_=options, **kw):
+        opts = kw.pop("options", None)
+        if opts is not None:
+            options_.append((round(v, 6), initial_guess is None, opts))
+        return fake_solver(v, gait, initial_guess=initial_guess, options=opts, **kw)
+
+    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=solver, out=out,
                        progress=False, chain_length=len(SPEEDS))
+    return res, options
+
+
+def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
+    """The first speed found (just) infeasible from its neighbour is retried cold; the
+    next ones, no easier (same λ*), only warm from the walk's last optimal gait. The
+    record counts every attempt and says that the retries found nothing better."""
+    res, options = _near_sweep(monkeypatch)
     cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
+    first_out = [0.3, 0.8]  # the first speeds outside [LOW, HIGH] down and up from 0.55
+    assert cold == pytest.approx(sorted([SPEEDS[len(SPEEDS) // 2], *first_out]))
+    # a cold restart after a warm λ*: the cost solve only, no fallbacks
+    assert all(not o.fallback and o.homotopy == () for _, c, o in options if c)
+    assert all(o.scale_first for _, c, o in options if not c)  # the retries: λ* first
     outside = [v for v in SPEEDS if not LOW <= v <= HIGH]
-    assert cold == pytest.approx(sorted([SPEEDS[len(SPEEDS) // 2], *outside]))
-    tried = sorted(p.speed for p in res.points if p.source.endswith("(restart tried)"))
-    assert tried == pytest.approx(outside)
-    assert all(p.iterations == 2 for p in res.points if p.speed in tried)  # both attempts
+    by_speed = {round(p.speed, 6): p for p in res.points}
+    for v in outside:
+        p = by_speed[round(v, 6)]
+        assert p.source.endswith("(restart tried)" if v in first_out else "(retry tried)")
+        # the first: warm (from the last optimal gait) + cold; the next: warm + retry
+        assert p.iterations == 2
+
+
+def test_restart_rule_survives_resumption(tmp_path, monkeypatch):
+    """Killed mid-way and re-run, the sweep restarts exactly the speeds an uninterrupted
+    run restarts (the walk's state is rebuilt from the stored records)."""
+    ref_log, run_log = tmp_path / "ref.txt", tmp_path / "run.txt"
+    monkeypatch.setenv(CALLS, str(ref_log))
+    _near_sweep(monkeypatch)
+    monkeypatch.setenv(CALLS, str(run_log))
+    monkeypatch.setenv("BIPEDOPT_TEST_STOP_AFTER", "17")  # after 0.3 m/s restarted cold
+    out = tmp_path / "sweep.csv"
+    _near_sweep(monkeypatch, out)
+    monkeypatch.delenv("BIPEDOPT_TEST_STOP_AFTER")
+    _near_sweep(monkeypatch, out)
+    ref, run = _calls(ref_log), _calls(run_log)
+    assert sorted(c for c in ref if c.endswith("cold")) == \
+        sorted(set(c for c in run if c.endswith("cold")))
 
 
 def test_same_result_with_a_process_pool(call_log):

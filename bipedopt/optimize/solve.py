@@ -77,6 +77,13 @@ class SolveOptions:
         samples: number of dense samples stored in the solution.
         refine_rounds: certification rounds that add samples where a sampled constraint
             family fails between samples (0: certify once).
+        fallback: when the cost solve at the printed limits fails, solve the companion
+            problem for λ* (and, if that fails, the homotopy). False: stop there
+            (``"failed"``, λ* unknown) -- a sweep's restart, whose warm attempt
+            already gave λ*.
+        scale_first: from a warm start, solve λ* first and the cost only if λ* <= 1
+            (done anyway from a start near its limits, :data:`NEAR_LIMIT`, or
+            infeasible).
     """
 
     problem: ProblemOptions = field(default_factory=ProblemOptions)
@@ -86,6 +93,8 @@ class SolveOptions:
     ipopt: dict = field(default_factory=dict)
     samples: int = 400
     refine_rounds: int = 3
+    fallback: bool = True
+    scale_first: bool = False
 
 
 def cached_problem(robot, gait, knots, distribution="qp",
@@ -151,6 +160,10 @@ class Result:
         """IPOPT converged (to the tolerance or the acceptable level)."""
         return bool(self.stats["success"])
 
+
+NEAR_LIMIT = 0.97
+"""A warm start from an optimal neighbour with λ* >= this (or from an infeasible one)
+solves λ* first: past the range end the cost is not solved at all."""
 
 COST_ITERATIONS = 300
 """Iteration cap of a cost solve (IPOPT's own ``max_iter``, 1000, caps the λ* solve):
@@ -357,19 +370,28 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  res.scale, st["return_status"], st["iter_count"])
         return res
 
-    # 1. the printed limits directly (from a warm start: with its multipliers), unless
-    #    the start is a clearly infeasible neighbour (then λ* first, from its gait)
+    # 1. the printed limits directly (from a warm start: with its multipliers) -- unless
+    #    the start is infeasible or near its limits: then λ* first, warm from the
+    #    neighbour's companion (a few iterations), and the cost only if λ* <= 1 (a cost
+    #    solve at an infeasible speed runs into its iteration cap: flat-foot 0.73 m/s
+    #    from 0.72, 575 iterations, 25 s, where λ* took 5)
     s_guess = getattr(initial_guess, "limit_scale", math.nan)
-    skip = warm and getattr(initial_guess, "status", "") == "infeasible" and s_guess > 1.02
-    best = None if skip else run_cost(x0, 1.0, dual)
-    if best is not None and not best.success and dual is not None:
-        best = run_cost(x0, 1.0)
-    companion, feasible_at = None, None
-    if best is None or not best.success:
+    s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
+    status_guess = getattr(initial_guess, "status", "")
+    companion, feasible_at, best = None, None, None
+    if warm and (options.scale_first or status_guess == "infeasible"
+                 or (status_guess == "optimal" and s_guess >= NEAR_LIMIT)):
+        companion = run_scale(x0, s0)
+    known = companion is not None and companion.success
+    if not (known and companion.scale > 1.0):
+        best = run_cost(x0, 1.0, dual)
+        if not best.success and dual is not None and not known:
+            best = run_cost(x0, 1.0)
+    if (best is None or not best.success) and options.fallback:
         # 2. the companion from the start: the smallest feasible scale λ*, then (if
         #    λ* <= 1) the cost at the printed limits from that feasible gait
-        s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
-        companion = run_scale(x0, s0)
+        if companion is None:
+            companion = run_scale(x0, s0)
         if not companion.success and any(s > 1.0 for s in options.homotopy):
             # 3. continuation on the limit scale, wide to narrow, then the companion
             x_ok, s_ok = x0, 3.0

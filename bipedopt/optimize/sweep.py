@@ -64,9 +64,10 @@ class SweepPoint:
         limit_scale: λ* (<= 1 feasible).
         binding: the constraint families that bind (optimal: margin ~ 0) or stay
             violated (infeasible), most relevant first.
-        source: how it was solved (``"seed"``, ``"up"``, ``"down"``, ``"restart"``,
-            ``"bisect"``; ``" (restart tried)"`` appended when a restart from the
-            built-in guess found nothing better).
+        source: how it was solved (``"seed"``, ``"up"``, ``"down"``, ``"bisect"``;
+            ``"retry"``: warm from the walk's last optimal gait, ``"restart"``: from
+            the built-in guess; ``" (retry tried)"`` or ``" (restart tried)"``
+            appended when those found nothing better).
         seconds, iterations: solve effort (every attempt: warm and restart).
     """
 
@@ -353,7 +354,10 @@ in an infeasible range) the continuation's answer stands."""
 
 
 RESTART_TRIED = " (restart tried)"
-"""Appended to the source of a record whose restart found nothing better."""
+"""Appended to the source of a record whose cold restart found nothing better."""
+RETRY_TRIED = " (retry tried)"
+"""Appended to the source of a record whose retry from the walk's last optimal gait (and
+no cold restart) found nothing better."""
 
 
 def _wants_restart(point: SweepPoint) -> bool:
@@ -362,28 +366,67 @@ def _wants_restart(point: SweepPoint) -> bool:
     return point.status != "optimal" and near
 
 
-def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store):
-    """Solve warm from ``guess``; if that is not optimal, restart from the built-in guess.
+@dataclass
+class _Walk:
+    """State of one continuation direction of a chain, for its restarts.
 
-    The restart is skipped deep in an infeasible range (λ* > :data:`RESTART_SCALE`) or
-    without a guess (the first solve was already cold). The record's seconds and
-    iterations count both attempts. Returns ``(point, sol)``.
+    ``optimal``: the walk's last optimal solution (a second warm start when the
+    neighbour's fails); ``failed_below``: the smallest λ* of a speed since then whose
+    cold restart found nothing -- a speed with a larger λ* is not restarted cold (the
+    step-0.01 benchmark sweep restarted 0.93-0.99 m/s of the heel-toe gait, λ* rising
+    from 1.009, 13 s each, for nothing). Rebuilt from the stored records on resumption.
     """
-    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
-    if guess is not None and _wants_restart(point):
-        # the warm attempt already gave λ*: the restart only looks for an optimum, so
-        # without optimize_gait's fallback homotopy (up to 60 s at an infeasible speed)
-        from bipedopt.optimize.solve import SolveOptions
 
-        p2, s2 = _solve_point(gait, speed, None, knots, robot, "restart", solver,
-                              SolveOptions(homotopy=()))
-        first = point
-        if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
-            point, sol = p2, s2
-        else:
-            point.source += RESTART_TRIED
-        point.seconds, point.iterations = first.seconds + p2.seconds, \
-            first.iterations + p2.iterations
+    optimal: object = None
+    failed_below: float = math.inf
+
+    def cold_allowed(self, point: SweepPoint) -> bool:
+        return not point.limit_scale >= self.failed_below
+
+    def update(self, point: SweepPoint, sol) -> None:
+        if point.status == "optimal":
+            self.optimal, self.failed_below = sol, math.inf
+        elif point.source.endswith(RESTART_TRIED):
+            self.failed_below = min(self.failed_below, point.limit_scale)
+
+
+def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store, walk=None):
+    """Solve warm from ``guess``; if that is not optimal, try again before giving up.
+
+    Unless the warm result is deep in an infeasible range (λ* > :data:`RESTART_SCALE`)
+    or the first solve was already cold: first warm from the walk's last optimal gait
+    (``walk``, a :class:`_Walk`; λ* first, see :class:`SolveOptions`), then cold from
+    the built-in guess (in a walk, only below a failed restart's λ*; a bisection always
+    restarts). The record's seconds and iterations count every attempt. Returns
+    ``(point, sol)``.
+    """
+    from bipedopt.optimize.solve import SolveOptions
+
+    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+    first, attempts = point, [point]
+    if guess is not None and _wants_restart(point):
+        tries = []
+        if walk is not None and walk.optimal is not None and walk.optimal is not guess:
+            tries.append(("retry", walk.optimal, SolveOptions(scale_first=True)))
+        if walk is None or walk.cold_allowed(point):
+            # the restart only looks for an optimum: when the warm attempt gave λ*, the
+            # cost solve alone -- in the 556 s two-gait benchmark sweep every successful
+            # restart came from it, and the cold λ* solve after a failed one took 300-650
+            # iterations for nothing; without λ*, that too, but never optimize_gait's
+            # fallback homotopy (up to 60 s)
+            tries.append(("restart", None, SolveOptions(
+                homotopy=(), fallback=not math.isfinite(point.limit_scale))))
+        for src, start, options in tries:
+            p2, s2 = _solve_point(gait, speed, start, knots, robot, src, solver, options)
+            attempts.append(p2)
+            if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
+                point, sol = p2, s2
+            if point.status == "optimal":
+                break
+        if point is first:
+            point.source += RESTART_TRIED if tries[-1][0] == "restart" else RETRY_TRIED
+        point.seconds = sum(p.seconds for p in attempts)
+        point.iterations = sum(p.iterations for p in attempts)
     store.append(point, sol)
     return point, sol
 
@@ -403,18 +446,22 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     seed_sol = None
     for direction, run in order:
         last = seed_sol if direction != "seed" else None
+        walk = _Walk(optimal=seed_sol if getattr(seed_sol, "status", "") == "optimal"
+                     else None)
         for v in run:
             key = round(float(v), 9)
             if key in done:
-                points.append(done[key])
-                if done[key].status in _CONTINUE:
-                    last = store.load_solution(float(v)) or last
+                point = done[key]
+                sol = store.load_solution(float(v)) if point.status in _CONTINUE else None
+                if sol is not None:
+                    last = sol
             else:
                 point, sol = _solve_with_restarts(gait, float(v), last, knots, robot,
-                                                  direction, solver, store)
-                points.append(point)
+                                                  direction, solver, store, walk)
                 if point.status in _CONTINUE:
                     last = sol
+            points.append(point)
+            walk.update(point, sol)
             if direction == "seed":
                 seed_sol = last
     return points

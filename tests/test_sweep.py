@@ -35,6 +35,9 @@ def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=
     scale = 0.9 if feasible else 1.0 + abs(v - (LOW + HIGH) / 2)
     if os.environ.get("BIPEDOPT_TEST_NEAR"):  # infeasible, but only just, everywhere
         scale = 0.9 if feasible else 1.05
+    slope = os.environ.get("BIPEDOPT_TEST_SLOPE")  # λ* growing away from the range
+    if slope and not feasible:
+        scale = 1.0 + float(slope) * min(abs(v - LOW), abs(v - HIGH))
     n = 3
     return GaitSolution(
         gait=gait, speed=v, status="optimal" if feasible else "infeasible", message="fake",
@@ -143,6 +146,19 @@ def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
         assert p.source.endswith("(restart tried)" if v in first_out else "(retry tried)")
         # the first: warm (from the last optimal gait) + cold; the next: warm + retry
         assert p.iterations == 2
+
+
+def test_cold_restarts_toward_a_range_need_a_lower_limit_scale(call_log, monkeypatch):
+    """Above the range, λ* = 1 + 0.4 (v - HIGH). Seeded at 0.90 m/s, the walk up (away
+    from the range) restarts cold once; the walk down (toward it) again only where λ*
+    has fallen by more than RESTART_GAIN (0.03) below the last failed restart's."""
+    monkeypatch.setenv("BIPEDOPT_TEST_SLOPE", "0.4")
+    speeds = np.round(np.arange(0.80, 1.0001, 0.01), 6)
+    sweep_speeds("flat-foot", speeds, resolution=None, solver=fake_solver, progress=False,
+                 chain_length=len(speeds))
+    cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
+    # seed 0.90; up: 0.91 (λ* 1.0512); down: 0.89 (1.0432), then 0.81 (1.0112 < 1.0132)
+    assert cold == pytest.approx([0.81, 0.89, 0.90, 0.91])
 
 
 def test_restart_rule_survives_resumption(tmp_path, monkeypatch):

@@ -366,22 +366,30 @@ def _wants_restart(point: SweepPoint) -> bool:
     return point.status != "optimal" and near
 
 
+RESTART_GAIN = 0.03
+"""After a failed cold restart, a walk restarts cold again only at a speed whose warm λ*
+is lower by more than this (about the spread of λ* between runs, 0.04)."""
+
+
 @dataclass
 class _Walk:
     """State of one continuation direction of a chain, for its restarts.
 
     ``optimal``: the walk's last optimal solution (a second warm start when the
     neighbour's fails); ``failed_below``: the smallest λ* of a speed since then whose
-    cold restart found nothing -- a speed with a larger λ* is not restarted cold (the
-    step-0.01 benchmark sweep restarted 0.93-0.99 m/s of the heel-toe gait, λ* rising
-    from 1.009, 13 s each, for nothing). Rebuilt from the stored records on resumption.
+    cold restart found nothing -- a speed whose λ* is not lower by
+    :data:`RESTART_GAIN` is not restarted cold. In the step-0.01 benchmark sweep, cold
+    restarts of every near-infeasible speed (13 s each) found nothing both where λ*
+    rose away from a range end (heel-toe 0.93-0.99 m/s, from 1.009) and where it fell
+    toward one by about 0.01 per speed (flat-foot 0.80-0.74 m/s, 1.096 to 1.008).
+    Rebuilt from the stored records on resumption.
     """
 
     optimal: object = None
     failed_below: float = math.inf
 
     def cold_allowed(self, point: SweepPoint) -> bool:
-        return not point.limit_scale >= self.failed_below
+        return not point.limit_scale >= self.failed_below - RESTART_GAIN
 
     def update(self, point: SweepPoint, sol) -> None:
         if point.status == "optimal":
@@ -423,7 +431,7 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
                 point, sol = p2, s2
             if point.status == "optimal":
                 break
-        if point is first:
+        if point is first and tries:
             point.source += RESTART_TRIED if tries[-1][0] == "restart" else RETRY_TRIED
         point.seconds = sum(p.seconds for p in attempts)
         point.iterations = sum(p.iterations for p in attempts)

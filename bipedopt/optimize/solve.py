@@ -383,7 +383,12 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  or (status_guess == "optimal" and s_guess >= NEAR_LIMIT)):
         companion = run_scale(x0, s0)
     known = companion is not None and companion.success
-    if not (known and companion.scale > 1.0):
+    if known and companion.scale <= 1.0 and dual is None:
+        # no multipliers to warm-start the cost from the neighbour: start it from the
+        # companion's gait, which is feasible (flat-foot 0.73 m/s from 0.74, λ* = 0.996:
+        # 300 iterations from the neighbour's gait at its λ*, then 300 from this one)
+        best = run_cost(companion.x, 1.0)
+    elif not (known and companion.scale > 1.0):
         best = run_cost(x0, 1.0, dual)
         if not best.success and dual is not None and not known:
             best = run_cost(x0, 1.0)
@@ -400,7 +405,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                 if res.success:
                     x_ok, s_ok = res.x, s
             companion = run_scale(x_ok, s_ok)
-        if companion.success and companion.scale <= 1.0:
+        if companion.success and companion.scale <= 1.0 and not (known and dual is None):
             best = run_cost(companion.x, 1.0)
     # (a speed solved at the printed limits gets λ* after its certification, on the
     # certified problem: one IPOPT solver fewer when certification adds samples)

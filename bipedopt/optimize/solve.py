@@ -234,6 +234,14 @@ class _Solvers:
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
             limit = _IterationLimit(self.problem.nx + 1, self.problem.ng)
+            if "derivatives" not in cache:
+                root = _root(self.problem)
+                if root is not None:
+                    from bipedopt.optimize.compose import composed_derivatives
+
+                    cache["derivatives"] = composed_derivatives(
+                        self.problem, root, root._solvers["derivatives"])
+                    cache["root"] = root
             derivatives = cache.get("derivatives", {})
             opts = {**DEFAULT_IPOPT, **SOLVER_KINDS[kind], **self.ipopt,
                     "iteration_callback": limit, **derivatives}
@@ -245,6 +253,7 @@ class _Solvers:
                 cache["derivatives"] = {name: solver.get_function(f"nlp_{fn}") for name, fn in
                                         (("hess_lag", "hess_l"), ("jac_g", "jac_g"),
                                          ("grad_f", "grad_f"))}
+                cache["root"] = self.problem
             cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
 
@@ -272,6 +281,21 @@ class _Solvers:
     def solve_scale(self, x0, v, scale0, dual=None, kind=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""
         return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0, dual, kind=kind)
+
+
+def _root(problem: GaitProblem) -> GaitProblem | None:
+    """The root to compose ``problem``'s derivatives from, or None.
+
+    A built problem that ``problem`` refines by added samples and whose derivative
+    Functions were generated (not composed): the one with the most samples. Roots are
+    found through the problems in the cache (a composed problem keeps its root alive,
+    so a root can serve after it has left the cache).
+    """
+    from bipedopt.optimize.compose import refines
+
+    roots = {id(r): r for p in _CACHE.values() if (r := p._solvers.get("root")) is not None}
+    roots = [r for r in roots.values() if refines(problem, r)]
+    return max(roots, key=lambda r: r.nx, default=None)
 
 
 def _check_speed(v) -> float:

@@ -38,9 +38,16 @@ def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=
     slope = os.environ.get("BIPEDOPT_TEST_SLOPE")  # λ* growing away from the range
     if slope and not feasible:
         scale = 1.0 + float(slope) * min(abs(v - LOW), abs(v - HIGH))
+    # "lo hi [clo chi]": warm solves fail in (lo, hi), cold ones in (clo, chi)
+    flaky = [float(b) for b in os.environ.get("BIPEDOPT_TEST_FLAKY", "").split()]
+    failed = bool(flaky) and (flaky[0] < v < flaky[1] if initial_guess is not None
+                              else len(flaky) > 2 and flaky[2] < v < flaky[3])
+    if failed:
+        feasible, scale = False, 0.9
     n = 3
     return GaitSolution(
-        gait=gait, speed=v, status="optimal" if feasible else "infeasible", message="fake",
+        gait=gait, speed=v, message="fake",
+        status="optimal" if feasible else ("failed" if failed else "infeasible"),
         cost=(v - 0.4) ** 2 + 1.0, step_length=0.3 + 0.2 * v, duration=(0.3 + 0.2 * v) / v,
         ds_duration=0.1, limit_scale=scale, violated=[] if feasible else ["torque"],
         t=np.linspace(0, 1, n), q=np.zeros((n, 9)), v=np.zeros((n, 9)), a=np.zeros((n, 9)),
@@ -159,6 +166,19 @@ def test_cold_restarts_toward_a_range_need_a_lower_limit_scale(call_log, monkeyp
     cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
     # seed 0.90; up: 0.91 (λ* 1.0512); down: 0.89 (1.0432), then 0.81 (1.0112 < 1.0132)
     assert cold == pytest.approx([0.81, 0.89, 0.90, 0.91])
+
+
+def test_failed_speeds_are_always_restarted(call_log, monkeypatch):
+    """Warm solves fail (λ* = 0.9: feasible) on 0.42-0.63 m/s, inside the range, and the
+    cold one at 0.5 m/s too. Each failed speed is restarted cold, also after a failed
+    restart at a speed with the same λ* (a failure says nothing about feasibility)."""
+    monkeypatch.setenv("BIPEDOPT_TEST_FLAKY", "0.42 0.63 0.48 0.52")
+    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver,
+                       progress=False, chain_length=len(SPEEDS))
+    by_speed = {round(p.speed, 6): p for p in res.points}
+    assert by_speed[0.5].status == "failed" and by_speed[0.5].source.endswith("(restart tried)")
+    for v in (0.45, 0.6):  # seeded at 0.55: 0.45 comes after 0.5 in the walk down
+        assert by_speed[v].status == "optimal" and by_speed[v].source == "restart"
 
 
 def test_restart_rule_survives_resumption(tmp_path, monkeypatch):

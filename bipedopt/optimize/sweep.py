@@ -376,10 +376,11 @@ class _Walk:
     """State of one continuation direction of a chain, for its restarts.
 
     ``optimal``: the walk's last optimal solution (a second warm start when the
-    neighbour's fails); ``failed_below``: the smallest λ* of a speed since then whose
-    cold restart found nothing -- a speed whose λ* is not lower by
-    :data:`RESTART_GAIN` is not restarted cold. In the step-0.01 benchmark sweep, cold
-    restarts of every near-infeasible speed (13 s each) found nothing both where λ*
+    neighbour's fails); ``failed_below``: the smallest λ* of an infeasible speed since
+    then whose cold restart found nothing -- an infeasible speed whose λ* is not lower
+    by :data:`RESTART_GAIN` is not restarted cold (a failed one always is). In the
+    step-0.01 benchmark sweep, cold restarts of every near-infeasible speed (13 s each)
+    found nothing both where λ*
     rose away from a range end (heel-toe 0.93-0.99 m/s, from 1.009) and where it fell
     toward one by about 0.01 per speed (flat-foot 0.80-0.74 m/s, 1.096 to 1.008).
     Rebuilt from the stored records on resumption.
@@ -389,12 +390,17 @@ class _Walk:
     failed_below: float = math.inf
 
     def cold_allowed(self, point: SweepPoint) -> bool:
-        return not point.limit_scale >= self.failed_below - RESTART_GAIN
+        # a failed solve says nothing about how far from feasible the speed is (λ* <= 1
+        # there means feasible): always restarted (step 0.04: heel-toe 0.22, 0.50 and
+        # 0.54 m/s failed warm with λ* 0.65-0.74 and were left so when this rule ranked
+        # them by λ*)
+        return point.status == "failed" or not point.limit_scale >= \
+            self.failed_below - RESTART_GAIN
 
     def update(self, point: SweepPoint, sol) -> None:
         if point.status == "optimal":
             self.optimal, self.failed_below = sol, math.inf
-        elif point.source.endswith(RESTART_TRIED):
+        elif point.status == "infeasible" and point.source.endswith(RESTART_TRIED):
             self.failed_below = min(self.failed_below, point.limit_scale)
 
 

@@ -140,7 +140,7 @@ cost and λ* iterations vs 15 + 15; flat-foot 0.59 from 0.6: 42 + 24 vs 13 + 9).
 FEASIBLE_IPOPT = {**WARM_IPOPT, "ipopt.mu_strategy": "monotone"}
 """IPOPT options of the λ* solve started from a feasible gait without multipliers (zero
 duals): the monotone barrier keeps s near its start (flat-foot 0.6 m/s: 57 iterations;
-adaptive: 119)."""
+adaptive: 119); also of the re-solve after certification added samples."""
 SOLVER_KINDS = {"cold": {}, "warm": WARM_IPOPT, "feasible": FEASIBLE_IPOPT}
 
 
@@ -274,9 +274,10 @@ class _Solvers:
                       np.array(res["lam_x"]).ravel()[:-1], np.array(res["lam_g"]).ravel(),
                       dict(solver.stats()))
 
-    def solve_cost(self, x0, v, scale, dual=None) -> Result:
+    def solve_cost(self, x0, v, scale, dual=None, kind=None) -> Result:
         """Minimise the cost at limit scale ``scale`` (``dual``: warm-start multipliers)."""
-        return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual, COST_ITERATIONS)
+        return self._solve(x0, v, (1.0, 0.0), (scale, scale), scale, dual, COST_ITERATIONS,
+                           kind)
 
     def solve_scale(self, x0, v, scale0, dual=None, kind=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""
@@ -520,7 +521,10 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
                                  replace(problem.options, extra_samples=(*old, *new)))
         x0, dual = warm_point(source, sol.x, sol.lam_x, sol.lam_g, problem, v)
         solvers = _Solvers(problem, options.ipopt)
-        res = solvers.solve_cost(x0, v, 1.0, dual)
+        # from the optimum, with the added rows violated at zero multipliers: the
+        # monotone barrier took 166 iterations where the adaptive one took 225 (heel-toe
+        # 0.25, 0.6, 0.9 and flat-foot 0.4, 0.6 m/s; 48 vs 105 at heel-toe 0.9)
+        res = solvers.solve_cost(x0, v, 1.0, dual, kind="feasible" if dual else None)
         if not res.success and dual is not None:
             res = solvers.solve_cost(x0, v, 1.0)
         st = res.stats

@@ -181,6 +181,22 @@ def test_failed_speeds_are_always_restarted(call_log, monkeypatch):
         assert by_speed[v].status == "optimal" and by_speed[v].source == "restart"
 
 
+def test_a_failed_seed_is_solved_again_from_its_neighbours(tmp_path, call_log, monkeypatch):
+    """The cold solve at the chain's seed (0.55 m/s) fails; after the walks it is solved
+    warm from their first speeds, once (not again when the sweep is re-run)."""
+    monkeypatch.setenv("BIPEDOPT_TEST_FLAKY", "0 0 0.54 0.56")  # only cold at 0.55 fails
+    out = tmp_path / "sweep.csv"
+    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver, out=out,
+                       progress=False, chain_length=len(SPEEDS))
+    seed = next(p for p in res.points if abs(p.speed - 0.55) < 1e-9)
+    assert seed.status == "optimal" and seed.source == "seed retry"
+    n = len(_calls(call_log))
+    again = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver, out=out,
+                         progress=False, chain_length=len(SPEEDS))
+    assert len(_calls(call_log)) == n  # nothing solved twice
+    np.testing.assert_array_equal(again.cost, res.cost)
+
+
 def test_restart_rule_survives_resumption(tmp_path, monkeypatch):
     """Killed mid-way and re-run, the sweep restarts exactly the speeds an uninterrupted
     run restarts (the walk's state is rebuilt from the stored records)."""

@@ -450,19 +450,30 @@ _CONTINUE = ("optimal", "infeasible")
 carries its gait at λ*, from which the next λ* is found quickly)."""
 
 
+SEED_RETRY = "seed retry"
+"""Source of the records of a failed chain seed solved again, warm from the first
+speeds its walks solved."""
+
+
 def _run_chain(gait, speeds, knots, robot, out, solver):
-    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it."""
+    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it.
+
+    A seed whose cold solve failed is solved again at the end, warm from the optimal
+    first speeds of its walks (flat-foot 0.25 m/s: the cold solve fails, 0.24 and 0.26
+    are optimal).
+    """
     store = _Store(out, gait)
     done = store.done()
     points = []
     mid = len(speeds) // 2
     order = [("seed", [speeds[mid]]), ("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])]
     seed_sol = None
+    neighbours = []  # the optimal solutions of each walk's first speed
     for direction, run in order:
         last = seed_sol if direction != "seed" else None
         walk = _Walk(optimal=seed_sol if getattr(seed_sol, "status", "") == "optimal"
                      else None)
-        for v in run:
+        for i, v in enumerate(run):
             key = round(float(v), 9)
             if key in done:
                 point = done[key]
@@ -478,6 +489,19 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
             walk.update(point, sol)
             if direction == "seed":
                 seed_sol = last
+            elif i == 0 and point.status == "optimal" and sol is not None:
+                neighbours.append(sol)
+    v_seed = float(speeds[mid])
+    if points[0].status == "failed" and round(v_seed, 9) not in store.sources(SEED_RETRY):
+        seconds, iterations = 0.0, 0
+        for start in neighbours:
+            point, sol = _solve_point(gait, v_seed, start, knots, robot, SEED_RETRY, solver)
+            seconds, iterations = seconds + point.seconds, iterations + point.iterations
+            if point.status == "optimal" or start is neighbours[-1]:
+                point.seconds, point.iterations = seconds, iterations
+                points.append(point)
+                store.append(point, sol)  # (a failed last try too: not redone on resuming)
+                break
     return points
 
 

@@ -400,6 +400,16 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     #    neighbour's companion (a few iterations), and the cost only if λ* <= 1 (a cost
     #    solve at an infeasible speed runs into its iteration cap: flat-foot 0.73 m/s
     #    from 0.72, 575 iterations, 25 s, where λ* took 5)
+    def cost_from(companion: Result) -> Result:
+        """The cost at the printed limits from the companion's feasible gait.
+
+        Warm, with its multipliers (flat-foot 0.25, 0.5, 0.55 m/s cold: 32, 87, 60
+        iterations; from IPOPT's default start: failed after 300, 53, 175), else from
+        the default start.
+        """
+        res = run_cost(companion.x, 1.0, (companion.lam_x, companion.lam_g))
+        return res if res.success else run_cost(companion.x, 1.0)
+
     s_guess = getattr(initial_guess, "limit_scale", math.nan)
     s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
     status_guess = getattr(initial_guess, "status", "")
@@ -412,7 +422,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         # no multipliers to warm-start the cost from the neighbour: start it from the
         # companion's gait, which is feasible (flat-foot 0.73 m/s from 0.74, λ* = 0.996:
         # 300 iterations from the neighbour's gait at its λ*, then 300 from this one)
-        best = run_cost(companion.x, 1.0)
+        best = cost_from(companion)
     elif not (known and companion.scale > 1.0):
         best = run_cost(x0, 1.0, dual)
         if not best.success and dual is not None and not known:
@@ -431,7 +441,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                     x_ok, s_ok = res.x, s
             companion = run_scale(x_ok, s_ok)
         if companion.success and companion.scale <= 1.0 and not (known and dual is None):
-            best = run_cost(companion.x, 1.0)
+            best = cost_from(companion)
     # (a speed solved at the printed limits gets λ* after its certification, on the
     # certified problem: one IPOPT solver fewer when certification adds samples)
     limit_scale = companion.scale if companion is not None and companion.success else math.nan

@@ -5,19 +5,23 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
 
 1. The cost (8) is minimised at the printed limits (s = 1) from the start: the
    built-in guess, or a neighbouring solution together with its multipliers (IPOPT
-   warm start, small initial barrier parameter).
+   warm start, small initial barrier parameter). From a neighbour that is infeasible
+   or near its limits (λ* >= :data:`NEAR_LIMIT`), λ* (step 2) comes first and the
+   cost is solved only if λ* <= 1.
 2. λ*: the companion problem "minimise s subject to every constraint" gives the
    smallest feasible scale -- from the certified optimum of 1 (λ* <= 1: how much
    margin the limits leave; computed after step 4, on the certified problem) or, if 1
-   failed, from the start. If that fails too, a
-   *homotopy on s* (cost minimised for s = 3, 2, 1.5, 1.2, wide limits first) gives
-   it a better start.
+   failed, from the start. If that fails too, a *homotopy on s* (cost minimised for
+   s = 3, 2, 1.5, 1.2, wide limits first) gives it a better start.
 3. If 1 failed and λ* <= 1, the cost is minimised at s = 1 from the companion's
-   (feasible) gait. If λ* > 1 the speed is infeasible: the result carries λ*, the gait
-   found at s = λ* and the families violated under the printed limits.
+   (feasible) gait and multipliers. If λ* > 1 the speed is infeasible: the result
+   carries λ*, the gait found at s = λ* and the families violated under the printed
+   limits.
 4. The result is certified by :func:`bipedopt.verify`; where a sampled family fails
-   between samples, samples are added there and the problem re-solved (warm). Only a
-   passing report gives ``status == "optimal"``.
+   between samples, samples are added there and the problem re-solved (warm; the
+   refined NLP's derivatives are composed from the first one's,
+   :mod:`bipedopt.optimize.compose`). Only a passing report gives
+   ``status == "optimal"``.
 """
 
 from __future__ import annotations
@@ -395,11 +399,6 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  res.scale, st["return_status"], st["iter_count"])
         return res
 
-    # 1. the printed limits directly (from a warm start: with its multipliers) -- unless
-    #    the start is infeasible or near its limits: then λ* first, warm from the
-    #    neighbour's companion (a few iterations), and the cost only if λ* <= 1 (a cost
-    #    solve at an infeasible speed runs into its iteration cap: flat-foot 0.73 m/s
-    #    from 0.72, 575 iterations, 25 s, where λ* took 5)
     def cost_from(companion: Result) -> Result:
         """The cost at the printed limits from the companion's feasible gait.
 
@@ -410,6 +409,11 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         res = run_cost(companion.x, 1.0, (companion.lam_x, companion.lam_g))
         return res if res.success else run_cost(companion.x, 1.0)
 
+    # 1. the printed limits directly (from a warm start: with its multipliers) -- unless
+    #    the start is infeasible or near its limits: then λ* first, warm from the
+    #    neighbour's companion (a few iterations), and the cost only if λ* <= 1 (a cost
+    #    solve at an infeasible speed runs into its iteration cap: flat-foot 0.73 m/s
+    #    from 0.72, 575 iterations, 25 s, where λ* took 5)
     s_guess = getattr(initial_guess, "limit_scale", math.nan)
     s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
     status_guess = getattr(initial_guess, "status", "")

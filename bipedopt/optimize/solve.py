@@ -422,7 +422,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  or (status_guess == "optimal" and s_guess >= NEAR_LIMIT)):
         companion = run_scale(x0, s0)
     known = companion is not None and companion.success
-    if known and companion.scale <= 1.0 and dual is None:
+    from_companion = known and companion.scale <= 1.0 and dual is None
+    if from_companion:
         # no multipliers to warm-start the cost from the neighbour: start it from the
         # companion's gait, which is feasible (flat-foot 0.73 m/s from 0.74, λ* = 0.996:
         # 300 iterations from the neighbour's gait at its λ*, then 300 from this one)
@@ -444,7 +445,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                 if res.success:
                     x_ok, s_ok = res.x, s
             companion = run_scale(x_ok, s_ok)
-        if companion.success and companion.scale <= 1.0 and not (known and dual is None):
+        if companion.success and companion.scale <= 1.0 and not from_companion:
             best = cost_from(companion)
     # (a speed solved at the printed limits gets λ* after its certification, on the
     # certified problem: one IPOPT solver fewer when certification adds samples)

@@ -422,13 +422,14 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  or (status_guess == "optimal" and s_guess >= NEAR_LIMIT)):
         companion = run_scale(x0, s0)
     known = companion is not None and companion.success
-    from_companion = known and companion.scale <= 1.0 and dual is None
+    infeasible = known and companion.scale > 1.0
+    from_companion = known and not infeasible and dual is None
     if from_companion:
         # no multipliers to warm-start the cost from the neighbour: start it from the
         # companion's gait, which is feasible (flat-foot 0.73 m/s from 0.74, λ* = 0.996:
         # 300 iterations from the neighbour's gait at its λ*, then 300 from this one)
         best = cost_from(companion)
-    elif not (known and companion.scale > 1.0):
+    elif not infeasible:
         best = run_cost(x0, 1.0, dual)
         if not best.success and dual is not None and not known:
             best = run_cost(x0, 1.0)

@@ -382,8 +382,7 @@ class _Walk:
     step-0.01 benchmark sweep, cold restarts of every near-infeasible speed (13 s each)
     found nothing both where λ* rose away from a range end (heel-toe 0.93-0.99 m/s,
     from 1.009) and where it fell toward one by about 0.01 per speed (flat-foot
-    0.80-0.74 m/s, 1.096 to 1.008).
-    Rebuilt from the stored records on resumption.
+    0.80-0.74 m/s, 1.096 to 1.008). Rebuilt from the stored records on resumption.
     """
 
     optimal: object = None

@@ -30,7 +30,6 @@ from bipedopt.dynamics.contact import (
     contact_jacobian,
     contact_motion,
     contact_set,
-    jacobian_from_data,
 )
 from bipedopt.dynamics.distribution import distribute_batch, distribution_constraints
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
@@ -46,6 +45,15 @@ fraction of the robot's weight m g (Hydroid: 4.4e-4 N): the relative tolerance o
 torque, velocity and power families (fractions of their limits). An absolute 1e-6 N
 failed gaits whose rear-toe force, vanishing at take-off, dips to -3.8e-6 N between
 two samples 0.001 of the phase apart (heel-toe 0.47 m/s, IPOPT at its acceptable level)."""
+NEAR_ACTIVE = 1e-4
+"""Relative distance to a Table IV limit within which the NLP's torque (or power) at a
+double-support sample counts as at the limit in the ``distribution`` check: the QP's
+bound there is the NLP's value. IPOPT stops with such rows active to within its
+complementarity tolerance, and the QP, its bound exactly at the limit, then moves the
+torque onto it. With one redundant direction weakly coupled to that joint, the other
+torques move far more: heel-toe 0.9 m/s (paper knots) had the knee 6.2e-5 inside its limit
+at a DS sample, and the QP's torques differed by 1.1e-3 N.m (9e-9 with the bound held).
+This check is about which wrench the NLP picked; the limits themselves are checked on the grid."""
 SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee", "position")
 """Families checked between the NLP's samples: fixed by adding samples there."""
 
@@ -144,7 +152,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     d, T_ds, T, _ = phase_numbers(problem, x, v)
     durations = problem.gait.durations(T_ds, T)
     starts = problem.gait.phase_starts(T_ds, T)
-    act, base = robot.actuated_v, robot.base_v
+    act = robot.actuated_v
 
     # -- NLP samples: dynamics residual and distribution -------------------------------
     out = problem.functions["samples"](x, [v, 1.0])
@@ -163,9 +171,14 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             # the NLP's per-sample problem: Table IV limits with the NLP's margin, met to
             # the NLP's row tolerance (a gait pressed against a limit in double support
             # leaves the QP a feasible set of about that width: exactly at the limit,
-            # ProxSuite declares it infeasible)
+            # ProxSuite declares it infeasible); a limit the NLP's torque or power is
+            # within NEAR_ACTIVE of is held at the NLP's value (see NEAR_ACTIVE)
             keep = (1.0 - problem.options.limit_margin) * (1.0 + ROW_TOLERANCE)
-            nlp_limits = (keep * robot.torque_limit, keep * robot.power_limit)
+            nlp_limits = tuple(
+                np.where(np.abs(used) >= (1.0 - NEAR_ACTIVE) * keep * limit,
+                         np.minimum(np.abs(used), keep * limit), keep * limit)
+                for used, limit in ((tau_s, robot.torque_limit),
+                                    (tau_s * v_s[:, act], robot.power_limit)))
             qp = distribute_batch(robot, q_s, v_s, a_s, lay.contacts, limits=nlp_limits)
             for k, dd in enumerate(qp):
                 dist.append(np.abs(dd.tau - tau_s[k]).max())
@@ -174,78 +187,85 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     _worst(report, "distribution", dist, dist_where, 1e-3, "N.m")
 
     # -- dense grid ------------------------------------------------------------------
+    # each family's worst value per grid sample (> its tolerance: violated), with a
+    # function (phase, sample) -> where, evaluated only for the samples reported
     lim = {"torque": robot.torque_limit, "velocity": robot.velocity_limit,
            "power": robot.power_limit}
-    viol = {k: [] for k in ("closure", "torque", "velocity", "power", "contact", "clearance",
-                            "knee", "position")}
+    names = ("closure", "torque", "velocity", "power", "contact", "clearance", "knee",
+             "position")
+    viol: dict[str, list[np.ndarray]] = {k: [] for k in names}
+    worst_joint: dict[str, list[np.ndarray]] = {k: [] for k in lim}
     pos_lo = np.where(np.isfinite(robot.position_limit[:, 0]), robot.position_limit[:, 0], -np.inf)
     pos_hi = np.where(np.isfinite(robot.position_limit[:, 1]), robot.position_limit[:, 1], np.inf)
-    where = {k: [] for k in viol}
     knees = [model.joints[robot.joint_ids[s][1]].idx_q for s in SIDES]
     knee_sign = np.array([robot.joint_sign(robot.joint_ids[s][1]) for s in SIDES])
+    points_of_feet = [(s, p) for s in SIDES for p in ("heel", "toe")]
+    feet = [robot.frame_ids[s][p] for s, p in points_of_feet]
     ground = _grounded(problem)
-    points: list[tuple[str, float]] = []  # (phase key, tau) of each grid sample
+    keys, taus, labels, failing = [], [], [], []  # per grid sample
     limits = (robot.torque_limit, robot.power_limit)  # printed Table IV
     for i, lay in enumerate(problem.phases):
         m = max(20, int(round(n * durations[i] / T)))
         tau_grid = np.linspace(0.0, 1.0, m)
         q, qd, qdd = phase_motion(problem, x, v, i, tau_grid)
         contacts = lay.contacts
-        C, families, _ = distribution_constraints(robot, contacts)
-        # one foot: the base rows of eq. (1) fix its wrench (eq. (28)), computed below
-        # per grid sample; two feet: the ProxSuite distribution QP
-        determined = C.shape[1] <= len(base)
-        if determined:
-            ds = None
-        elif problem.options.distribution == "paper":
+        C = distribution_constraints(robot, contacts)[0]
+        # one foot: the base rows of eq. (1) fix its wrench (eq. (28)); two feet: the
+        # ProxSuite distribution QP under the printed limits (or the paper's closed form)
+        if problem.options.distribution == "paper" and len(contacts) > 1:
             from bipedopt.dynamics.distribution import paper_distribution
 
             ds = [paper_distribution(robot, *s, contacts) for s in zip(q, qd, qdd, strict=True)]
         else:
             ds = distribute_batch(robot, q, qd, qdd, contacts, limits=limits)
+        tau = np.array([dd.tau for dd in ds])
+        lam = np.array([dd.lam for dd in ds]).reshape(m, C.shape[1])
         anchors = _anchors(problem, robot, contacts, d)
-        for k in range(m):
-            label = f"{lay.name} t={starts[i] + durations[i] * tau_grid[k]:.4f}s"
-            if determined:
-                tau, lam = _one_foot(robot, data, q[k], qd[k], qdd[k], contacts)
-            else:
-                tau, lam = ds[k].tau, ds[k].lam
-            margins = C @ lam
-            failing = ds[k].failing if ds is not None else tuple(
-                dict.fromkeys(f for f, r in zip(families, margins, strict=True) if r < 0))
-            vel, acc = contact_motion(robot, data, q[k], qd[k], qdd[k], contacts)
-            pos_err = max((np.abs(data.oMf[fid].translation[[0, 2]] - anc).max()
-                           for fid, anc in anchors), default=0.0)
-            closure = max(np.abs(vel).max(initial=0.0), np.abs(acc).max(initial=0.0), pos_err)
-            viol["closure"].append(closure)
-            where["closure"].append(label)
-            points.append((lay.key, float(tau_grid[k])))
-            rel = qd[k][act]
-            for name, value in (("torque", tau), ("velocity", rel), ("power", tau * rel)):
-                viol[name].append((np.abs(value) / lim[name]).max() - 1.0)
-                joint = robot.actuated_joint_names[int(np.argmax(np.abs(value) / lim[name]))]
-                where[name].append(f"{label} {joint}")
-            viol["contact"].append(-margins.min(initial=np.inf))
-            where["contact"].append(f"{label} {failing or ''}")
-            heights = [data.oMf[robot.frame_ids[s][p]].translation[2]
-                       for s in SIDES for p in ("heel", "toe") if (s, p) not in
-                       ground(i, tau_grid[k])]
-            viol["clearance"].append(-min(heights, default=np.inf))
-            where["clearance"].append(label)
-            viol["knee"].append(-min(knee_sign * q[k][knees]))
-            where["knee"].append(label)
-            qa = q[k][act]
-            viol["position"].append(max(np.max(pos_lo - qa), np.max(qa - pos_hi)))
-            where["position"].append(label)
+        vel, acc, pos = _grid_kinematics(robot, data, q, qd, qdd, contacts,
+                                         [fid for fid, _ in anchors] + feet)
+        pos_err = np.zeros(m)
+        for fid, anc in anchors:
+            pos_err = np.maximum(pos_err, np.abs(pos[fid][:, [0, 2]] - anc).max(axis=1))
+        viol["closure"].append(np.maximum(np.abs(np.hstack([vel, acc])).max(axis=1, initial=0.0),
+                                          pos_err))
+        rel = qd[:, act]
+        for name, value in (("torque", tau), ("velocity", rel), ("power", tau * rel)):
+            ratio = np.abs(value) / lim[name]
+            viol[name].append(ratio.max(axis=1) - 1.0)
+            worst_joint[name].append(ratio.argmax(axis=1))
+        viol["contact"].append(-(lam @ C.T).min(axis=1, initial=np.inf))
+        # heel and toe heights, but for the points on the ground (at the phase ends, also
+        # those of the neighbouring phases and of the impact)
+        heights = np.column_stack([pos[fid][:, 2] for fid in feet])
+        for k in (0, m // 2, m - 1):
+            sel = slice(1, m - 1) if k == m // 2 else slice(k, k + 1)
+            on = ground(i, float(tau_grid[k]))
+            heights[sel, [j for j, pt in enumerate(points_of_feet) if pt in on]] = np.inf
+        viol["clearance"].append(-heights.min(axis=1))
+        viol["knee"].append(-(knee_sign * q[:, knees]).min(axis=1))
+        qa = q[:, act]
+        viol["position"].append(np.maximum((pos_lo - qa).max(axis=1), (qa - pos_hi).max(axis=1)))
+        keys += [lay.key] * m
+        taus.append(tau_grid)
+        labels += [f"{lay.name} t={t:.4f}s" for t in starts[i] + durations[i] * tau_grid]
+        failing += [dd.failing for dd in ds]
+    taus = np.concatenate(taus)
     tols = {"closure": (1e-8, "m, m/s, m/s^2"), "torque": (1e-6, "(fraction of limit)"),
             "velocity": (1e-6, "(fraction of limit)"), "power": (1e-6, "(fraction of limit)"),
             "contact": (CONTACT_TOLERANCE * robot.total_mass * 9.81, "N, N.m"),
             "clearance": (1e-7, "m"), "knee": (1e-8, "rad"),
             "position": (1e-8, "rad")}
     for name, (tol, unit) in tols.items():
-        _worst(report, name, viol[name], where[name], tol, unit)
-        report.violations[name] = [(key, tau, float(val)) for (key, tau), val in
-                                   zip(points, viol[name], strict=True) if val > tol]
+        values = np.concatenate(viol[name])
+        k = int(np.argmax(values))
+        where = labels[k]
+        if name in worst_joint:
+            where += f" {robot.actuated_joint_names[int(np.concatenate(worst_joint[name])[k])]}"
+        elif name == "contact":
+            where += f" {failing[k] or ''}"
+        report.checks[name] = Check(name, float(values[k]), tol, where, unit)
+        report.violations[name] = [(keys[j], float(taus[j]), float(values[j]))
+                                   for j in np.flatnonzero(values > tol)]
 
     # -- impacts and periodicity ---------------------------------------------------------
     imp_viol, imp_where = [], []
@@ -286,21 +306,24 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     return report
 
 
-def _one_foot(robot, data, q, v, a, contacts):
-    """Torques and wrench of a one-foot sample: lambda from the base rows of eq. (1).
+def _grid_kinematics(robot, data, q, v, a, contacts, frames):
+    """Contact velocities and accelerations (N, nc) and frame positions on a grid.
 
-    ``rnea(q, v, a) = S^T Gamma + J^T lambda``: the base rows give J_b^T lambda = h_b
-    (least squares when the foot has fewer wrench components than the base has degrees
-    of freedom), then Gamma = h_a - J_a^T lambda (eq. (12)).
+    One forward pass per sample (:func:`~bipedopt.dynamics.contact.contact_motion`).
+
+    Returns:
+        ``(velocity, acceleration, positions)``: positions maps each id of ``frames``
+        to its world translations (N, 3) [m].
     """
-    model = robot.model
-    h = pin.rnea(model, data, q, v, a).copy()
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    J = jacobian_from_data(robot, data, contacts)
-    base, act = robot.base_v, robot.actuated_v
-    lam = np.linalg.lstsq(J[:, base].T, h[base], rcond=None)[0]
-    return h[act] - J[:, act].T @ lam, lam
+    n = len(q)
+    nc = sum(c.dim for c in contacts)
+    vel, acc = np.zeros((n, nc)), np.zeros((n, nc))
+    pos = {fid: np.zeros((n, 3)) for fid in frames}
+    for k in range(n):
+        vel[k], acc[k] = contact_motion(robot, data, q[k], v[k], a[k], contacts)
+        for fid in pos:
+            pos[fid][k] = data.oMf[fid].translation
+    return vel, acc, pos
 
 
 def _anchors(problem, robot, contacts, d):

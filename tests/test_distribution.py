@@ -122,6 +122,42 @@ def test_batch_equals_loop(hydroid, rng, contacts):
         assert (b.status, b.failing) == (s.status, s.failing)
         np.testing.assert_allclose(b.lam, s.lam, rtol=0, atol=1e-10)
         np.testing.assert_allclose(b.tau, s.tau, rtol=0, atol=1e-10)
+        # the batch assembles its results on stacked arrays: every field as one sample's
+        assert b.residual == pytest.approx(s.residual, abs=1e-9)
+        for side in ("left", "right"):
+            np.testing.assert_allclose(b.wrenches[side], s.wrenches[side], rtol=0, atol=1e-9)
+            assert b.cop[side] == pytest.approx(s.cop[side], abs=1e-9, nan_ok=True)
+        for family in b.margins:
+            np.testing.assert_allclose(b.margins[family], s.margins[family], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_batch_with_limits_equals_the_limited_qp(hydroid, rng, contacts):
+    """Samples over a limit are re-solved with the limit rows: as the QP built with them.
+
+    The limits are 90 % of the largest feasible minimum-torque |Gamma| per joint, so that
+    some samples must move torque between the feet and some cannot.
+    """
+    samples = list(_random_samples(hydroid, contacts, rng, 200, v_scale=1.0, a_scale=4.0))
+    qs, vs, accs = (np.array(x) for x in zip(*samples, strict=True))
+    free = distribute_batch(hydroid, qs, vs, accs, contacts)
+    taus = np.array([d.tau for d in free if d.status == "ok"])
+    limits = (0.9 * np.abs(taus).max(axis=0), np.full(6, 1e6))
+    batch = distribute_batch(hydroid, qs, vs, accs, contacts, limits=limits)
+    loop = [distribute(hydroid, q, v, a, contacts, limits=limits) for q, v, a in samples]
+    redistributed = 0
+    for f, b, s in zip(free, batch, loop, strict=True):
+        over = np.any(np.abs(f.tau) > limits[0])
+        if not over:  # a sample within the limits keeps its limit-free answer
+            assert b.solver == f.solver and np.array_equal(b.lam, f.lam)
+        if s.status == "ok":
+            assert b.status == "ok"
+            np.testing.assert_allclose(b.tau, s.tau, rtol=0, atol=1e-6)
+            assert np.all(np.abs(b.tau) <= limits[0] * (1 + 1e-6))
+            redistributed += bool(over)
+        else:
+            assert b.status == "infeasible"
+    assert redistributed >= 3 and sum(s.status == "infeasible" for s in loop) >= 3
 
 
 @pytest.mark.parametrize("foot", ["flat", "heel", "toe"])

@@ -269,6 +269,39 @@ def test_corrupted_wrenches_fail_the_dynamics_check(solved):
 
 
 @pytest.mark.slow
+def test_another_distribution_of_the_same_motion_fails_the_distribution_check(solved):
+    """Wrenches moved along the null space of the base rows: dynamics hold, the QP differs.
+
+    At every double-support sample lambda moves by the unit null vector of J_b^T (which
+    leaves eq. (11) satisfied), scaled to change the torques by ~0.05 N.m -- 50 times
+    the check's tolerance, far below any limit.
+    """
+    from scipy.linalg import null_space
+
+    from bipedopt.dynamics.contact import contact_jacobian
+
+    bad = dataclasses.replace(solved, x=solved.x.copy())
+    problem = solved._problem()
+    robot = problem.robot
+    out = problem.functions["samples"](solved.x, [solved.speed, 1.0])
+    weight = robot.total_mass * 9.81
+    for i, lay in enumerate(problem.phases):
+        if not problem.has_block(f"{lay.key}.wrench"):
+            continue
+        blk = problem.block(f"{lay.key}.wrench")
+        nc = sum(c.dim for c in lay.contacts)
+        for k, q in enumerate(np.array(out[5 * i])):
+            J = contact_jacobian(robot, q, lay.contacts)
+            n = null_space(J[:, robot.base_v].T)[:, 0]
+            step = 0.05 / np.abs(J[:, robot.actuated_v].T @ n).max()
+            bad.x[blk.start + nc * k:blk.start + nc * (k + 1)] += step * n / weight
+    report = verify(bad, n=500)
+    assert report.checks["dynamics"].passed  # the NLP's torques follow its wrenches
+    assert not report.checks["distribution"].passed
+    assert 0.02 < report.checks["distribution"].value < 0.1
+
+
+@pytest.mark.slow
 def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
     bad = dataclasses.replace(solved, x=solved.x.copy())
     problem = solved._problem()

@@ -32,8 +32,9 @@ has a unique solution (eq. (28)) and the same functions return it with its statu
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -228,6 +229,13 @@ def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraint
     pin.computeJointJacobians(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
     J = jacobian_from_data(robot, data, contacts)
+    return _assemble_qp(robot, h, J, sole_levers(robot, data, contacts), v, contacts, mu,
+                        constraints, limits)
+
+
+def _assemble_qp(robot: Biped, h, J, levers, v, contacts: ContactSet, mu: float, constraints,
+                 limits=None) -> DistributionQP:
+    """The :class:`DistributionQP` of a sample from its h = rnea(q, v, a), J and levers."""
     H, g, A, b = distribution_terms(robot, J, h)
     C, families, sides = constraints
     l = np.zeros(C.shape[0])
@@ -235,8 +243,8 @@ def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraint
         C, l, families, sides = _limit_rows(robot, J, h, v, C, l, families, sides, limits)
     m = C.shape[0]
     return DistributionQP(H, g, A, b, C, l, np.full(m, np.inf), contacts,
-                          contact_slices(contacts), families, sides, J, h, mu,
-                          sole_levers(robot, data, contacts), np.asarray(robot.actuated_v))
+                          contact_slices(contacts), families, sides, J, h, mu, levers,
+                          np.asarray(robot.actuated_v))
 
 
 def _limit_rows(robot: Biped, J, h, v, C, l, families, sides, limits):
@@ -437,23 +445,6 @@ def _diagnose(robot: Biped, qp: DistributionQP, tol: float, solver: str,
                    iterations=iterations, failing=tuple(failing or present))
 
 
-def _determined(robot: Biped, qp: DistributionQP, tol: float) -> Distribution | None:
-    """The distribution of a QP whose equalities fix lambda (A of full column rank).
-
-    Its feasible set is that lambda (when the inequalities hold) or empty, so this is
-    the QP's solution or, when rows fail, the diagnosis of :func:`_diagnose` (the
-    families violated at the only lambda meeting the dynamics; "dynamics" when A
-    lambda = b has no solution). None when A is rank deficient (the QP decides).
-    """
-    if np.linalg.matrix_rank(qp.A) < qp.n:
-        return None
-    lam = np.linalg.lstsq(qp.A, qp.b, rcond=None)[0]
-    if _inf(qp.A @ lam - qp.b) > tol * max(1.0, _inf(qp.b)):  # as in _diagnose
-        return _result(robot, qp, lam, tol=tol, solver="least-squares:determined",
-                       failing=("dynamics",))
-    return _result(robot, qp, lam, tol=tol, solver="determined")
-
-
 def _unconstrained_contacts(robot: Biped, qp: DistributionQP, tol: float) -> Distribution:
     """Flight (no contact): Gamma = h_a, feasible iff h_b = 0."""
     return _result(robot, qp, np.zeros(0), tol=tol, solver="no-contact")
@@ -539,7 +530,8 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
         mu: friction coefficient; defaults to ``robot.friction``.
         tol: constraint tolerance for ``status == "ok"``.
         num_threads: OpenMP threads (ProxSuite's default: half the cores).
-        limits: optional actuator limits, as in :func:`distribution_qp`.
+        limits: optional actuator limits, as in :func:`distribution_qp`, the same for
+            every sample ((6,) each) or one row per sample ((N, 6) each).
 
     Returns:
         One :class:`Distribution` per sample.
@@ -551,62 +543,194 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
     contacts = contact_set(contacts)
     mu = _check_mu(robot, mu)
     constraints = distribution_constraints(robot, contacts, mu)
-    if limits is not None:
-        # Solve without the actuator rows in batch; re-solve with them only the samples
-        # whose minimum-torque distribution exceeds a limit (infeasible QPs are slow).
-        out = distribute_batch(robot, qs, vs, accs, contacts, mu, tol=tol,
-                               num_threads=num_threads)
-        torque_max, power_max = (np.asarray(x, dtype=float) for x in limits)
-        act = np.asarray(robot.actuated_v)
-        if sum(c.dim for c in contacts) <= len(robot.base_v):
-            return out  # the wrench is determined by the dynamics: nothing to redistribute
-        for i, dd in enumerate(out):
-            if np.any(np.abs(dd.tau) > torque_max + tol) or \
-                    np.any(np.abs(dd.tau * vs[i][act]) > power_max + tol):
-                qp = _build_qp(robot, qs[i], vs[i], accs[i], contacts, mu, constraints, limits)
-                # With limits the feasible set can shrink to (almost) a point, where
-                # ProxSuite's infeasibility detection misfires: detect only at 1e-14 and
-                # accept an unconverged iterate that meets every row to 1e-6 (scaled).
-                solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
-                _configure(solver, max_iter=1000)
-                solver.settings.eps_primal_inf = 1e-14
-                solver.settings.eps_dual_inf = 1e-14
-                _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
-                solver.solve()
-                info = solver.results.info
-                limited = _result(robot, qp, np.array(solver.results.x),
-                                  tol=max(tol, 1e-6 * max(1.0, _inf(qp.b))),
-                                  solver=f"proxqp:{info.status.name}", iterations=info.iter)
-                if limited.status != "ok":  # no distribution within the limits
-                    lam, _ = _least_violation(qp)
-                    limited = _result(robot, qp, lam, tol=tol,
-                                      solver="least-violation:" + info.status.name)
-                out[i] = limited
-        return out
-    data = robot.model.createData()
-    qps = [_build_qp(robot, q, v, a, contacts, mu, constraints, data=data)
-           for q, v, a in zip(qs, vs, accs, strict=True)]
-    if not qps:
+    if qs.shape[0] == 0:
         return []
-    if qps[0].n == 0:
-        return [_unconstrained_contacts(robot, qp, tol) for qp in qps]
-    if qps[0].n <= qps[0].A.shape[0]:
-        # no redundancy (one foot: its wrench has no more components than the base has
-        # degrees of freedom): the base dynamics A lambda = b alone fix lambda, and the
-        # QP's feasible set is that point or empty -- no QP to solve
-        out = [_determined(robot, qp, tol) for qp in qps]
-        if all(o is not None for o in out):
-            return out
+    terms = _batch_terms(robot, qs, vs, accs, contacts)
+    out = _solve_batch(robot, terms, vs, contacts, mu, constraints, tol, num_threads)
+    if limits is None or sum(c.dim for c in contacts) <= len(robot.base_v):
+        return out  # (one foot: the wrench is determined by the dynamics, nothing to share)
+    # Solved without the actuator rows; re-solve with them only the samples whose
+    # minimum-torque distribution exceeds a limit (infeasible QPs are slow).
+    act = np.asarray(robot.actuated_v)
+    torque_max, power_max = (np.broadcast_to(np.asarray(x, dtype=float), (len(out), len(act)))
+                             for x in limits)
+    over = [i for i, dd in enumerate(out)
+            if np.any(np.abs(dd.tau) > torque_max[i] + tol)
+            or np.any(np.abs(dd.tau * vs[i][act]) > power_max[i] + tol)]
+    qps = [_sample_qp(robot, terms, i, vs[i], contacts, mu, constraints,
+                      (torque_max[i], power_max[i])) for i in over]
+    # With limits the feasible set can shrink to (almost) a point, where ProxSuite's
+    # infeasibility detection misfires: detect only at 1e-14 and accept an unconverged
+    # iterate that meets every row to 1e-6 (scaled).
     batch = _dense.BatchQP(len(qps))
     for qp in qps:
         solver = batch.init_qp_in_place(qp.n, qp.A.shape[0], qp.C.shape[0])
-        _configure(solver)
+        _configure(solver, max_iter=1000)
+        solver.settings.eps_primal_inf = 1e-14
+        solver.settings.eps_dual_inf = 1e-14
         _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+    if qps:
+        _solve_in_parallel(batch, num_threads)
+    for j, (i, qp) in enumerate(zip(over, qps, strict=True)):
+        res = batch.get(j).results
+        limited = _result(robot, qp, np.array(res.x),
+                          tol=max(tol, 1e-6 * max(1.0, _inf(qp.b))),
+                          solver=f"proxqp:{res.info.status.name}", iterations=res.info.iter)
+        if limited.status != "ok":  # no distribution within the limits
+            lam, _ = _least_violation(qp)
+            limited = _result(robot, qp, lam, tol=tol,
+                              solver="least-violation:" + res.info.status.name)
+        out[i] = limited
+    return out
+
+
+@dataclass(frozen=True)
+class _BatchTerms:
+    """The Pinocchio terms of N samples of one contact set, stacked.
+
+    ``h`` (N, nv): rnea(q, v, a); ``J`` (N, nc, nv): contact Jacobians; ``levers``
+    side -> (N, 3): sole frame to contact point, world [m] (as :func:`sole_levers`).
+    """
+
+    h: np.ndarray
+    J: np.ndarray
+    levers: dict[str, np.ndarray]
+
+
+def _batch_terms(robot: Biped, qs, vs, accs, contacts: ContactSet) -> _BatchTerms:
+    """The calls of :func:`_build_qp`, sample by sample, into stacked arrays."""
+    model = robot.model
+    data = model.createData()
+    n, nc = qs.shape[0], sum(c.dim for c in contacts)
+    h, J = np.empty((n, model.nv)), np.empty((n, nc, model.nv))
+    ends = [(c.side, robot.frame_ids[c.side][c.role], robot.frame_ids[c.side]["sole"])
+            for c in contacts]
+    levers = {side: np.empty((n, 3)) for side, _, _ in ends}
+    for k in range(n):
+        q = robot.check_q(qs[k])
+        h[k] = pin.rnea(model, data, q, check_vector(robot, vs[k], "v"),
+                        check_vector(robot, accs[k], "a"))
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J[k] = jacobian_from_data(robot, data, contacts)
+        for side, point, sole in ends:
+            levers[side][k] = data.oMf[point].translation - data.oMf[sole].translation
+    return _BatchTerms(h, J, levers)
+
+
+def _sample_qp(robot: Biped, terms: _BatchTerms, k: int, v, contacts: ContactSet, mu: float,
+               constraints, limits=None) -> DistributionQP:
+    """The :class:`DistributionQP` of sample ``k`` of a batch (as :func:`_build_qp`)."""
+    return _assemble_qp(robot, terms.h[k], terms.J[k],
+                        {side: r[k].copy() for side, r in terms.levers.items()}, v, contacts,
+                        mu, constraints, limits)
+
+
+def _solve_batch(robot: Biped, terms: _BatchTerms, vs, contacts: ContactSet, mu: float,
+                 constraints, tol: float, num_threads) -> list[Distribution]:
+    """:func:`solve_distribution` of every sample, on stacked arrays.
+
+    The same QPs, solved the same way (one foot: the base rows, when they fix lambda;
+    otherwise ProxSuite, in parallel); only a sample whose answer is not ``"ok"`` is
+    built as a :class:`DistributionQP` and diagnosed by :func:`_diagnose`.
+    """
+    act, base = np.asarray(robot.actuated_v), np.asarray(robot.base_v)
+    Ja, A = terms.J[:, :, act], np.swapaxes(terms.J[:, :, base], 1, 2)
+    ha, b = terms.h[:, act], terms.h[:, base]
+    n_samples, nc = terms.J.shape[:2]
+    if nc == 0:
+        return _batch_results(robot, terms, np.zeros((n_samples, 0)), contacts, constraints,
+                              tol, "no-contact")
+    if nc <= len(base) and np.all(np.linalg.matrix_rank(A) == nc):
+        # no redundancy (one foot: its wrench has no more components than the base has
+        # degrees of freedom): the base dynamics A lambda = b alone fix lambda, and the
+        # QP's feasible set is that point or empty -- no QP to solve (when A lambda = b
+        # has no solution, "dynamics" fails, as in _diagnose)
+        lam = np.einsum("kij,kj->ki", np.linalg.pinv(A), b)
+        out = _batch_results(robot, terms, lam, contacts, constraints, tol, "determined")
+        for k, dd in enumerate(out):
+            if "dynamics" in dd.failing:
+                out[k] = replace(dd, solver="least-squares:determined", failing=("dynamics",))
+        return out
+    H, g = Ja @ np.swapaxes(Ja, 1, 2), -np.einsum("kij,kj->ki", Ja, ha)
+    C = constraints[0]
+    m = C.shape[0]
+    l, u = np.zeros(m), np.full(m, np.inf)
+    batch = _dense.BatchQP(n_samples)
+    for k in range(n_samples):
+        solver = batch.init_qp_in_place(nc, len(base), m)
+        _configure(solver)
+        _init(solver, H[k], g[k], A[k], b[k], C, l, u)
+    _solve_in_parallel(batch, num_threads)
+    results = [batch.get(k).results for k in range(n_samples)]
+    names = [f"proxqp:{res.info.status.name}" for res in results]
+    iterations = [res.info.iter for res in results]
+    out = _batch_results(robot, terms, np.array([res.x for res in results]), contacts,
+                         constraints, tol, names, iterations)
+    for k, res in enumerate(results):
+        if res.info.status != _SOLVED or out[k].status != "ok":
+            qp = _sample_qp(robot, terms, k, vs[k], contacts, mu, constraints)
+            out[k] = _diagnose(robot, qp, tol, names[k], iterations[k])
+    return out
+
+
+def _solve_in_parallel(batch, num_threads: int | None) -> None:
     if num_threads is None:
         _dense.solve_in_parallel(batch)
     else:
         _dense.solve_in_parallel(batch, num_threads)
-    return [_from_solver(robot, qp, batch.get(i), tol) for i, qp in enumerate(qps)]
+
+
+def _batch_results(robot: Biped, terms: _BatchTerms, lam: np.ndarray, contacts,
+                   constraints, tol: float, solvers, iterations=None) -> list[Distribution]:
+    """:func:`_result` of every sample of a batch (the QPs without actuator rows).
+
+    ``lam`` (N, nc); ``solvers``: one name per sample or one for all; ``iterations``
+    likewise (default 0).
+    """
+    n_samples = lam.shape[0]
+    C, families, _ = constraints
+    act, base = np.asarray(robot.actuated_v), np.asarray(robot.base_v)
+    J, h = terms.J, terms.h
+    tau = h[:, act] - np.einsum("kij,ki->kj", J[:, :, act], lam)
+    margin_rows = lam @ C.T
+    rows = {f: _family_rows(families, f) for f in FAMILIES}
+    b = h[:, base]
+    residual = np.abs(np.einsum("kij,ki->kj", J[:, :, base], lam) - b).max(axis=1)
+    dynamics_fails = residual > tol * np.maximum(1.0, np.abs(b).max(axis=1))
+    wrenches = {side: np.zeros((n_samples, 3)) for side in SIDES}
+    cop = {side: np.full(n_samples, math.nan) for side in SIDES}
+    for c, sl in zip(contacts, contact_slices(contacts).values(), strict=True):
+        w = lam[:, sl]
+        if c.kind == "flat":
+            wrenches[c.side] = w
+            loaded = np.abs(w[:, 1]) > 1e-9
+            cop[c.side] = np.where(loaded, -w[:, 2] / np.where(loaded, w[:, 1], 1.0), math.nan)
+        else:  # m_y = ((p - s) x f)_y, as transfer_with_levers
+            r = terms.levers[c.side]
+            wrenches[c.side] = np.column_stack([w[:, 0], w[:, 1],
+                                                r[:, 2] * w[:, 0] - r[:, 0] * w[:, 1]])
+            cop[c.side] = np.full(n_samples, -robot.foot.heel if c.kind == "heel"
+                                  else robot.foot.toe)
+    if isinstance(solvers, str):
+        solvers = [solvers] * n_samples
+    iterations = [0] * n_samples if iterations is None else iterations
+    out = []
+    for k in range(n_samples):
+        margins = {f: margin_rows[k, r] for f, r in rows.items()}
+        failing = tuple(f for f in FAMILIES if margins[f].size and margins[f].min() < -tol)
+        failing += ("dynamics",) if dynamics_fails[k] else ()
+        out.append(Distribution(contacts, tau[k], lam[k],
+                                {side: wrenches[side][k].copy() for side in SIDES},
+                                {side: float(cop[side][k]) for side in SIDES},
+                                "ok" if not failing else "infeasible", failing, margins,
+                                float(residual[k]), solvers[k], int(iterations[k])))
+    return out
+
+
+@functools.cache
+def _family_rows(families: tuple[str, ...], family: str) -> np.ndarray:
+    return np.array([i for i, f in enumerate(families) if f == family], dtype=int)
 
 
 # -- the paper's closed forms -------------------------------------------------------------

@@ -356,3 +356,17 @@ def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
     assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
     g1 = np.array(problem.functions["g"](past.x, [0.97, 1.0])).ravel()
     assert np.any(g1 > problem.ubg + 1e-6) or np.any(g1 < problem.lbg - 1e-6)
+
+
+@pytest.mark.slow
+def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
+    """``SolveOptions(scale_first=True)`` also applies to a cold start: at an infeasible
+    speed only the λ* stage runs, and finds the λ* of the default (cost first) path."""
+    from bipedopt.optimize.solve import SolveOptions
+
+    scale_first = optimize_gait(1.1, "flat-foot", options=SolveOptions(scale_first=True))
+    assert [s["stage"] for s in scale_first.stats["stages"]] == ["limit scale"]
+    default = optimize_gait(1.1, "flat-foot")
+    assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
+    assert scale_first.status == default.status == "infeasible"
+    assert scale_first.limit_scale == pytest.approx(default.limit_scale, rel=1e-6)

@@ -85,9 +85,11 @@ class SolveOptions:
             problem for λ* (and, if that fails, the homotopy). False: stop there
             (``"failed"``, λ* unknown) -- a sweep's restart, whose warm attempt
             already gave λ*.
-        scale_first: from a warm start, solve λ* first and the cost only if λ* <= 1
-            (done anyway from a start near its limits, :data:`NEAR_LIMIT`, or
-            infeasible).
+        scale_first: solve λ* first and the cost only if λ* <= 1 (done anyway from a
+            warm start near its limits, :data:`NEAR_LIMIT`, or infeasible). From the
+            built-in guess at a speed expected infeasible this halves the time
+            (flat-foot 0.85 / 1.1 m/s: 4.6 / 5.3 s instead of 8.3 / 9.8 s, the same
+            λ*); at a feasible one it costs more (flat-foot 0.6 m/s: 10.1 vs 7.9 s).
     """
 
     problem: ProblemOptions = field(default_factory=ProblemOptions)
@@ -418,8 +420,9 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
     status_guess = getattr(initial_guess, "status", "")
     companion, feasible_at, best = None, None, None
-    if warm and (options.scale_first or status_guess == "infeasible"
-                 or (status_guess == "optimal" and s_guess >= NEAR_LIMIT)):
+    if options.scale_first or warm and (status_guess == "infeasible"
+                                        or (status_guess == "optimal"
+                                            and s_guess >= NEAR_LIMIT)):
         companion = run_scale(x0, s0)
     known = companion is not None and companion.success
     infeasible = known and companion.scale > 1.0

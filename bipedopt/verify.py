@@ -54,6 +54,13 @@ torque onto it. With one redundant direction weakly coupled to that joint, the o
 torques move far more: heel-toe 0.9 m/s (paper knots) had the knee 6.2e-5 inside its limit
 at a DS sample, and the QP's torques differed by 1.1e-3 N.m (9e-9 with the bound held).
 This check is about which wrench the NLP picked; the limits themselves are checked on the grid."""
+POSITION_TOLERANCE = ROW_TOLERANCE
+"""Tolerance of the URDF joint-angle limits on the grid [rad]: IPOPT's constraint
+tolerance, since the NLP's position rows are these limits in radians, without a
+margin (unlike the torque, velocity and power rows, which keep 1 % free, and the knee's,
+0.005 rad). At 1e-8 rad heel-toe 0.37 m/s failed, with the swing ankle 1.35e-8 rad past
+its -1.6 rad limit at an NLP sample (3.95e-8 on the grid next to it): within what the
+NLP allows there, so no added sample could fix it."""
 SAMPLED = ("torque", "velocity", "power", "contact", "clearance", "knee", "position")
 """Families checked between the NLP's samples: fixed by adding samples there."""
 
@@ -254,7 +261,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             "velocity": (1e-6, "(fraction of limit)"), "power": (1e-6, "(fraction of limit)"),
             "contact": (CONTACT_TOLERANCE * robot.total_mass * 9.81, "N, N.m"),
             "clearance": (1e-7, "m"), "knee": (1e-8, "rad"),
-            "position": (1e-8, "rad")}
+            "position": (POSITION_TOLERANCE, "rad")}
     for name, (tol, unit) in tols.items():
         values = np.concatenate(viol[name])
         k = int(np.argmax(values))

@@ -370,3 +370,30 @@ def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
     assert scale_first.status == default.status == "infeasible"
     assert scale_first.limit_scale == pytest.approx(default.limit_scale, rel=1e-6)
+
+
+def test_grid_tolerances_of_unmargined_rows_are_the_nlps_constraint_tolerance():
+    """Rows the NLP imposes without a margin (the URDF joint-angle limits, in rad) cannot
+    be certified tighter than IPOPT meets them; margined ones (torque, velocity, power:
+    1 % kept free) are checked against the printed limits at that same relative level."""
+    import importlib
+
+    from bipedopt.optimize.problem import ProblemOptions
+    from bipedopt.optimize.solve import DEFAULT_IPOPT
+
+    verify_module = importlib.import_module("bipedopt.verify")  # (bipedopt.verify: the function)
+
+    assert verify_module.ROW_TOLERANCE == DEFAULT_IPOPT["ipopt.constr_viol_tol"]
+    assert verify_module.POSITION_TOLERANCE >= DEFAULT_IPOPT["ipopt.constr_viol_tol"]
+    assert ProblemOptions().limit_margin > 100 * verify_module.ROW_TOLERANCE
+
+
+@pytest.mark.slow
+def test_cold_fallback_finds_the_feasible_gait_at_0p38():
+    """Heel-toe 0.38 m/s from the built-in guess: the cost solve stops at its iteration
+    cap; λ* from where it stopped (not from the guess, which ended at a local λ* of 2.35
+    and reported the speed infeasible) is below 1, and the certified optimum follows.
+    Reference: the sweep's neighbours 0.37-0.39 m/s are optimal with λ* ≈ 0.70-0.75."""
+    sol = optimize_gait(0.38, "heel-toe")
+    assert sol.status == "optimal", sol.message
+    assert sol.report.passed and sol.limit_scale < 1.0

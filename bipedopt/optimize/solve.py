@@ -440,7 +440,11 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         # 2. the companion from the start: the smallest feasible scale λ*, then (if
         #    λ* <= 1) the cost at the printed limits from that feasible gait
         if companion is None:
-            companion = run_scale(x0, s0)
+            # from the built-in guess, start λ* where the cost solve stopped: nearer a
+            # feasible gait than the guess (heel-toe 0.3 / 0.95, flat-foot 0.75 m/s: 61 /
+            # 38 / 106 iterations instead of 489 / 383 / 439; heel-toe 0.38 m/s: λ* 0.70,
+            # optimal, where the guess led to a local λ* of 2.35, "infeasible")
+            companion = run_scale(best.x if best is not None and not warm else x0, s0)
         if not companion.success and any(s > 1.0 for s in options.homotopy):
             # 3. continuation on the limit scale, wide to narrow, then the companion
             x_ok, s_ok = x0, 3.0

@@ -420,6 +420,45 @@ def test_polish_crosses_chain_boundaries_to_the_cheaper_branch(tmp_path, call_lo
     np.testing.assert_array_equal(again.cost, polished.cost)
 
 
+def branch_solver_failing_at_0p5(v, gait, *, robot=None, knots=None, initial_guess=None,
+                                 options=None):
+    """:func:`branch_solver`, but coming up to 0.5 m/s on branch 0 fails (not certified)."""
+    sol = branch_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if initial_guess is not None and abs(v - 0.5) < 1e-9 and initial_guess.speed < v \
+            and round((initial_guess.ds_duration - 0.1) / 0.1) == 0:
+        sol.status = "failed"
+    return sol
+
+
+def test_polish_passes_one_failed_speed_and_solves_it_again_from_beyond(tmp_path, call_log):
+    """The walk up from 0.4 m/s fails at 0.5 on the cheaper branch: it goes on from that
+    gait, finds 0.55-0.65 cheaper, and solves 0.5 again from 0.55 (optimal there). Without
+    the pass, 0.5-0.9 stay on the costlier branch; re-running the same out solves nothing."""
+    kw = {"resolution": 0, "solver": branch_solver_failing_at_0p5, "progress": False,
+          "chain_length": 5, "polish": True}
+    out = tmp_path / "sweep.csv"
+    polished = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert set(_branches(polished)) == {0}
+    assert polished.status[np.isclose(polished.speeds, 0.5)] == ["optimal"]
+    sources = [p.source for p in polished.points if abs(p.speed - 0.5) < 1e-9]
+    assert sources == ["polish1 0.400000 (back)"]
+    n_calls = len(_calls(call_log))
+    again = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert len(_calls(call_log)) == n_calls
+    np.testing.assert_array_equal(again.cost, polished.cost)
+    # resumption right after the pass: the same records, nothing solved twice
+    rows = out.read_text().splitlines()
+    cut = next(i for i, r in enumerate(rows) if "(failed, passed)" in r) + 1
+    partial = tmp_path / "partial.csv"
+    partial.write_text("\n".join(rows[:cut]) + "\n")
+    import shutil
+
+    shutil.copytree(str(out) + ".solutions", str(partial) + ".solutions")
+    resumed = sweep_speeds("heel-toe", SPEEDS, out=partial, **kw)
+    np.testing.assert_array_equal(resumed.cost, polished.cost)
+    assert len(partial.read_text().splitlines()) == len(rows)
+
+
 def test_polish_gives_the_same_result_with_a_process_pool():
     kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5,
           "polish": True}

@@ -504,13 +504,23 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     return points
 
 
+PASSED = " (failed, passed)"
+"""Suffix of a polish record whose solve failed (not certified) and which the walk passed:
+the next speed is solved warm from that failed gait, and if it is cheaper the failed speed
+is solved again from it (``" (back)"``, or ``" (back, no gain)"``). In the step-0.01 docs
+sweep the walk from heel-toe 0.69 m/s reached 0.74 at 733.1 (the chain: 813.3), failed
+certification there, and stopped: 0.74-0.78 m/s stayed on the costlier branch."""
+
+
 def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):
     """Work unit: continue from ``start`` into the neighbouring chain while it pays.
 
     From the chain-phase solution at ``start``, solve ``speeds`` (walking away from
     ``start``) warm, one after the other, while that finds cheaper optimal gaits than
-    the previous round did (``costs``: its cost per speed, NaN if not optimal). Rows are
-    marked ``"polish<round> <start>"`` (cheaper) or ``"... (no gain)"``; solutions are
+    the previous round did (``costs``: its cost per speed, NaN if not optimal). One
+    failed speed is passed (see :data:`PASSED`); a second failure in a row, an
+    infeasible or a costlier result ends the walk. Rows are marked ``"polish<round>
+    <start>"`` (cheaper), ``"... (no gain)"`` or as :data:`PASSED` says; solutions are
     saved under a name of their own (``.polish<round>-<start>``), so that the units of a
     round never read each other's results (the same result on any executor); between
     rounds :func:`_adopt_polish` makes the best ones the speeds' solutions.
@@ -520,24 +530,46 @@ def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1)
     done = store.sources(source)
     last = store.load_solution(start)
     points = []
+
+    def cheaper(point, cost):
+        return point.status == "optimal" and not point.cost >= cost - 1e-6 * abs(cost)
+
+    passed = None  # (speed, cost) of a passed failure, solved again from the next gain
     for v, cost in zip(speeds, costs, strict=True):
         if last is None:
             break
         key = round(float(v), 9)
-        if key in done:  # resumption: this unit solved v before
-            if done[key] != source:
+        if key in done:  # resumption: this unit solved v before (its last record)
+            kind = done[key][len(source):]
+            if kind not in ("", PASSED, " (back)", " (back, no gain)"):
                 break
             last = store.load_solution(float(v), tag)
-            continue
-        point, sol = _solve_point(gait, float(v), last, knots, robot, source, solver)
-        better = point.status == "optimal" and not point.cost >= cost - 1e-6 * abs(cost)
-        if not better:
-            point.source = f"{source} (no gain)"
-        store.append(point, sol if better else None, tag)
-        points.append(point)
-        if not better:
-            break
-        last = sol
+            if kind == PASSED:
+                passed = (float(v), cost)
+            elif kind.startswith(" (back"):
+                passed = None
+            gained = kind == ""
+        else:
+            point, sol = _solve_point(gait, float(v), last, knots, robot, source, solver)
+            gained = cheaper(point, cost)
+            if not gained:
+                if point.status != "failed" or passed is not None:
+                    point.source = f"{source} (no gain)"
+                    store.append(point, None, tag)
+                    points.append(point)
+                    break
+                point.source += PASSED
+                passed = (float(v), cost)
+            store.append(point, sol, tag)
+            points.append(point)
+            last = sol
+        if gained and passed is not None:
+            back, sol = _solve_point(gait, passed[0], last, knots, robot, source, solver)
+            ok = cheaper(back, passed[1])
+            back.source += " (back)" if ok else " (back, no gain)"
+            store.append(back, sol if ok else None, tag)
+            points.append(back)
+            passed = None
     return points
 
 
@@ -546,7 +578,8 @@ def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
     import shutil
 
     for p in points:
-        if p.source.startswith("polish") and not p.source.endswith("(no gain)"):
+        if p.source.startswith("polish") and p.status == "optimal" \
+                and not p.source.endswith("no gain)"):
             which, start = p.source.split()[:2]
             src = store.solution_path(p.speed, f".{which}-{start}")
             if src is not None and src.exists():

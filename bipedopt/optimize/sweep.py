@@ -507,9 +507,10 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
 PASSED = " (failed, passed)"
 """Suffix of a polish record whose solve failed (not certified) and which the walk passed:
 the next speed is solved warm from that failed gait, and if it is cheaper the failed speed
-is solved again from it (``" (back)"``, or ``" (back, no gain)"``). In the step-0.01 docs
-sweep the walk from heel-toe 0.69 m/s reached 0.74 at 733.1 (the chain: 813.3), failed
-certification there, and stopped: 0.74-0.78 m/s stayed on the costlier branch."""
+is solved again from it (``" (back)"``, or ``" (back, no gain)"``). A certification
+failure can be local: in an earlier step-0.01 docs sweep the walk from heel-toe 0.69 m/s
+reached 0.74 at 733.1 (the chain: 813.3), failed certification there (a tolerance since
+fixed) and stopped, leaving 0.74-0.78 m/s on the costlier branch."""
 
 
 def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):

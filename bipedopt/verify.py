@@ -7,9 +7,11 @@ numerics and the ProxSuite distribution QP:
 * ``dynamics``: at the NLP samples, ``rnea(q, v, a) - S^T Γ - J^T λ`` with the NLP's
   torques and wrenches;
 * ``distribution``: at the NLP's double-support samples, the ProxSuite QP on the
-  final motion reproduces the NLP's torques;
+  final motion reproduces the NLP's torques (a limit the NLP holds within
+  :data:`NEAR_ACTIVE` is kept at the NLP's value);
 * ``closure``: contact points stay on their footholds (position, velocity, acceleration);
 * ``torque``, ``velocity``, ``power``: Table IV limits (printed, unscaled) on the grid;
+  ``position``: the URDF joint-angle limits (to :data:`POSITION_TOLERANCE`);
 * ``contact``: unilateral, friction (μ) and CoP of every contact on the grid;
 * ``clearance``: feet above the ground; ``knee``: no counter-flexion;
 * ``impacts``: eqs. (3)-(6) (zero post-impact contact velocity, the next phase starts

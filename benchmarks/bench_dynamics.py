@@ -3,17 +3,20 @@
 Run:  python benchmarks/bench_dynamics.py
 
 Prints the time of one rnea call (pin.rnea vs the SymbolicModel's CasADi Function),
-the largest differences on random states, and the distribution QP time per sample.
+the largest differences on random states, the distribution QP time per sample, and the
+time of ``verify`` (2000 samples) on the certified heel-toe gait at 0.9 m/s of
+docs/data/heel_toe_0.9.npz.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from bipedopt import Biped
+from bipedopt import Biped, load_solution, verify
 from bipedopt.dynamics.distribution import distribute, distribute_batch
 from bipedopt.dynamics.symbolic import SymbolicModel
 
@@ -53,6 +56,13 @@ def main() -> None:
     t_batch = (time.perf_counter() - t) / 200
     print(f"distribution QP: {t_one * 1e3:.3f} ms per sample, batch of 200 "
           f"{t_batch * 1e3:.3f} ms per sample")
+    gait = load_solution(Path(__file__).resolve().parents[1] / "docs/data/heel_toe_0.9.npz")
+    verify(gait)  # (builds the NLP's numeric functions once)
+    t = time.perf_counter()
+    for _ in range(5):
+        report = verify(gait, n=2000)
+    print(f"verify (2000 samples, heel-toe 0.9 m/s): {(time.perf_counter() - t) / 5:.3f} s, "
+          f"{'passed' if report.passed else 'FAILED'}")
 
 
 if __name__ == "__main__":

@@ -261,6 +261,10 @@ def test_bad_input(hydroid):
         distribute(hydroid, q, z, np.zeros(10), GAIT1)
     with pytest.raises(ChoiceError, match="contact set for the paper's closed form"):
         paper_distribution(hydroid, q, z, z, {"left": "flat", "right": "flat"})
+    qs, zs = np.tile(q, (3, 1)), np.zeros((3, 9))
+    with pytest.raises(DimensionError, match=r"limits has shape \(\(5,\), \(6,\)\), expected "
+                                             r"\(6,\) or \(3, 6\) each"):
+        distribute_batch(hydroid, qs, zs, zs, GAIT1, limits=(np.ones(5), np.ones(6)))
 
 
 # -- result fields and symbolic terms -------------------------------------------------------

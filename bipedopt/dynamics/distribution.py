@@ -552,8 +552,15 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
     # Solved without the actuator rows; re-solve with them only the samples whose
     # minimum-torque distribution exceeds a limit (infeasible QPs are slow).
     act = np.asarray(robot.actuated_v)
-    torque_max, power_max = (np.broadcast_to(np.asarray(x, dtype=float), (len(out), len(act)))
-                             for x in limits)
+    try:
+        torque_max, power_max = (np.broadcast_to(np.asarray(x, dtype=float),
+                                                 (len(out), len(act))) for x in limits)
+    except ValueError:
+        raise DimensionError("limits", f"({len(act)},) or ({len(out)}, {len(act)}) each",
+                             tuple(np.shape(x) for x in limits),
+                             "Give (torque_max, power_max), per actuated joint "
+                             f"({', '.join(robot.actuated_joint_names)}), the same for "
+                             "every sample or one row per sample.") from None
     over = [i for i, dd in enumerate(out)
             if np.any(np.abs(dd.tau) > torque_max[i] + tol)
             or np.any(np.abs(dd.tau * vs[i][act]) > power_max[i] + tol)]

@@ -196,8 +196,8 @@ def verify(solution, n: int = 2000) -> VerificationReport:
     _worst(report, "distribution", dist, dist_where, 1e-3, "N.m")
 
     # -- dense grid ------------------------------------------------------------------
-    # each family's worst value per grid sample (> its tolerance: violated), with a
-    # function (phase, sample) -> where, evaluated only for the samples reported
+    # each family's worst value per grid sample (> its tolerance: violated); a check's
+    # location is its worst sample's label (with the joint, or the failing families)
     lim = {"torque": robot.torque_limit, "velocity": robot.velocity_limit,
            "power": robot.power_limit}
     names = ("closure", "torque", "velocity", "power", "contact", "clearance", "knee",
@@ -243,12 +243,11 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             viol[name].append(ratio.max(axis=1) - 1.0)
             worst_joint[name].append(ratio.argmax(axis=1))
         viol["contact"].append(-(lam @ C.T).min(axis=1, initial=np.inf))
-        # heel and toe heights, but for the points on the ground (at the phase ends, also
-        # those of the neighbouring phases and of the impact)
+        # heel and toe heights, but for the points on the ground: inside the phase those of
+        # its support, at its ends also those of the neighbouring phases and of the impact
         heights = np.column_stack([pos[fid][:, 2] for fid in feet])
-        for k in (0, m // 2, m - 1):
-            sel = slice(1, m - 1) if k == m // 2 else slice(k, k + 1)
-            on = ground(i, float(tau_grid[k]))
+        for sel, tau_k in ((slice(0, 1), 0.0), (slice(1, m - 1), 0.5), (slice(m - 1, m), 1.0)):
+            on = ground(i, tau_k)
             heights[sel, [j for j, pt in enumerate(points_of_feet) if pt in on]] = np.inf
         viol["clearance"].append(-heights.min(axis=1))
         viol["knee"].append(-(knee_sign * q[:, knees]).min(axis=1))

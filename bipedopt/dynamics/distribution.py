@@ -47,7 +47,6 @@ from bipedopt.dynamics.contact import (
     contact_set,
     contact_slices,
     jacobian_from_data,
-    sole_levers,
     split_by_foot,
     transfer_with_levers,
 )
@@ -215,22 +214,11 @@ def distribution_qp(robot: Biped, q, v, a, contacts, mu: float | None = None, *,
     """
     contacts = contact_set(contacts)
     mu = _check_mu(robot, mu)
-    return _build_qp(robot, q, v, a, contacts, mu, distribution_constraints(robot, contacts, mu),
-                     limits)
-
-
-def _build_qp(robot: Biped, q, v, a, contacts: ContactSet, mu: float, constraints,
-              limits: tuple[np.ndarray, np.ndarray] | None = None,
-              data: pin.Data | None = None) -> DistributionQP:
     q = robot.check_q(q)
     v, a = check_vector(robot, v, "v"), check_vector(robot, a, "a")
-    data = data if data is not None else robot.model.createData()
-    h = pin.rnea(robot.model, data, q, v, a).copy()
-    pin.computeJointJacobians(robot.model, data, q)
-    pin.updateFramePlacements(robot.model, data)
-    J = jacobian_from_data(robot, data, contacts)
-    return _assemble_qp(robot, h, J, sole_levers(robot, data, contacts), v, contacts, mu,
-                        constraints, limits)
+    terms = _batch_terms(robot, q[None], v[None], a[None], contacts)
+    return _sample_qp(robot, terms, 0, v, contacts, mu,
+                      distribution_constraints(robot, contacts, mu), limits)
 
 
 def _assemble_qp(robot: Biped, h, J, levers, v, contacts: ContactSet, mu: float, constraints,
@@ -596,7 +584,8 @@ class _BatchTerms:
     """The Pinocchio terms of N samples of one contact set, stacked.
 
     ``h`` (N, nv): rnea(q, v, a); ``J`` (N, nc, nv): contact Jacobians; ``levers``
-    side -> (N, 3): sole frame to contact point, world [m] (as :func:`sole_levers`).
+    side -> (N, 3): sole frame to contact point, world [m] (as
+    :func:`~bipedopt.dynamics.contact.sole_levers`).
     """
 
     h: np.ndarray
@@ -605,7 +594,7 @@ class _BatchTerms:
 
 
 def _batch_terms(robot: Biped, qs, vs, accs, contacts: ContactSet) -> _BatchTerms:
-    """The calls of :func:`_build_qp`, sample by sample, into stacked arrays."""
+    """rnea(q, v, a), the contact Jacobian and the sole levers of each sample (Pinocchio)."""
     model = robot.model
     data = model.createData()
     n, nc = qs.shape[0], sum(c.dim for c in contacts)
@@ -627,7 +616,7 @@ def _batch_terms(robot: Biped, qs, vs, accs, contacts: ContactSet) -> _BatchTerm
 
 def _sample_qp(robot: Biped, terms: _BatchTerms, k: int, v, contacts: ContactSet, mu: float,
                constraints, limits=None) -> DistributionQP:
-    """The :class:`DistributionQP` of sample ``k`` of a batch (as :func:`_build_qp`)."""
+    """The :class:`DistributionQP` of sample ``k`` of a batch."""
     return _assemble_qp(robot, terms.h[k], terms.J[k],
                         {side: r[k].copy() for side, r in terms.levers.items()}, v, contacts,
                         mu, constraints, limits)

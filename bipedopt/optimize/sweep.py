@@ -504,10 +504,12 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     return points
 
 
-PASSED = " (failed, passed)"
-"""Suffix of a polish record whose solve failed (not certified) and which the walk passed:
-the next speed is solved warm from that failed gait, and if it is cheaper the failed speed
-is solved again from it (``" (back)"``, or ``" (back, no gain)"``). A certification
+NO_GAIN, PASSED, BACK, BACK_NO_GAIN = (" (no gain)", " (failed, passed)", " (back)",
+                                       " (back, no gain)")
+"""Suffixes of polish records: not cheaper (the walk ends there); failed (not certified)
+and passed: the next speed is solved warm from that failed gait, and if it is cheaper the
+failed speed is solved again from it (:data:`BACK` if that is cheaper, else
+:data:`BACK_NO_GAIN`). A certification
 failure can be local: in an earlier step-0.01 docs sweep the walk from heel-toe 0.69 m/s
 reached 0.74 at 733.1 (the chain: 813.3), failed certification there (a tolerance since
 fixed) and stopped, leaving 0.74-0.78 m/s on the costlier branch."""
@@ -542,12 +544,12 @@ def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1)
         key = round(float(v), 9)
         if key in done:  # resumption: this unit solved v before (its last record)
             kind = done[key][len(source):]
-            if kind not in ("", PASSED, " (back)", " (back, no gain)"):
+            if kind not in ("", PASSED, BACK, BACK_NO_GAIN):
                 break
             last = store.load_solution(float(v), tag)
             if kind == PASSED:
                 passed = (float(v), cost)
-            elif kind.startswith(" (back"):
+            elif kind in (BACK, BACK_NO_GAIN):
                 passed = None
             gained = kind == ""
         else:
@@ -555,7 +557,7 @@ def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1)
             gained = cheaper(point, cost)
             if not gained:
                 if point.status != "failed" or passed is not None:
-                    point.source = f"{source} (no gain)"
+                    point.source = source + NO_GAIN
                     store.append(point, None, tag)
                     points.append(point)
                     break
@@ -567,7 +569,7 @@ def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1)
         if gained and passed is not None:
             back, sol = _solve_point(gait, passed[0], last, knots, robot, source, solver)
             ok = cheaper(back, passed[1])
-            back.source += " (back)" if ok else " (back, no gain)"
+            back.source += BACK if ok else BACK_NO_GAIN
             store.append(back, sol if ok else None, tag)
             points.append(back)
             passed = None
@@ -580,7 +582,7 @@ def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
 
     for p in points:
         if p.source.startswith("polish") and p.status == "optimal" \
-                and not p.source.endswith("no gain)"):
+                and not p.source.endswith((NO_GAIN, BACK_NO_GAIN)):
             which, start = p.source.split()[:2]
             src = store.solution_path(p.speed, f".{which}-{start}")
             if src is not None and src.exists():
@@ -738,7 +740,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             points = _unique(points + list(store.done().values()))
             _adopt_polish(store, points)
             gains = [src for src in store.sources(f"polish{round_} ").values()
-                     if not src.endswith("(no gain)")]
+                     if not src.endswith((NO_GAIN, PASSED, BACK_NO_GAIN))]
             if not gains:
                 break
         points = _unique(points)

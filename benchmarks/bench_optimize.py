@@ -95,13 +95,22 @@ def violation(problem, x: np.ndarray, v: float) -> float:
                      np.max(problem.lbx - x), np.max(x - problem.ubx)))
 
 
+FEASIBLE = 1e-5
+"""Largest constraint violation of an SLSQP iterate counted as feasible (IPOPT's own
+tolerance is 1e-6 on the same rows)."""
+
+
 def slsqp_baseline(problem, x0: np.ndarray, v: float, maxiter: int = 300,
-                   time_limit: float = 240.0, ftol: float = 1e-6, step: float = 1e-7) -> dict:
+                   time_limit: float = 240.0, ftol: float = 1e-6, step: float = 1e-7,
+                   target: float | None = None, cost_tol: float = 1e-3) -> dict:
     """Paper-style solve: SLSQP with forward-difference gradients, lbg <= g <= ubg.
 
     Variables, rows and cost are scaled by positive constants fixed at the start (see
     the module docstring); every derivative is a forward difference of the numeric
-    functions.
+    functions. With ``target`` (a cost), every iterate is checked: the run stops at the
+    first one that is feasible (max violation < :data:`FEASIBLE`) and costs at most
+    ``target (1 + cost_tol)``; ``reached`` is the time it took (None: not reached), and
+    ``best`` the cheapest feasible iterate's cost.
     """
     p = [v, 1.0]
     f_fun, g_fun = problem.functions["cost"], problem.functions["g"]
@@ -149,9 +158,19 @@ def slsqp_baseline(problem, x0: np.ndarray, v: float, maxiter: int = 300,
     if eq.any():
         cons.append({"type": "eq", "fun": lambda y: r[eq] * (g_of(y)[eq] - lbg[eq]),
                      "jac": lambda y: jac(y)[eq]})
-    timed_out = []
+    timed_out, reached, best = [], [], [np.inf]
 
     def callback(intermediate_result):
+        if target is not None:
+            y = intermediate_result.x
+            g, x = g_of(y), D * y
+            worst = max(0.0, np.max(lbg - g), np.max(g - ubg), np.max(lbx - x),
+                        np.max(x - ubx))
+            if worst < FEASIBLE:
+                best[0] = min(best[0], float(f_fun(x, p)))
+                if best[0] <= target * (1.0 + cost_tol):
+                    reached.append(time.perf_counter() - t0)
+                    raise StopIteration
         if time.perf_counter() - t0 > time_limit:
             timed_out.append(True)
             raise StopIteration
@@ -166,7 +185,8 @@ def slsqp_baseline(problem, x0: np.ndarray, v: float, maxiter: int = 300,
             "cost": float(f_fun(x, p)), "iterations": int(res.nit),
             "message": f"time limit {time_limit:g} s" if timed_out else res.message,
             "violation": violation(problem, x, v), "g_evals": counts["g"],
-            "f_evals": counts["f"]}
+            "f_evals": counts["f"], "reached": reached[0] if reached else None,
+            "best": best[0]}
 
 
 def main() -> None:
@@ -183,6 +203,8 @@ def main() -> None:
                         help="SLSQP ftol (on the cost relative to the starting cost)")
     parser.add_argument("--cost-tol", type=float, default=1e-3,
                         help="relative cost gap to IPOPT's optimum for a ratio")
+    parser.add_argument("--budget", type=float, default=100.0,
+                        help="time to target: SLSQP's budget in multiples of the warm time")
     args = parser.parse_args()
     t_all = time.perf_counter()
     print(f"{'gait':<10} {'case':<38} {'seconds':>8} {'iter':>6} {'status':<11} {'cost':>9}")
@@ -234,7 +256,62 @@ def main() -> None:
             print(f"{gait:<10} {'ratio baseline / warm':<38} {'-':>8}  (baseline failed after "
                   f"{base['iterations']} iterations, {base['seconds']:.1f} s, cost "
                   f"{base['cost']:.1f}, max violation {base['violation']:.1e})")
+        if warm.status == "optimal":
+            time_to_target(problem, x0, v, warm.cost, t_warm, gait, args)
     print(f"total {time.perf_counter() - t_all:.0f} s")
+
+
+def time_to_target(problem, x0, v, target, t_warm, gait, args) -> None:
+    """SLSQP (no stopping test of its own) until an iterate matches the warm optimum.
+
+    The ratio's definition: the time SLSQP takes, from the same start, to its first
+    feasible iterate within ``--cost-tol`` of IPOPT's certified optimum, over the warm
+    time. SLSQP runs with ``ftol`` 1e-15 and no iteration cap for at most ``--budget``
+    times the warm time. Where SLSQP ends sooner (its line search or QP fails), it is
+    started again from where it ended (rescaled there), within the same budget, as one
+    would rerun the paper's SQP. Not getting there within the budget shows that the
+    ratio exceeds the budget factor (a lower bound); a restart that does not move gives
+    no ratio.
+    """
+    budget = args.budget * t_warm
+    t0, x, runs, best = time.perf_counter(), x0, [], np.inf
+    while True:  # SLSQP again from where it ended (line search or QP failure), in budget
+        left = budget - (time.perf_counter() - t0)
+        run = slsqp_baseline(problem, x, v, maxiter=10**7, time_limit=left, ftol=1e-15,
+                             target=target, cost_tol=args.cost_tol)
+        runs.append(run)
+        best = min(best, run["best"])
+        moved = not np.allclose(run["x"], x, rtol=0.0, atol=1e-12)
+        x = run["x"]
+        if run["reached"] is not None or str(run["message"]).startswith("time limit") \
+                or not moved:
+            break
+    elapsed = time.perf_counter() - t0
+    run = {**run, "best": best, "iterations": sum(r["iterations"] for r in runs),
+           "seconds": elapsed, "reached": None if run["reached"] is None else
+           elapsed - run["seconds"] + run["reached"]}
+    restarts = f"{len(runs) - 1} restarts after SLSQP ended" if len(runs) > 1 else "no restart"
+    best = (f"cheapest feasible iterate {100 * (run['best'] / target - 1):+.2f} %"
+            if np.isfinite(run["best"]) else "no feasible iterate")
+    label = f"  time to within {100 * args.cost_tol:g} % of warm's cost"
+    if run["reached"] is not None:
+        print(f"{gait:<10} {label:<38} {run['reached']:8.2f} {run['iterations']:6d} "
+              f"{'reached':<11} {run['best']:9.1f}  ({restarts})")
+        print(f"{gait:<10} {'ratio time to target / warm':<38} "
+              f"{run['reached'] / t_warm:8.1f}")
+    elif str(run["message"]).startswith("time limit"):
+        print(f"{gait:<10} {label:<38} {run['seconds']:8.2f} {run['iterations']:6d} "
+              f"{'not reached':<11} {run['best']:9.1f}  (budget {args.budget:g} x warm = "
+              f"{budget:.1f} s; {best}; {restarts})")
+        print(f"{gait:<10} {'ratio time to target / warm':<38} {'>' + f'{args.budget:g}':>8}"
+              f"  (a lower bound: SLSQP did not get there within {args.budget:g} x the warm "
+              f"time)")
+    else:
+        print(f"{gait:<10} {label:<38} {run['seconds']:8.2f} {run['iterations']:6d} "
+              f"{'ended':<11} {run['best']:9.1f}  ({run['message']}, and a restart from there "
+              f"did not move; {best}; {restarts})")
+        print(f"{gait:<10} {'ratio time to target / warm':<38} {'-':>8}  (SLSQP ended "
+              f"without getting there: no ratio)")
 
 
 if __name__ == "__main__":

@@ -54,6 +54,14 @@ SLSQP's test passes at a feasible but costlier point (its stopping test fires on
 change of the cost, and BFGS on ~100 variables progresses slowly: at ftol 1e-9 heel-toe
 stalls at +4 % after 200 iterations, 150 s) the cost gap is printed instead of a ratio;
 a run that does not converge prints "failed" and how far it got.
+
+Time to solution (the ratio of the 100x target). Because SLSQP's own stopping test
+fires far from the optimum, the last rows of each gait run it again from the same start
+with no stopping test of its own (``ftol`` 1e-15, no iteration cap; restarted from
+where it ends when its line search fails), until its first feasible iterate within
+--cost-tol of the warm optimum, for at most --budget (100) times the warm time; the
+ratio is that time over the warm time, or a lower bound (``>100``) when the budget runs
+out first (see :func:`time_to_target`).
 """
 
 from __future__ import annotations

@@ -96,9 +96,10 @@ def same_point(solution, problem) -> np.ndarray:
     return np.concatenate([x[source.block(b.name).slice] for b in problem.blocks])
 
 
-def violation(problem, x: np.ndarray, v: float) -> float:
-    """Largest violation of lbg <= g <= ubg and lbx <= x <= ubx."""
-    g = np.array(problem.functions["g"](x, [v, 1.0])).ravel()
+def violation(problem, x: np.ndarray, v: float, g: np.ndarray | None = None) -> float:
+    """Largest violation of lbg <= g <= ubg and lbx <= x <= ubx (``g``: g(x), if known)."""
+    if g is None:
+        g = np.array(problem.functions["g"](x, [v, 1.0])).ravel()
     return float(max(0.0, np.max(problem.lbg - g), np.max(g - problem.ubg),
                      np.max(problem.lbx - x), np.max(x - problem.ubx)))
 
@@ -171,10 +172,8 @@ def slsqp_baseline(problem, x0: np.ndarray, v: float, maxiter: int = 300,
     def callback(intermediate_result):
         if target is not None:
             y = intermediate_result.x
-            g, x = g_of(y), D * y
-            worst = max(0.0, np.max(lbg - g), np.max(g - ubg), np.max(lbx - x),
-                        np.max(x - ubx))
-            if worst < FEASIBLE:
+            x = D * y
+            if violation(problem, x, v, g_of(y)) < FEASIBLE:
                 best[0] = min(best[0], float(f_fun(x, p)))
                 if best[0] <= target * (1.0 + cost_tol):
                     reached.append(time.perf_counter() - t0)

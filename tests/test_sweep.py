@@ -119,7 +119,7 @@ def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatc
     assert len(stored) == len({round(p.speed, 9) for p in stored})  # no duplicate rows
 
 
-def _near_sweep(monkeypatch, out=None):
+def _near_sweep(monkeypatch, out=None, resolution=None):
     """Stand-in just infeasible (λ* = 1.05) outside its range; one chain, seeded at 0.55."""
     monkeypatch.setenv("BIPEDOPT_TEST_NEAR", "1")
     options = []
@@ -130,7 +130,7 @@ def _near_sweep(monkeypatch, out=None):
             options_.append((round(v, 6), initial_guess is None, opts))
         return fake_solver(v, gait, initial_guess=initial_guess, options=opts, **kw)
 
-    res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=solver, out=out,
+    res = sweep_speeds("flat-foot", SPEEDS, resolution=resolution, solver=solver, out=out,
                        progress=False, chain_length=len(SPEEDS))
     return res, options
 
@@ -143,8 +143,8 @@ def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
     cold = sorted(float(c.split()[0]) for c in _calls(call_log) if c.endswith("cold"))
     first_out = [0.3, 0.8]  # the first speeds outside [LOW, HIGH] down and up from 0.55
     assert cold == pytest.approx(sorted([SPEEDS[len(SPEEDS) // 2], *first_out]))
-    # a cold restart after a warm λ*: the cost solve only, no fallbacks
-    assert all(not o.fallback and o.homotopy == () for _, c, o in options if c)
+    # a walk's cold restart: λ* first, no fallback homotopy
+    assert all(o.scale_first and o.homotopy == () for _, c, o in options if c)
     assert all(o.scale_first for _, c, o in options if not c)  # the retries: λ* first
     outside = [v for v in SPEEDS if not LOW <= v <= HIGH]
     by_speed = {round(p.speed, 6): p for p in res.points}
@@ -153,6 +153,21 @@ def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
         assert p.source.endswith("(restart tried)" if v in first_out else "(retry tried)")
         # the first: warm (from the last optimal gait) + cold; the next: warm + retry
         assert p.iterations == 2
+
+
+def test_a_bisection_restarts_cold_cost_first_then_limit_scale_first(call_log, monkeypatch):
+    """At an infeasible bisection speed: the cost first (no fallback: the warm attempt gave
+    λ*), then λ* first; neither with the fallback homotopy."""
+    res, options = _near_sweep(monkeypatch, resolution=0.02)
+    bisected = {round(p.speed, 6) for p in res.points if p.source.startswith("bisect")}
+    infeasible = sorted(v for v in bisected if not LOW <= v <= HIGH)
+    assert infeasible == [0.3125, 0.7875]  # outside the stand-in's range [0.315, 0.782]
+    for v in infeasible:
+        cold = [o for speed, c, o in options if c and speed == v]
+        assert [o.scale_first for o in cold] == [False, True]
+        assert not cold[0].fallback and all(o.homotopy == () for o in cold)
+        point = next(p for p in res.points if round(p.speed, 6) == v)
+        assert point.source == "bisect (restart tried)" and point.iterations == 3
 
 
 def test_cold_restarts_toward_a_range_need_a_lower_limit_scale(call_log, monkeypatch):

@@ -403,15 +403,27 @@ class _Walk:
             self.failed_below = min(self.failed_below, point.limit_scale)
 
 
+COLD_RESTARTS = {"walk": ("scale",), "bisect": ("cost", "scale")}
+"""The cold restarts from the built-in guess, in order: ``"scale"`` solves λ* first
+(the cost only if λ* <= 1), ``"cost"`` the cost at the printed limits. Neither finds
+every feasible speed the other does, and at infeasible speeds they take about as long
+(from the seven restarts of the 271 s benchmark sweep: 6.4-9.0 s and 4.9-11.7 s): at
+heel-toe 0.93 m/s only λ* first found the optimum (1252.6, λ* 0.993), at 0.925 only
+the cost first. A walk's restart asks whether a speed its warm attempt found infeasible
+is feasible from another start -- λ* answers that; a bisection places a range end and
+tries both."""
+
+
 def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store, walk=None):
     """Solve warm from ``guess``; if that is not optimal, try again before giving up.
 
     Unless the warm result is deep in an infeasible range (λ* > :data:`RESTART_SCALE`)
     or the first solve was already cold: first warm from the walk's last optimal gait
     (``walk``, a :class:`_Walk`; λ* first, see :class:`SolveOptions`), then cold from
-    the built-in guess (in a walk, only below a failed restart's λ*; a bisection always
-    restarts). The record's seconds and iterations count every attempt. Returns
-    ``(point, sol)``.
+    the built-in guess (in a walk, only below a failed restart's λ*): in a walk λ*
+    first; in a bisection, which places a range end, the cost first and, if that finds
+    nothing, λ* first (:data:`COLD_RESTARTS`). The record's seconds and iterations
+    count every attempt. Returns ``(point, sol)``.
     """
     from bipedopt.optimize.solve import SolveOptions
 
@@ -422,13 +434,13 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
         if walk is not None and walk.optimal is not None and walk.optimal is not guess:
             tries.append(("retry", walk.optimal, SolveOptions(scale_first=True)))
         if walk is None or walk.cold_allowed(point):
-            # the restart only looks for an optimum: when the warm attempt gave λ*, the
-            # cost solve alone -- in the 556 s two-gait benchmark sweep every successful
-            # restart came from it, and the cold λ* solve after a failed one took 300-650
-            # iterations for nothing; without λ*, that too, but never optimize_gait's
-            # fallback homotopy (up to 60 s)
-            tries.append(("restart", None, SolveOptions(
-                homotopy=(), fallback=not math.isfinite(point.limit_scale))))
+            # never optimize_gait's fallback homotopy (up to 60 s); the cost-first restart
+            # falls back to λ* only when the warm attempt did not give it
+            restarts = {"cost": SolveOptions(homotopy=(),
+                                             fallback=not math.isfinite(point.limit_scale)),
+                        "scale": SolveOptions(homotopy=(), scale_first=True)}
+            tries += [("restart", None, restarts[kind])
+                      for kind in COLD_RESTARTS["walk" if walk is not None else "bisect"]]
         for src, start, options in tries:
             p2, s2 = _solve_point(gait, speed, start, knots, robot, src, solver, options)
             attempts.append(p2)

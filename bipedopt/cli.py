@@ -332,8 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default=None, help="CSV of the points (resumable)")
     sw.add_argument("--plot", default=None, help="write the Fig. 8 plot to this file")
     sw.add_argument("--polish", action="store_true",
-                    help="continue across chain boundaries both ways while that finds "
-                    "cheaper gaits (removes jumps between independently seeded chains)")
+                    help="continue across chain boundaries, and from gaits cold restarts found, "
+                    "both ways while that finds cheaper gaits (removes jumps between "
+                    "independently seeded chains and branches)")
     sw.add_argument("--chain-length", type=_positive_int, default=30, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
                     "cold once (30)")

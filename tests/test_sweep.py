@@ -474,6 +474,38 @@ def test_polish_passes_one_failed_speed_and_solves_it_again_from_beyond(tmp_path
     assert len(partial.read_text().splitlines()) == len(rows)
 
 
+def test_polish_walks_back_from_a_restart_that_found_a_cheaper_branch(tmp_path, call_log,
+                                                                     monkeypatch):
+    """One chain, seeded cold at 0.55 m/s on the costlier branch 1; the walk down fails
+    warm at 0.35 and the cold restart there lands on branch 0. Without a chain boundary,
+    only the polish walk from that restart brings 0.40-0.90 m/s to branch 0 (the walk
+    down from it finds nothing cheaper and stops at once)."""
+    monkeypatch.setenv("BIPEDOPT_TEST_FLAKY", "0.33 0.37")  # warm solves fail at 0.35
+    kw = {"resolution": 0, "solver": branch_solver, "progress": False,
+          "chain_length": len(SPEEDS)}
+    plain = sweep_speeds("heel-toe", SPEEDS, **kw)
+    restart = next(p for p in plain.points if abs(p.speed - 0.35) < 1e-9)
+    assert restart.source == "restart" and restart.status == "optimal"
+    assert set(_branches(plain)) == {0, 1}
+    out = tmp_path / "sweep.csv"
+    polished = sweep_speeds("heel-toe", SPEEDS, out=out, polish=True, **kw)
+    assert set(_branches(polished)) == {0}
+    ok = polished.status == "optimal"
+    np.testing.assert_allclose(polished.cost[ok], (polished.speeds[ok] - 0.4) ** 2 + 1.0)
+    assert {p.source for p in polished.points if p.speed > 0.37 and p.status == "optimal"} \
+        == {"polish1 0.350000"}
+    import csv
+
+    with open(out) as f:  # every record (a SweepResult keeps each speed's best)
+        down = [(round(float(r["speed"]), 6), r["source"]) for r in csv.DictReader(f)
+                if float(r["speed"]) < 0.34 and r["source"].startswith("polish")]
+    assert down == [(0.3, "polish1 0.350000 (no gain)")]
+    n_calls = len(_calls(call_log))
+    again = sweep_speeds("heel-toe", SPEEDS, out=out, polish=True, **kw)
+    assert len(_calls(call_log)) == n_calls
+    np.testing.assert_array_equal(again.cost, polished.cost)
+
+
 def test_polish_gives_the_same_result_with_a_process_pool():
     kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5,
           "polish": True}

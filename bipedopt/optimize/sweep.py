@@ -602,24 +602,43 @@ def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
 
 
 POLISH_ROUNDS = 5
-"""Polish rounds at most (a round crosses each chain boundary once each way)."""
+"""Polish rounds at most (a round crosses each chain boundary once each way; the first
+also walks both ways from each restart's gait)."""
 
 
 def _polish_units(g, points, chains, knots, robot, out, solver, round_):
+    """The polish walks of a round, as work units.
+
+    Across each chain boundary, both ways, and (in the first round) both ways from each
+    optimal gait that a cold restart found inside a walk. A restart can land on another
+    branch than the walk's: heel-toe 0.93 m/s, restarted cold at 1252.6 where the walk up
+    had reached 0.92 at 1391.5 (λ* 0.999); warm from it, 0.92, 0.91 and 0.90 m/s cost
+    1117.1, 1047.7 and 1003.2 instead of 1391.5, 1184.5 and 1104.0.
+    """
     by_speed = {round(p.speed, 9): p for p in points}
+    speeds = [float(v) for chain in chains for v in chain]
 
     def cost(v):
         p = by_speed.get(round(float(v), 9))
         return p.cost if p is not None and p.status == "optimal" else math.nan
 
-    units = []
-    for lower, upper in zip(chains, chains[1:], strict=False):
-        for start, run in ((lower[-1], list(upper)), (upper[0], list(lower[::-1]))):
-            p = by_speed.get(round(float(start), 9))
-            if p is not None and p.status in _CONTINUE:
-                units.append((_run_polish, (g, float(start), [float(v) for v in run],
-                                            [cost(v) for v in run], knots, robot, out,
-                                            solver, round_)))
+    walks = [walk for lower, upper in zip(chains, chains[1:], strict=False)
+             for walk in ((lower[-1], list(upper)), (upper[0], list(lower[::-1])))]
+    if round_ == 1:
+        for p in points:
+            if p.status == "optimal" and p.source == "restart":
+                k = min(range(len(speeds)), key=lambda i: abs(speeds[i] - p.speed))
+                if abs(speeds[k] - p.speed) < 1e-9:  # (not a bisection's speed)
+                    walks += [(speeds[k], speeds[k + 1:]), (speeds[k], speeds[:k][::-1])]
+    units, seen = [], set()
+    for start, run in walks:
+        p = by_speed.get(round(float(start), 9))
+        key = (round(float(start), 9), round(float(run[0]), 9) if run else None)
+        if run and p is not None and p.status in _CONTINUE and key not in seen:
+            seen.add(key)
+            units.append((_run_polish, (g, float(start), [float(v) for v in run],
+                                        [cost(v) for v in run], knots, robot, out,
+                                        solver, round_)))
     return units
 
 
@@ -697,9 +716,11 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             tests inject a cheap one), called as ``solver(v, gait, robot=, knots=,
             initial_guess=)``; restarts also pass ``options=`` (a
             :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
-        polish: after the chains, continue across every chain boundary both ways while
-            that finds cheaper optimal gaits (chains are seeded independently, and
-            continuation follows one local branch); each speed keeps its best record.
+        polish: after the chains, continue across every chain boundary, and from every
+            optimal gait a cold restart found inside a walk, both ways while that finds
+            cheaper optimal gaits (chains are seeded independently, a restart may land on
+            another branch, and continuation follows one local branch); each speed keeps
+            its best record.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)

@@ -16,7 +16,7 @@ from bipedopt.dynamics.distribution import distribute_batch
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.optimize.guess import initial_guess
 from bipedopt.optimize.refine import fill_wrenches
-from bipedopt.optimize.solve import cached_problem, make_solution
+from bipedopt.optimize.solve import SolveOptions, cached_problem, make_solution
 
 V = 0.9
 
@@ -362,8 +362,6 @@ def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
 def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     """``SolveOptions(scale_first=True)`` also applies to a cold start: at an infeasible
     speed only the λ* stage runs, and finds the λ* of the default (cost first) path."""
-    from bipedopt.optimize.solve import SolveOptions
-
     scale_first = optimize_gait(1.1, "flat-foot", options=SolveOptions(scale_first=True))
     assert [s["stage"] for s in scale_first.stats["stages"]] == ["limit scale"]
     default = optimize_gait(1.1, "flat-foot")
@@ -386,6 +384,24 @@ def test_grid_tolerances_of_unmargined_rows_are_the_nlps_constraint_tolerance():
     assert verify_module.ROW_TOLERANCE == DEFAULT_IPOPT["ipopt.constr_viol_tol"]
     assert verify_module.POSITION_TOLERANCE >= DEFAULT_IPOPT["ipopt.constr_viol_tol"]
     assert ProblemOptions().limit_margin > 100 * verify_module.ROW_TOLERANCE
+
+
+@pytest.mark.slow
+def test_a_failed_certification_re_solve_is_told_infeasible_by_its_limit_scale():
+    """Flat-foot 0.73 m/s, λ* first from the built-in guess: λ* = 0.996 <= 1 on the NLP,
+    but the optimum overshoots the knee torque limit by 8.6 % between samples, and after
+    certification added samples there the cost re-solve fails. λ* on that refined NLP
+    (> 1) says why: the speed is infeasible once the torques hold between the samples.
+    Reference: the sweep's bisection finds 0.73 infeasible (λ* 1.005) and 0.725 optimal
+    (λ* 0.999)."""
+    sol = optimize_gait(0.73, "flat-foot", options=SolveOptions(homotopy=(), scale_first=True))
+    assert sol.status == "infeasible", sol.message
+    assert 1.0 < sol.limit_scale < 1.02
+    assert "with the samples certification added" in sol.message
+    refined = sol._problem()
+    assert refined.options.extra_samples  # λ* and the gait are those of the refined NLP
+    assert sol.companion[0] is refined and sol.companion[1].scale == sol.limit_scale
+    assert "torque" in sol.violated  # at the printed limits
 
 
 @pytest.mark.slow

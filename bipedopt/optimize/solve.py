@@ -21,7 +21,9 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
    between samples, samples are added there and the problem re-solved (warm; the
    refined NLP's derivatives are composed from the first one's,
    :mod:`bipedopt.optimize.compose`). Only a passing report gives
-   ``status == "optimal"``.
+   ``status == "optimal"``. If a re-solve with added samples fails, λ* on that refined
+   NLP tells why: above 1, the speed is infeasible once the constraints hold there too
+   (the result carries that λ* and gait); otherwise ``"failed"``.
 """
 
 from __future__ import annotations
@@ -364,12 +366,14 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                  gait_.name, v, s, st["return_status"], st["iter_count"], res.f)
         return res
 
-    def run_scale(x, s0, on=None) -> Result:
+    def run_scale(x, s0, on=None, near=False) -> Result:
         """λ* on the problem ``on`` (default: this one).
 
         Warm from the neighbour's λ* solve (primal-dual; carried over by labels when
         certification added samples since), else from x. A warm λ* above a scale at
         which x is known feasible is a local minimum: then it starts again from x.
+        ``near``: x is feasible but for a few rows (as when ``feasible_at`` is known,
+        x starts with the warm options and zero multipliers).
         """
         from bipedopt.optimize.refine import warm_point
 
@@ -392,7 +396,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
             # inflates s to centre the many tight limit rows (flat-foot 0.6 m/s: up to
             # s = 5.7, 373 iterations); the warm options with zero multipliers do not
             # (76 iterations, the same λ*)
-            zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at else None
+            zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at or near else None
             res = solvers_.solve_scale(x, v, s0, zero, kind="feasible" if zero else None)
             stages.append({"stage": "limit scale", "status": res.stats["return_status"],
                            "iterations": res.stats["iter_count"]})
@@ -483,15 +487,36 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     if solved:
         sol.lam_x, sol.lam_g = best.lam_x, best.lam_g
         t_cert = time.perf_counter()
-        sol = _certify(sol, problem, robot, gait_, knots_, distribution, options, stats, v)
+        sol, unsolved = _certify(sol, problem, robot, gait_, knots_, distribution, options,
+                                 stats, v)
         stats["certify_seconds"] = time.perf_counter() - t_cert
-        final = sol._problem()
-        if options.limit_scale and not (sol.companion is not None and sol.companion[0] is final):
+        # certification added samples and the re-solve on that NLP failed: its λ* tells a
+        # speed infeasible under the added rows (λ* > 1) from a solver failure (flat-foot
+        # 0.73 m/s from the λ*-first start: λ* 0.996 before the samples, 1.006 with them)
+        unsolved = unsolved if options.fallback else None
+        final = sol._problem() if unsolved is None else unsolved
+        if (options.limit_scale or unsolved is not None) and not (
+                sol.companion is not None and sol.companion[0] is final):
             # (λ* is already known when the start went through it and certification
             # added no samples)
             t_scale = time.perf_counter()
-            feasible_at = 1.0  # the solution is feasible at the printed limits
-            companion = run_scale(sol.x, 1.0, on=final)
+            if unsolved is None:
+                feasible_at, x_scale = 1.0, sol.x  # feasible at the printed limits
+            else:  # (feasible but for the added rows: the same start, 124 vs 297 iterations)
+                from bipedopt.optimize.refine import transfer
+
+                feasible_at = None
+                x_scale = np.clip(transfer(sol, final), final.lbx, final.ubx)
+            companion = run_scale(x_scale, 1.0, on=final, near=unsolved is not None)
+            if companion.success and unsolved is not None and companion.scale > 1.0:
+                failures = "; ".join(sol.report.failures())
+                message = (f"infeasible under the printed limits: with the samples "
+                           f"certification added, the limits must be scaled by λ* = "
+                           f"{companion.scale:.4f} (gait shown at that scale; without them "
+                           f"λ* was {sol.limit_scale:.4f}, and certification failed: "
+                           f"{failures})")
+                sol = make_solution(final, companion.x, v, "infeasible", message,
+                                    companion.scale, stats, options.samples)
             if companion.success:
                 sol.limit_scale, sol.companion = companion.scale, (final, companion)
             stats["solve_seconds"] += time.perf_counter() - t_scale
@@ -516,23 +541,28 @@ def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOpti
 
 
 def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distribution,
-             options: SolveOptions, stats: dict, v: float) -> GaitSolution:
+             options: SolveOptions, stats: dict, v: float):
     """Verify; where a sampled family fails between samples, add samples there and re-solve.
 
     Each round adds constraint-only samples at the worst violations found by the dense
     check (DESIGN: "certify on a fine grid ... add samples where the certification
     fails"), warm-starts from the current optimum (primal and dual: the added rows
     start with zero multipliers) and verifies again.
+
+    Returns:
+        ``(solution, unsolved)``: the last certified or failed solution, and the refined
+        problem whose re-solve failed (None if none did).
     """
     from bipedopt.optimize.refine import warm_point
     from bipedopt.verify import SAMPLED, verify
 
+    unsolved = None
     for round_ in range(options.refine_rounds + 1):
         report = verify(sol, n=options.verify_samples)
         sol.report = report
         failing = [c.name for c in report.checks.values() if not c.passed]
         if not failing:
-            return sol
+            return sol, None
         old = tuple(problem.options.extra_samples)
         new = _snap(report.violation_samples(), {*old, *_nodes(problem)})
         if round_ == options.refine_rounds or not set(failing) <= set(SAMPLED) or not new:
@@ -555,6 +585,7 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
                                 "status": st["return_status"], "iterations": st["iter_count"]})
         stats["iterations"] += st["iter_count"]
         if not res.success:
+            unsolved = problem
             break
         stats["extra_samples"] = len(problem.options.extra_samples)
         stats["nx"], stats["ng"] = problem.nx, problem.ng  # the certified NLP's size
@@ -565,7 +596,7 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
         sol.lam_x, sol.lam_g = res.lam_x, res.lam_g
     sol.status = "failed"
     sol.message += "; certification failed: " + "; ".join(sol.report.failures())
-    return sol
+    return sol, unsolved
 
 
 def _nodes(problem: GaitProblem) -> set[tuple[str, float]]:

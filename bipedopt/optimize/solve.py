@@ -509,12 +509,12 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                 x_scale = np.clip(transfer(sol, final), final.lbx, final.ubx)
             companion = run_scale(x_scale, 1.0, on=final, near=unsolved is not None)
             if companion.success and unsolved is not None and companion.scale > 1.0:
-                failures = "; ".join(sol.report.failures())
+                before = (f"without them λ* was {sol.limit_scale:.4f}, and "
+                          if math.isfinite(sol.limit_scale) else "")
                 message = (f"infeasible under the printed limits: with the samples "
                            f"certification added, the limits must be scaled by λ* = "
-                           f"{companion.scale:.4f} (gait shown at that scale; without them "
-                           f"λ* was {sol.limit_scale:.4f}, and certification failed: "
-                           f"{failures})")
+                           f"{companion.scale:.4f} (gait shown at that scale; {before}"
+                           f"certification failed: {'; '.join(sol.report.failures())})")
                 sol = make_solution(final, companion.x, v, "infeasible", message,
                                     companion.scale, stats, options.samples)
             if companion.success:

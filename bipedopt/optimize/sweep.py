@@ -617,6 +617,7 @@ def _polish_units(g, points, chains, knots, robot, out, solver, round_):
     """
     by_speed = {round(p.speed, 9): p for p in points}
     speeds = [float(v) for chain in chains for v in chain]
+    index = {round(v, 9): i for i, v in enumerate(speeds)}
 
     def cost(v):
         p = by_speed.get(round(float(v), 9))
@@ -626,10 +627,9 @@ def _polish_units(g, points, chains, knots, robot, out, solver, round_):
              for walk in ((lower[-1], list(upper)), (upper[0], list(lower[::-1])))]
     if round_ == 1:
         for p in points:
-            if p.status == "optimal" and p.source == "restart":
-                k = min(range(len(speeds)), key=lambda i: abs(speeds[i] - p.speed))
-                if abs(speeds[k] - p.speed) < 1e-9:  # (not a bisection's speed)
-                    walks += [(speeds[k], speeds[k + 1:]), (speeds[k], speeds[:k][::-1])]
+            k = index.get(round(p.speed, 9))  # (None: a bisection's speed)
+            if p.status == "optimal" and p.source == "restart" and k is not None:
+                walks += [(speeds[k], speeds[k + 1:]), (speeds[k], speeds[:k][::-1])]
     units, seen = [], set()
     for start, run in walks:
         p = by_speed.get(round(float(start), 9))

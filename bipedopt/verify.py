@@ -134,12 +134,17 @@ class VerificationReport:
 
 
 def _worst(report: VerificationReport, name: str, values, where, tol: float, unit: str) -> None:
+    """Set the check ``name`` to the worst of ``values``.
+
+    ``where`` locates it: one label per value, or a function of the worst one's index.
+    """
     values = np.asarray(values, dtype=float).ravel()
     if values.size == 0:
         report.checks[name] = Check(name, -np.inf, tol, "no samples", unit)
         return
     k = int(np.argmax(values))
-    report.checks[name] = Check(name, float(values[k]), tol, where[k] if where else "", unit)
+    label = where(k) if callable(where) else (where[k] if where else "")
+    report.checks[name] = Check(name, float(values[k]), tol, label, unit)
 
 
 def verify(solution, n: int = 2000) -> VerificationReport:
@@ -263,15 +268,17 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             "contact": (CONTACT_TOLERANCE * robot.total_mass * 9.81, "N, N.m"),
             "clearance": (1e-7, "m"), "knee": (1e-8, "rad"),
             "position": (POSITION_TOLERANCE, "rad")}
+    def where(name):
+        def label(k):
+            if name in worst_joint:
+                joint = int(np.concatenate(worst_joint[name])[k])
+                return f"{labels[k]} {robot.actuated_joint_names[joint]}"
+            return f"{labels[k]} {failing[k] or ''}" if name == "contact" else labels[k]
+        return label
+
     for name, (tol, unit) in tols.items():
         values = np.concatenate(viol[name])
-        k = int(np.argmax(values))
-        where = labels[k]
-        if name in worst_joint:
-            where += f" {robot.actuated_joint_names[int(np.concatenate(worst_joint[name])[k])]}"
-        elif name == "contact":
-            where += f" {failing[k] or ''}"
-        report.checks[name] = Check(name, float(values[k]), tol, where, unit)
+        _worst(report, name, values, where(name), tol, unit)
         report.violations[name] = [(keys[j], float(taus[j]), float(values[j]))
                                    for j in np.flatnonzero(values > tol)]
 

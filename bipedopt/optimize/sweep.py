@@ -521,10 +521,10 @@ NO_GAIN, PASSED, BACK, BACK_NO_GAIN = (" (no gain)", " (failed, passed)", " (bac
 """Suffixes of polish records: not cheaper (the walk ends there); failed (not certified)
 and passed: the next speed is solved warm from that failed gait, and if it is cheaper the
 failed speed is solved again from it (:data:`BACK` if that is cheaper, else
-:data:`BACK_NO_GAIN`). A certification
-failure can be local: in an earlier step-0.01 docs sweep the walk from heel-toe 0.69 m/s
-reached 0.74 at 733.1 (the chain: 813.3), failed certification there (a tolerance since
-fixed) and stopped, leaving 0.74-0.78 m/s on the costlier branch."""
+:data:`BACK_NO_GAIN`). A certification failure can be local: in an earlier step-0.01
+docs sweep the walk from heel-toe 0.69 m/s reached 0.74 at 733.1 (the chain: 813.3),
+failed certification there (a tolerance since fixed) and stopped, leaving 0.74-0.78 m/s
+on the costlier branch."""
 
 
 def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):

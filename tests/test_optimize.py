@@ -413,3 +413,23 @@ def test_cold_fallback_finds_the_feasible_gait_at_0p38():
     sol = optimize_gait(0.38, "heel-toe")
     assert sol.status == "optimal", sol.message
     assert sol.report.passed and sol.limit_scale < 1.0
+
+
+@pytest.mark.slow
+def test_a_sweeps_warm_solve_on_the_lifted_dynamics_finds_the_same_optimum(solved):
+    """The sweep's default solver solves warm starts on the lifted dynamics. Reference:
+    the same warm start on the default transcription (the same NLP, so the same local
+    optimum to IPOPT's tolerance), and the independent certification."""
+    from bipedopt.optimize.sweep import solve_gait
+
+    base = optimize_gait(0.89, "heel-toe", initial_guess=solved)
+    lifted = solve_gait(0.89, "heel-toe", initial_guess=solved)
+    assert not base.problem_options["lift_dynamics"]
+    assert lifted.problem_options["lift_dynamics"]
+    assert base.status == lifted.status == "optimal", lifted.message
+    assert verify(lifted).passed
+    # both converge to IPOPT's tolerance, 1e-8 on the scaled KKT conditions (measured:
+    # the costs agree to 2e-11, the λ* to 6e-11)
+    assert lifted.cost == pytest.approx(base.cost, rel=1e-7)
+    assert lifted.limit_scale == pytest.approx(base.limit_scale, rel=1e-7)
+    assert lifted.step_length == pytest.approx(base.step_length, abs=1e-7)

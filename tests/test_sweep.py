@@ -9,6 +9,7 @@ real solver on three speeds.
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -515,3 +516,24 @@ def test_polish_gives_the_same_result_with_a_process_pool():
     np.testing.assert_array_equal(here.speeds, there.speeds)
     np.testing.assert_array_equal(here.cost, there.cost)
     np.testing.assert_array_equal(here.status, there.status)
+
+
+def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):
+    """Cold solves keep the default transcription; warm ones (every kind: walk steps,
+    restarts' retries with their own options) get ``lift_dynamics`` and keep the rest."""
+    from bipedopt.optimize import solve
+    from bipedopt.optimize.solve import SolveOptions
+    from bipedopt.optimize.sweep import _default_solver
+
+    calls = []
+    monkeypatch.setattr(solve, "optimize_gait", lambda v, gait, **kw: calls.append(kw))
+    run = _default_solver()
+    run(0.5, "heel-toe", knots=None, initial_guess=None)
+    run(0.5, "heel-toe", initial_guess=None, options=SolveOptions(scale_first=True))
+    run(0.5, "heel-toe", initial_guess="neighbour")
+    run(0.5, "heel-toe", initial_guess="neighbour", options=SolveOptions(scale_first=True))
+    assert "options" not in calls[0] and calls[0]["knots"] is None
+    assert not calls[1]["options"].problem.lift_dynamics and calls[1]["options"].scale_first
+    assert calls[2]["options"].problem.lift_dynamics
+    assert calls[3]["options"].problem.lift_dynamics and calls[3]["options"].scale_first
+    assert calls[3]["options"].problem == replace(SolveOptions().problem, lift_dynamics=True)

@@ -3,7 +3,8 @@
 :func:`sweep_speeds` solves a gait over a list of speeds by *continuation*: the list
 is cut into contiguous segments of at most ``chain_length`` speeds; each segment is one
 work unit that solves its middle speed cold (built-in guess), then walks up and down
-from it, warm-starting every speed from its neighbour's optimum. A speed that fails
+from it, warm-starting every speed from its neighbour's optimum (warm solves use the
+lifted dynamics, :func:`solve_gait`). A speed that fails
 from its neighbour is retried from the built-in guess before it is declared
 infeasible. Then every boundary between a feasible and an infeasible speed is
 bisected to ``resolution`` (one work unit per boundary). The decomposition depends on
@@ -23,7 +24,7 @@ import math
 import sys
 import time
 from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -664,9 +665,30 @@ def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
 
 
 def _default_solver():
-    from bipedopt.optimize.solve import optimize_gait
+    return solve_gait
 
-    return optimize_gait
+
+def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
+    """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
+
+    A warm start (``initial_guess`` given) is solved on the lifted dynamics.
+    ``ProblemOptions(lift_dynamics=True)`` is the same NLP with each sample's torques,
+    single-support wrench and the impacts as variables: an exact Hessian ~3x cheaper
+    (0.4 M instead of 1.2 M instructions, heel-toe). From a neighbour's optimum it
+    converges as well (the step-0.01 benchmark sweep: every status and range end the
+    same, every cost within 0.1 %, 0.2 % lower at heel-toe 0.36-0.37 m/s; 212-222 s and
+    411-416 core-s of solves instead of 244 s and 459 the same day); from the built-in
+    guess it is less reliable (heel-toe 0.5 m/s: an optimum 16 % costlier), so cold
+    solves keep the default transcription.
+    Multipliers are carried between the two by row labels (the lifted rows start at 0).
+    """
+    from bipedopt.optimize.solve import SolveOptions, optimize_gait
+
+    if initial_guess is not None:
+        options = options or SolveOptions()
+        options = replace(options, problem=replace(options.problem, lift_dynamics=True))
+    kw = {} if options is None else {"options": options}
+    return optimize_gait(v, gait, initial_guess=initial_guess, **kw, **kwargs)
 
 
 class _Progress:
@@ -712,8 +734,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             faster but explore fewer local optima (the problem is multi-modal: one chain
             per gait put heel-toe 0.31-0.77 m/s on a branch 15-20 % costlier).
         jobs: number of local worker processes when no executor is given.
-        solver: the single-speed solver (default :func:`bipedopt.optimize_gait`;
-            tests inject a cheap one), called as ``solver(v, gait, robot=, knots=,
+        solver: the single-speed solver (default :func:`solve_gait`:
+            :func:`bipedopt.optimize_gait`, warm starts on the lifted dynamics; tests
+            inject a cheap one), called as ``solver(v, gait, robot=, knots=,
             initial_guess=)``; restarts also pass ``options=`` (a
             :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
         polish: after the chains, continue across every chain boundary, and from every

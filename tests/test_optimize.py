@@ -429,7 +429,7 @@ def test_a_sweeps_warm_solve_on_the_lifted_dynamics_finds_the_same_optimum(solve
     assert base.status == lifted.status == "optimal", lifted.message
     assert verify(lifted).passed
     # both converge to IPOPT's tolerance, 1e-8 on the scaled KKT conditions (measured:
-    # the costs agree to 2e-11, the λ* to 6e-11)
+    # the costs agree to 2e-11, the λ* to 5e-11)
     assert lifted.cost == pytest.approx(base.cost, rel=1e-7)
     assert lifted.limit_scale == pytest.approx(base.limit_scale, rel=1e-7)
     assert lifted.step_length == pytest.approx(base.step_length, abs=1e-7)

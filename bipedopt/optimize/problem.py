@@ -131,7 +131,10 @@ class ProblemOptions:
             ``"actuation"``), the single-support wrench (``"dynamics"``, eq. (28)) and the
             impacts' velocities and impulses (``"impact"``): the exact Hessian is another
             ~3x cheaper (0.4 M), but IPOPT took ~50 % more iterations from the built-in guess
-            (and found another local optimum at 0.7 m/s, heel-toe), so it is off.
+            (and found another local optimum at 0.7 m/s, heel-toe), so it is off by
+            default. From a neighbour's optimum it converges as well, each iteration
+            cheaper: sweeps solve their warm starts with it
+            (:func:`bipedopt.optimize.sweep.solve_gait`).
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).

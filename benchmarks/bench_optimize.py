@@ -298,28 +298,25 @@ def time_to_target(problem, x0, v, target, t_warm, gait, args) -> None:
            "seconds": elapsed, "reached": None if run["reached"] is None else
            elapsed - run["seconds"] + run["reached"]}
     restarts = f"{len(runs) - 1} restarts after SLSQP ended" if len(runs) > 1 else "no restart"
-    best = (f"cheapest feasible iterate {100 * (run['best'] / target - 1):+.2f} %"
-            if np.isfinite(run["best"]) else "no feasible iterate")
-    label = f"  time to within {100 * args.cost_tol:g} % of warm's cost"
+    best_note = (f"cheapest feasible iterate {100 * (run['best'] / target - 1):+.2f} %"
+                 if np.isfinite(run["best"]) else "no feasible iterate")
     if run["reached"] is not None:
-        print(f"{gait:<10} {label:<38} {run['reached']:8.2f} {run['iterations']:6d} "
-              f"{'reached':<11} {run['best']:9.1f}  ({restarts})")
-        print(f"{gait:<10} {'ratio time to target / warm':<38} "
-              f"{run['reached'] / t_warm:8.1f}")
+        seconds, status, detail = run["reached"], "reached", restarts
+        ratio = f"{run['reached'] / t_warm:8.1f}"
     elif str(run["message"]).startswith("time limit"):
-        print(f"{gait:<10} {label:<38} {run['seconds']:8.2f} {run['iterations']:6d} "
-              f"{'not reached':<11} {run['best']:9.1f}  (budget {args.budget:g} x warm = "
-              f"{budget:.1f} s; {best}; {restarts})")
-        print(f"{gait:<10} {'ratio time to target / warm':<38} {'>' + f'{args.budget:g}':>8}"
-              f"  (a lower bound: SLSQP did not get there within {args.budget:g} x the warm "
-              f"time)")
+        seconds, status = run["seconds"], "not reached"
+        detail = f"budget {args.budget:g} x warm = {budget:.1f} s; {best_note}; {restarts}"
+        ratio = (f"{'>' + f'{args.budget:g}':>8}  (a lower bound: SLSQP did not get there "
+                 f"within {args.budget:g} x the warm time)")
     else:
-        print(f"{gait:<10} {label:<38} {run['seconds']:8.2f} {run['iterations']:6d} "
-              f"{'ended':<11} {run['best']:9.1f}  ({run['message']}, and a restart from there "
-              f"did not move; {best}; {restarts})")
-        print(f"{gait:<10} {'ratio time to target / warm':<38} {'-':>8}  (SLSQP ended "
-              f"without getting there: no ratio)")
-
+        seconds, status = run["seconds"], "ended"
+        detail = (f"{run['message']}, and a restart from there did not move; {best_note}; "
+                  f"{restarts}")
+        ratio = f"{'-':>8}  (SLSQP ended without getting there: no ratio)"
+    label = f"  time to within {100 * args.cost_tol:g} % of warm's cost"
+    print(f"{gait:<10} {label:<38} {seconds:8.2f} {run['iterations']:6d} {status:<11} "
+          f"{run['best']:9.1f}  ({detail})")
+    print(f"{gait:<10} {'ratio time to target / warm':<38} {ratio}")
 
 if __name__ == "__main__":
     main()

@@ -268,6 +268,7 @@ def verify(solution, n: int = 2000) -> VerificationReport:
             "contact": (CONTACT_TOLERANCE * robot.total_mass * 9.81, "N, N.m"),
             "clearance": (1e-7, "m"), "knee": (1e-8, "rad"),
             "position": (POSITION_TOLERANCE, "rad")}
+
     def where(name):
         def label(k):
             if name in worst_joint:

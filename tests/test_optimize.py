@@ -317,18 +317,54 @@ def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
 
 
 def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
-    """IPOPT's options are fixed per solver; the per-call cap is an iteration callback."""
+    """IPOPT's options are fixed per solver; the per-call cap is an iteration callback,
+    called every CALLBACK_STEP iterations: a cap is met exactly at a multiple of it and
+    otherwise at the next one (this solve needs more than 100 iterations)."""
     from bipedopt.optimize import solve
 
     problem = cached_problem(None, "heel-toe", None)
     x0 = initial_guess(problem, V)
-    monkeypatch.setattr(solve, "COST_ITERATIONS", 3)
-    res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
-    assert res.stats["return_status"] == "User_Requested_Stop" and not res.success
-    assert res.stats["iter_count"] <= 3
+    step = solve.CALLBACK_STEP
+    for cap, stop in ((2 * step, 2 * step), (2 * step + 1, 3 * step)):
+        monkeypatch.setattr(solve, "COST_ITERATIONS", cap)
+        res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
+        assert res.stats["return_status"] == "User_Requested_Stop" and not res.success
+        assert res.stats["iter_count"] == stop
     monkeypatch.setattr(solve, "COST_ITERATIONS", 10**6)  # the same solver, uncapped
     res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
     assert res.stats["iter_count"] > 3
+
+
+def test_a_further_solver_of_a_problem_takes_the_iterates_of_one_built_on_its_expressions(
+        monkeypatch):
+    """Solvers after the first of a problem evaluate f and g through one SX Function of
+    it (an MX oracle); reference: nlpsol on the NLP's expressions with the same options
+    and derivative Functions, 40 iterations from the built-in guess, to the last bit."""
+    import casadi as ca
+
+    from bipedopt.optimize import solve
+
+    problem = cached_problem(None, "heel-toe", None)
+    x0 = initial_guess(problem, V)
+    solvers = solve._Solvers(problem, {})
+    solvers._get("cold")  # the first: generates the derivatives from the expressions
+    monkeypatch.setattr(solve, "COST_ITERATIONS", 40)
+    res = solvers.solve_cost(x0, V, 1.0, kind="feasible")
+    assert isinstance(problem._solvers["oracle"], ca.Function)
+    assert res.stats["iter_count"] == 40
+    nlp = problem.nlp
+    v, s = nlp["p"][0], nlp["p"][1]
+    w = ca.SX.sym("w", 2)
+    reference = ca.nlpsol("reference", "ipopt", {
+        "x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w), "f": w[0] * nlp["f"] + w[1] * s,
+        "g": nlp["g"]}, {**solve.DEFAULT_IPOPT, **solve.SOLVER_KINDS["feasible"],
+                         **problem._solvers["derivatives"], "ipopt.max_iter": 40})
+    out = reference(x0=np.r_[x0, 1.0], lbx=np.r_[problem.lbx, 1.0],
+                    ubx=np.r_[problem.ubx, 1.0], lbg=problem.lbg, ubg=problem.ubg,
+                    p=[V, 1.0, 0.0])
+    assert reference.stats()["iter_count"] == 40
+    np.testing.assert_array_equal(np.array(out["x"]).ravel()[:-1], res.x)
+    np.testing.assert_array_equal(np.array(out["lam_g"]).ravel(), res.lam_g)
 
 
 @pytest.mark.slow
@@ -361,13 +397,22 @@ def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
 @pytest.mark.slow
 def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     """``SolveOptions(scale_first=True)`` also applies to a cold start: at an infeasible
-    speed only the λ* stage runs, and finds the λ* of the default (cost first) path."""
-    scale_first = optimize_gait(1.1, "flat-foot", options=SolveOptions(scale_first=True))
+    speed only the λ* stage runs. Reference: the NLP's rows, all within their bounds at
+    the λ* found and not all at the printed limits; the default path (cost first) finds
+    the speed infeasible too. Their λ* need not agree: the λ* problem has local minima
+    (from the cost stage's last iterate IPOPT reaches 1.492, from the guess 1.509)."""
+    v = 1.1
+    scale_first = optimize_gait(v, "flat-foot", options=SolveOptions(scale_first=True))
     assert [s["stage"] for s in scale_first.stats["stages"]] == ["limit scale"]
-    default = optimize_gait(1.1, "flat-foot")
+    default = optimize_gait(v, "flat-foot")
     assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
-    assert scale_first.status == default.status == "infeasible"
-    assert scale_first.limit_scale == pytest.approx(default.limit_scale, rel=1e-6)
+    for sol in (scale_first, default):
+        assert sol.status == "infeasible" and sol.limit_scale > 1.0
+        problem = sol._problem()
+        g = np.array(problem.functions["g"](sol.x, [v, sol.limit_scale])).ravel()
+        assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
+        g1 = np.array(problem.functions["g"](sol.x, [v, 1.0])).ravel()
+        assert np.any(g1 > problem.ubg + 1e-6) or np.any(g1 < problem.lbg - 1e-6)
 
 
 def test_grid_tolerances_of_unmargined_rows_are_the_nlps_constraint_tolerance():

@@ -175,18 +175,28 @@ solves λ* first: past the range end the cost is not solved at all."""
 
 COST_ITERATIONS = 300
 """Iteration cap of a cost solve (IPOPT's own ``max_iter``, 1000, caps the λ* solve):
-feasible speeds converge in fewer; at an infeasible speed the λ* companion takes over."""
+feasible speeds converge in fewer; at an infeasible speed the λ* companion takes over.
+Counted in IPOPT's iterations (it used to count the callback's calls, of which IPOPT's
+restoration phase makes more: flat-foot 1.1 m/s from the built-in guess stopped after
+288 iterations)."""
+
+
+CALLBACK_STEP = 10
+"""IPOPT calls the iteration cap's callback every this many iterations: each call crosses
+into Python (about 1 ms, 7 % of a warm iteration); a cap is honoured at the first
+multiple of this at or past it (:data:`COST_ITERATIONS` is one)."""
 
 
 class _IterationLimit(ca.Callback):
     """IPOPT iteration callback that stops a solve after ``limit`` iterations.
 
-    IPOPT's options are fixed when the solver is created; this sets a cap per call.
+    IPOPT's options are fixed when the solver is created; this sets a cap per call. It
+    is called at iterations 0, :data:`CALLBACK_STEP`, 2 :data:`CALLBACK_STEP`, ... and
+    takes no input (every argument empty: nothing is copied for it).
     """
 
-    def __init__(self, nx: int, ng: int):
+    def __init__(self):
         ca.Callback.__init__(self)
-        self.nx, self.ng = nx, ng
         self.limit, self.count = 10**9, 0
         self.construct("iteration_limit", {})
 
@@ -203,18 +213,12 @@ class _IterationLimit(ca.Callback):
         return "stop"
 
     def get_sparsity_in(self, i):
-        name = ca.nlpsol_out(i)
-        if name == "f":
-            return ca.Sparsity.scalar()
-        if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if name in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        iteration = self.count * CALLBACK_STEP
         self.count += 1
-        return [1 if self.count > self.limit else 0]
+        return [1 if iteration >= self.limit else 0]
 
 
 class _Solvers:
@@ -227,7 +231,7 @@ class _Solvers:
     (``"cold"``: the defaults; ``"warm"``: warm-started multipliers, small initial
     barrier; ``"feasible"``: the same, monotone barrier) are built lazily and share
     one set of derivative Functions (exact Hessian of the Lagrangian, constraint
-    Jacobian, gradient): generating them takes 1.5-2 s, a further solver 0.2 s.
+    Jacobian, gradient): generating them takes 1.5-2 s, a further solver 0.01 s.
     """
 
     def __init__(self, problem: GaitProblem, ipopt: dict):
@@ -241,7 +245,7 @@ class _Solvers:
             nlp = self.problem.nlp
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
-            limit = _IterationLimit(self.problem.nx + 1, self.problem.ng)
+            limit = _IterationLimit()
             if "derivatives" not in cache:
                 root = _root(self.problem)
                 if root is not None:
@@ -252,11 +256,24 @@ class _Solvers:
                     cache["root"] = root
             derivatives = cache.get("derivatives", {})
             opts = {**DEFAULT_IPOPT, **SOLVER_KINDS[kind], **self.ipopt,
-                    "iteration_callback": limit, **derivatives}
-            solver = ca.nlpsol(
-                f"gait_{kind}", "ipopt",
-                {"x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w),
-                 "f": w[0] * nlp["f"] + w[1] * s, "g": nlp["g"]}, opts)
+                    "iteration_callback": limit,
+                    "iteration_callback_step": CALLBACK_STEP, "calc_lam_p": False,
+                    **derivatives}
+            x, p = ca.vertcat(nlp["x"], s), ca.vertcat(v, w)
+            f = w[0] * nlp["f"] + w[1] * s
+            if derivatives:
+                # IPOPT needs only f and g besides them: one SX Function of the problem,
+                # called from a two-node MX oracle (from the expressions, nlpsol builds
+                # its oracle's SX Functions anew for every solver: 0.14-0.4 s each)
+                if "oracle" not in cache:
+                    fg = ca.Function("nlp_fg", [x, p], [f, nlp["g"]])
+                    X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
+                    cache["oracle"] = ca.Function("nlp", [X, P], fg(X, P), ["x", "p"],
+                                                  ["f", "g"])
+                solver = ca.nlpsol(f"gait_{kind}", "ipopt", cache["oracle"], opts)
+            else:  # (the exact derivatives generated from the expressions)
+                solver = ca.nlpsol(f"gait_{kind}", "ipopt",
+                                   {"x": x, "p": p, "f": f, "g": nlp["g"]}, opts)
             if not derivatives:
                 cache["derivatives"] = {name: solver.get_function(f"nlp_{fn}") for name, fn in
                                         (("hess_lag", "hess_l"), ("jac_g", "jac_g"),

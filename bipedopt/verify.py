@@ -30,8 +30,8 @@ import pinocchio as pin
 
 from bipedopt.dynamics.contact import (
     contact_jacobian,
-    contact_motion,
     contact_set,
+    jacobian_rows,
 )
 from bipedopt.dynamics.distribution import distribute_batch, distribution_constraints
 from bipedopt.optimize.evaluate import phase_motion, phase_numbers, swap_paper, transition_impacts
@@ -325,20 +325,28 @@ def verify(solution, n: int = 2000) -> VerificationReport:
 def _grid_kinematics(robot, data, q, v, a, contacts, frames):
     """Contact velocities and accelerations (N, nc) and frame positions on a grid.
 
-    One forward pass per sample (:func:`~bipedopt.dynamics.contact.contact_motion`).
+    One forward pass per sample, with the calls of
+    :func:`~bipedopt.dynamics.contact.contact_motion` (the contacts' rows resolved once).
 
     Returns:
         ``(velocity, acceleration, positions)``: positions maps each id of ``frames``
         to its world translations (N, 3) [m].
     """
+    model = robot.model
     n = len(q)
     nc = sum(c.dim for c in contacts)
     vel, acc = np.zeros((n, nc)), np.zeros((n, nc))
     pos = {fid: np.zeros((n, 3)) for fid in frames}
+    rows = jacobian_rows(robot, contact_set(contacts))
+    world, oMf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, data.oMf
     for k in range(n):
-        vel[k], acc[k] = contact_motion(robot, data, q[k], v[k], a[k], contacts)
-        for fid in pos:
-            pos[fid][k] = data.oMf[fid].translation
+        pin.forwardKinematics(model, data, q[k], v[k], a[k])
+        pin.updateFramePlacements(model, data)
+        for fid, sel, sl in rows:
+            vel[k, sl] = pin.getFrameVelocity(model, data, fid, world).vector[sel]
+            acc[k, sl] = pin.getFrameClassicalAcceleration(model, data, fid, world).vector[sel]
+        for fid, p in pos.items():
+            p[k] = oMf[fid].translation
     return vel, acc, pos
 
 

@@ -139,6 +139,27 @@ def test_contact_motion_matches_finite_differences(hydroid, rng, contacts):
     assert worst < 1e-6
 
 
+@pytest.mark.parametrize("contacts", [GAIT1_LANDING, GAIT2_LANDING], ids=str)
+def test_the_certifications_grid_pass_is_contact_motion(hydroid, rng, contacts):
+    """``verify``'s grid loop (contact rows resolved once) gives contact_motion's values
+    and the frame placements, to the last bit."""
+    from bipedopt.verify import _grid_kinematics
+
+    n = 6
+    q = rng.uniform(-1.0, 1.0, (n, hydroid.model.nq))
+    v, a = rng.standard_normal((n, hydroid.model.nv)), rng.standard_normal((n, hydroid.model.nv))
+    frames = [hydroid.frame_ids["left"]["toe"], hydroid.frame_ids["right"]["heel"]]
+    vel, acc, pos = _grid_kinematics(hydroid, hydroid.model.createData(), q, v, a,
+                                     contact_set(contacts), frames)
+    data = hydroid.model.createData()
+    for k in range(n):
+        ref_vel, ref_acc = contact_motion(hydroid, data, q[k], v[k], a[k], contacts)
+        np.testing.assert_array_equal(vel[k], ref_vel)
+        np.testing.assert_array_equal(acc[k], ref_acc)
+        for fid in frames:
+            np.testing.assert_array_equal(pos[fid][k], data.oMf[fid].translation)
+
+
 def test_jacobian_velocity_rows(hydroid, rng):
     """J v equals the Pinocchio frame velocities (same rows)."""
     q, v = rng.uniform(-1, 1, 9), rng.standard_normal(9)

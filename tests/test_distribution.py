@@ -132,6 +132,32 @@ def test_batch_equals_loop(hydroid, rng, contacts):
 
 
 @pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_batch_terms_are_pinocchios_per_sample(hydroid, rng, contacts):
+    """The stacked h, J and sole levers of a batch, to the last bit, against Pinocchio
+    called sample by sample (rnea, contact_jacobian, the frames' placements)."""
+    from bipedopt.dynamics.contact import contact_frame, contact_set
+    from bipedopt.dynamics.distribution import _batch_terms
+
+    samples = list(_random_samples(hydroid, contacts, rng, 20, v_scale=1.0, a_scale=4.0))
+    qs, vs, accs = (np.array(x) for x in zip(*samples, strict=True))
+    cs = contact_set(contacts)
+    terms = _batch_terms(hydroid, qs, vs, accs, cs)
+    model, data = hydroid.model, hydroid.model.createData()
+    for k, (q, v, a) in enumerate(samples):
+        np.testing.assert_array_equal(terms.h[k], pin.rnea(model, data, q, v, a))
+        np.testing.assert_array_equal(terms.J[k], contact_jacobian(hydroid, q, cs))
+        pin.framesForwardKinematics(model, data, q)
+        for c in cs:
+            lever = data.oMf[contact_frame(hydroid, c)].translation \
+                - data.oMf[hydroid.frame_ids[c.side]["sole"]].translation
+            np.testing.assert_array_equal(terms.levers[c.side][k], lever)
+    bad = qs.copy()
+    bad[3, 2] = np.nan  # checked once for the batch, reported as for one sample
+    with pytest.raises(ParameterError, match=r"q\[2\] .* = nan is invalid: it must be finite"):
+        _batch_terms(hydroid, bad, vs, accs, cs)
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
 def test_batch_with_limits_equals_the_limited_qp(hydroid, rng, contacts):
     """Samples over a limit are re-solved with the limit rows: as the QP built with them.
 

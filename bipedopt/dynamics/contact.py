@@ -179,6 +179,23 @@ def jacobian_from_data(robot: Biped, data: pin.Data, contacts: ContactSet) -> np
     return np.vstack(rows) if rows else np.zeros((0, robot.model.nv))
 
 
+def jacobian_rows(robot: Biped, contacts: ContactSet) -> list[tuple[int, slice, slice]]:
+    """Per contact: its frame id, the rows of that frame's Jacobian it constrains, its slice.
+
+    The Jacobian is the 6 x nv frame Jacobian in world axes (``LOCAL_WORLD_ALIGNED``);
+    the slice is that contact's rows of J as :func:`jacobian_from_data` stacks them.
+    """
+    out, start = [], 0
+    for c in contacts:
+        rows = _ROWS[c.kind]  # evenly spaced: a basic slice (a view, 3x cheaper than a list)
+        step = rows[1] - rows[0] if len(rows) > 1 else 1
+        assert rows == tuple(range(rows[0], rows[-1] + 1, step))
+        out.append((contact_frame(robot, c), slice(rows[0], rows[-1] + 1, step),
+                    slice(start, start + c.dim)))
+        start += c.dim
+    return out
+
+
 def sole_levers(robot: Biped, data: pin.Data, contacts) -> dict[str, np.ndarray]:
     """World vectors (side -> (3,)) from the ``<side>_sole`` frame to the contact point [m].
 

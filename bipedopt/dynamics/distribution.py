@@ -46,7 +46,7 @@ from bipedopt.dynamics.contact import (
     check_vector,
     contact_set,
     contact_slices,
-    jacobian_from_data,
+    jacobian_rows,
     split_by_foot,
     transfer_with_levers,
 )
@@ -552,31 +552,73 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
     over = [i for i, dd in enumerate(out)
             if np.any(np.abs(dd.tau) > torque_max[i] + tol)
             or np.any(np.abs(dd.tau * vs[i][act]) > power_max[i] + tol)]
-    qps = [_sample_qp(robot, terms, i, vs[i], contacts, mu, constraints,
-                      (torque_max[i], power_max[i])) for i in over]
+    if over:
+        out_over = _solve_limited(robot, terms, np.asarray(over), vs, contacts, mu, constraints,
+                                  (torque_max, power_max), tol, num_threads)
+        for i, dd in zip(over, out_over, strict=True):
+            out[i] = dd
+    return out
+
+
+def _solve_limited(robot: Biped, terms: _BatchTerms, idx: np.ndarray, vs, contacts, mu: float,
+                   constraints, limits, tol: float, num_threads) -> list[Distribution]:
+    """The samples ``idx`` of a batch solved with the actuator-limit rows (in parallel).
+
+    The same QPs as :func:`distribution_qp` with ``limits`` builds, to the last bit;
+    their results are assembled on stacked arrays (:func:`_batch_results`), and only a
+    sample with no distribution within the limits is built as a :class:`DistributionQP`
+    for its least-violation wrench.
+    """
+    base = np.asarray(robot.base_v)
+    sub = _BatchTerms(terms.h[idx], terms.J[idx], {s: r[idx] for s, r in terms.levers.items()})
+    C, l, families = _batch_limit_rows(robot, sub, vs[idx], constraints,
+                                       *(x[idx] for x in limits))
+    u = np.full(C.shape[1], np.inf)
     # With limits the feasible set can shrink to (almost) a point, where ProxSuite's
     # infeasibility detection misfires: detect only at 1e-14 and accept an unconverged
     # iterate that meets every row to 1e-6 (scaled).
-    batch = _dense.BatchQP(len(qps))
-    for qp in qps:
-        solver = batch.init_qp_in_place(qp.n, qp.A.shape[0], qp.C.shape[0])
+    batch = _dense.BatchQP(len(idx))
+    for k in range(len(idx)):
+        H, g, A, b = distribution_terms(robot, sub.J[k], sub.h[k])
+        solver = batch.init_qp_in_place(H.shape[0], A.shape[0], C.shape[1])
         _configure(solver, max_iter=1000)
         solver.settings.eps_primal_inf = 1e-14
         solver.settings.eps_dual_inf = 1e-14
-        _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
-    if qps:
-        _solve_in_parallel(batch, num_threads)
-    for j, (i, qp) in enumerate(zip(over, qps, strict=True)):
-        res = batch.get(j).results
-        limited = _result(robot, qp, np.array(res.x),
-                          tol=max(tol, 1e-6 * max(1.0, _inf(qp.b))),
-                          solver=f"proxqp:{res.info.status.name}", iterations=res.info.iter)
-        if limited.status != "ok":  # no distribution within the limits
+        _init(solver, H, g, A, b, C[k], l[k], u)
+    _solve_in_parallel(batch, num_threads)
+    results = [batch.get(k).results for k in range(len(idx))]
+    b = sub.h[:, base]
+    tols = np.maximum(tol, 1e-6 * np.maximum(1.0, np.abs(b).max(axis=1, initial=0.0)))
+    out = _batch_results(robot, sub, np.array([res.x for res in results]), contacts,
+                         (C, families, None), tols,
+                         [f"proxqp:{res.info.status.name}" for res in results],
+                         [res.info.iter for res in results], lower=l)
+    for k, dd in enumerate(out):
+        if dd.status != "ok":  # no distribution within the limits
+            i = int(idx[k])
+            qp = _sample_qp(robot, terms, i, vs[i], contacts, mu, constraints,
+                            tuple(x[i] for x in limits))
             lam, _ = _least_violation(qp)
-            limited = _result(robot, qp, lam, tol=tol,
-                              solver="least-violation:" + res.info.status.name)
-        out[i] = limited
+            out[k] = _result(robot, qp, lam, tol=tol,
+                             solver="least-violation:" + results[k].info.status.name)
     return out
+
+
+def _batch_limit_rows(robot: Biped, terms: _BatchTerms, vs, constraints, torque_max,
+                      power_max):
+    """:func:`_limit_rows` of every sample: C (N, m, nc), l (N, m) and the row families."""
+    C0, families, _ = constraints
+    act = np.asarray(robot.actuated_v)
+    n = terms.J.shape[0]
+    Ja_T, ha = np.swapaxes(terms.J[:, :, act], 1, 2), terms.h[:, act]
+    rows, lows, fams = [np.broadcast_to(C0, (n, *C0.shape))], [np.zeros((n, C0.shape[0]))], []
+    for family, bound in (("torque", torque_max),
+                          ("power", power_max / np.maximum(np.abs(vs[:, act]), 1e-12))):
+        rows += [Ja_T, -Ja_T]
+        lows += [ha - bound, -ha - bound]
+        fams += [family] * (2 * len(act))
+    return (np.concatenate(rows, axis=1), np.concatenate(lows, axis=1),
+            tuple(families) + tuple(fams))
 
 
 @dataclass(frozen=True)
@@ -594,23 +636,40 @@ class _BatchTerms:
 
 
 def _batch_terms(robot: Biped, qs, vs, accs, contacts: ContactSet) -> _BatchTerms:
-    """rnea(q, v, a), the contact Jacobian and the sole levers of each sample (Pinocchio)."""
+    """rnea(q, v, a), the contact Jacobian and the sole levers of each sample (Pinocchio).
+
+    The inputs are checked once for the whole batch (a bad sample is reported as
+    ``robot.check_q`` and ``check_vector`` report it); the loop makes only Pinocchio's
+    calls (the same as :func:`~bipedopt.dynamics.contact.jacobian_from_data` and
+    :func:`~bipedopt.dynamics.contact.sole_levers`).
+    """
     model = robot.model
     data = model.createData()
+    qs, vs, accs = (np.asarray(x, dtype=float) for x in (qs, vs, accs))
     n, nc = qs.shape[0], sum(c.dim for c in contacts)
+    for arr, size, check in ((qs, model.nq, robot.check_q),
+                             (vs, model.nv, lambda x: check_vector(robot, x, "v")),
+                             (accs, model.nv, lambda x: check_vector(robot, x, "a"))):
+        if arr.shape != (n, size) or not np.isfinite(arr).all():
+            for k in range(arr.shape[0]):
+                check(arr[k])
     h, J = np.empty((n, model.nv)), np.empty((n, nc, model.nv))
+    rows = jacobian_rows(robot, contacts)
     ends = [(c.side, robot.frame_ids[c.side][c.role], robot.frame_ids[c.side]["sole"])
             for c in contacts]
     levers = {side: np.empty((n, 3)) for side, _, _ in ends}
+    rnea, jacobians, placements = pin.rnea, pin.computeJointJacobians, pin.updateFramePlacements
+    frame_jacobian, oMf = pin.getFrameJacobian, data.oMf
+    world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
     for k in range(n):
-        q = robot.check_q(qs[k])
-        h[k] = pin.rnea(model, data, q, check_vector(robot, vs[k], "v"),
-                        check_vector(robot, accs[k], "a"))
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        J[k] = jacobian_from_data(robot, data, contacts)
+        q = qs[k]
+        h[k] = rnea(model, data, q, vs[k], accs[k])
+        jacobians(model, data, q)
+        placements(model, data)
+        for fid, sel, sl in rows:
+            J[k, sl] = frame_jacobian(model, data, fid, world)[sel]
         for side, point, sole in ends:
-            levers[side][k] = data.oMf[point].translation - data.oMf[sole].translation
+            levers[side][k] = oMf[point].translation - oMf[sole].translation
     return _BatchTerms(h, J, levers)
 
 
@@ -678,10 +737,14 @@ def _solve_in_parallel(batch, num_threads: int | None) -> None:
 
 
 def _batch_results(robot: Biped, terms: _BatchTerms, lam: np.ndarray, contacts,
-                   constraints, tol: float, solvers, iterations=None) -> list[Distribution]:
-    """:func:`_result` of every sample of a batch (the QPs without actuator rows).
+                   constraints, tol, solvers, iterations=None,
+                   lower: np.ndarray | None = None) -> list[Distribution]:
+    """:func:`_result` of every sample of a batch.
 
-    ``lam`` (N, nc); ``solvers``: one name per sample or one for all; ``iterations``
+    ``lam`` (N, nc); ``constraints`` as :func:`distribution_constraints` gives them
+    (rows ``C lambda >= 0``), or with one matrix per sample, C (N, m, nc), and the rows'
+    lower bounds ``lower`` (N, m) (the QPs with actuator rows); ``tol``: one tolerance
+    or one per sample; ``solvers``: one name per sample or one for all; ``iterations``
     likewise (default 0).
     """
     n_samples = lam.shape[0]
@@ -689,7 +752,8 @@ def _batch_results(robot: Biped, terms: _BatchTerms, lam: np.ndarray, contacts,
     act, base = np.asarray(robot.actuated_v), np.asarray(robot.base_v)
     J, h = terms.J, terms.h
     tau = h[:, act] - np.einsum("kij,ki->kj", J[:, :, act], lam)
-    margin_rows = lam @ C.T
+    margin_rows = lam @ C.T if lower is None else np.einsum("kij,kj->ki", C, lam) - lower
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), (n_samples,))
     rows = {f: _family_rows(families, f) for f in FAMILIES}
     b = h[:, base]
     residual = np.abs(np.einsum("kij,ki->kj", J[:, :, base], lam) - b).max(axis=1)
@@ -711,16 +775,23 @@ def _batch_results(robot: Biped, terms: _BatchTerms, lam: np.ndarray, contacts,
     if isinstance(solvers, str):
         solvers = [solvers] * n_samples
     iterations = [0] * n_samples if iterations is None else iterations
+    # per family its rows' margins (N, rows) and whether they fail, for all samples at once
+    family_margins = {f: margin_rows[:, r] for f, r in rows.items()}
+    fails = np.column_stack([m.min(axis=1) < -tol if m.shape[1] else np.zeros(n_samples, bool)
+                             for m in family_margins.values()] + [dynamics_fails])
+    names = (*family_margins, "dynamics")
+    failing = [tuple(f for f, bad in zip(names, row, strict=True) if bad) if any(row) else ()
+               for row in fails.tolist()]
+    cops = {side: cop[side].tolist() for side in SIDES}
+    residuals = residual.tolist()
     out = []
     for k in range(n_samples):
-        margins = {f: margin_rows[k, r] for f, r in rows.items()}
-        failing = tuple(f for f in FAMILIES if margins[f].size and margins[f].min() < -tol)
-        failing += ("dynamics",) if dynamics_fails[k] else ()
         out.append(Distribution(contacts, tau[k], lam[k],
                                 {side: wrenches[side][k].copy() for side in SIDES},
-                                {side: float(cop[side][k]) for side in SIDES},
-                                "ok" if not failing else "infeasible", failing, margins,
-                                float(residual[k]), solvers[k], int(iterations[k])))
+                                {side: cops[side][k] for side in SIDES},
+                                "infeasible" if failing[k] else "ok", failing[k],
+                                {f: m[k] for f, m in family_margins.items()},
+                                residuals[k], solvers[k], int(iterations[k])))
     return out
 
 

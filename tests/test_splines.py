@@ -216,3 +216,39 @@ def test_lobatto_rejects_one_knot():
 def test_lobatto_rejects_non_integer_nodes():
     with pytest.raises(ParameterError, match=r"nodes_per_interval"):
         lobatto(3, 2.5)
+
+
+def _scalar_basis(n, tau):
+    """The basis sample by sample in Python floats (the loop :func:`basis` vectorizes)."""
+    from bipedopt.gait.splines import _knot_slopes
+
+    h = 1.0 / (n - 1)
+    M = _knot_slopes(n)
+    E = [np.zeros((len(tau), n + 2)) for _ in range(3)]
+    for row, t in enumerate(tau):
+        k = min(int(np.floor(t / h)), n - 2) if t < 1.0 else n - 2
+        s = (t - k * h) / h
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        d00, d10 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1
+        d01, d11 = -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
+        for E_, (b00, b10, b01, b11), scale in ((E[0], (h00, h10, h01, h11), 1.0),
+                                                (E[1], (d00, d10, d01, d11), 1.0 / h),
+                                                (E[2], (e00, e10, e01, e11), 1.0 / h**2)):
+            E_[row, k] += scale * b00
+            E_[row, k + 1] += scale * b01
+            E_[row] += scale * h * (b10 * M[k] + b11 * M[k + 1])
+    return E
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 7])
+def test_the_vectorized_basis_is_the_scalar_one_to_the_last_bit(rng, n):
+    """The NLP's constant matrices must not move by a rounding (IPOPT's path would):
+    Lobatto nodes, uniform grids, random times, the ends, and no sample at all."""
+    taus = [lobatto(n, 7).tau, lobatto(n, 9).tau, np.linspace(0.0, 1.0, 333),
+            rng.uniform(0.0, 1.0, 500), np.array([0.0, 1.0, 0.5, 1.0 - 1e-16, 1e-300]),
+            np.zeros(0)]
+    for tau in taus:
+        for got, ref in zip(basis(n, tau), _scalar_basis(n, tau.tolist()), strict=True):
+            np.testing.assert_array_equal(got, ref)

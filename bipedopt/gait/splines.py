@@ -41,26 +41,33 @@ def _knot_slopes(n: int) -> np.ndarray:
 def _basis(n: int, tau: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     h = 1.0 / (n - 1)
     M = _knot_slopes(n)
-    E = [np.zeros((len(tau), n + 2)) for _ in range(3)]
-    for row, t in enumerate(tau):
-        k = min(int(np.floor(t / h)), n - 2) if t < 1.0 else n - 2
-        s = (t - k * h) / h
-        # Cubic Hermite basis on [k h, (k+1) h] in s in [0, 1].
-        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-        d00, d10 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1
-        d01, d11 = -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-        e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
-        for E_, (b00, b10, b01, b11), scale in (
-            (E[0], (h00, h10, h01, h11), 1.0),
-            (E[1], (d00, d10, d01, d11), 1.0 / h),
-            (E[2], (e00, e10, e01, e11), 1.0 / h**2),
-        ):
-            E_[row, k] += scale * b00
-            E_[row, k + 1] += scale * b01
-            E_[row] += scale * h * (b10 * M[k] + b11 * M[k + 1])
-    for E_ in E:
+    t = np.array(tau, dtype=float)
+    rows = np.arange(len(tau))
+    # the interval of each sample, and s in [0, 1] on it (as ``k h <= t``)
+    k = np.where(t < 1.0, np.minimum(np.floor(t / h).astype(int), n - 2), n - 2)
+    s = (t - k * h) / h
+    # s**2 and s**3 by Python's own float power (libm pow), elementwise as before; the
+    # rest is elementwise IEEE arithmetic in the scalar expressions' order (same bits)
+    s2 = np.array([x**2 for x in s.tolist()])
+    s3 = np.array([x**3 for x in s.tolist()])
+    # Cubic Hermite basis on [k h, (k+1) h] in s in [0, 1].
+    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
+    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
+    d00, d10 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1
+    d01, d11 = -6 * s2 + 6 * s, 3 * s2 - 2 * s
+    e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
+    E = []
+    for (b00, b10, b01, b11), scale in (
+        ((h00, h10, h01, h11), 1.0),
+        ((d00, d10, d01, d11), 1.0 / h),
+        ((e00, e10, e01, e11), 1.0 / h**2),
+    ):
+        E_ = np.zeros((len(tau), n + 2))
+        E_[rows, k] += scale * b00
+        E_[rows, k + 1] += scale * b01
+        E_ += scale * h * (b10[:, None] * M[k] + b11[:, None] * M[k + 1])
         E_.setflags(write=False)
+        E.append(E_)
     return E[0], E[1], E[2]
 
 

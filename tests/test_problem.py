@@ -69,6 +69,25 @@ def _numeric_cost(problem, x, nodes_from=None):
 # -- variables (Tables II and III) ---------------------------------------------------------
 
 
+def test_problems_of_one_robot_share_its_transcription_with_the_same_bits(hydroid, rng):
+    """The SymbolicModel is built once per robot; an NLP built on it evaluates g and the
+    cost to the last bit as one built on a fresh transcription (at a random point)."""
+    from bipedopt.optimize import problem as module
+
+    first = build_problem("flat-foot", robot=hydroid)
+    shared = module._SYMBOLIC[hydroid]
+    again = build_problem("flat-foot", robot=hydroid)
+    assert module._SYMBOLIC[hydroid] is shared
+    module._SYMBOLIC.pop(hydroid)
+    fresh = build_problem("flat-foot", robot=hydroid)
+    assert module._SYMBOLIC[hydroid] is not shared
+    x = rng.uniform(-0.3, 0.3, first.nx)
+    for name in ("g", "cost"):
+        ref = np.array(first.functions[name](x, [0.7, 1.0]))
+        for pr in (again, fresh):
+            np.testing.assert_array_equal(np.array(pr.functions[name](x, [0.7, 1.0])), ref)
+
+
 def test_paper_variable_counts():
     assert _problem("flat-foot", "paper").n_motion == 31  # n_SS = 4, n_DS = 2
     assert _problem("heel-toe", "paper").n_motion == 32  # n_SS = 3, n_DS = 3

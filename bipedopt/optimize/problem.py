@@ -21,6 +21,7 @@ Per step (t = 0 just after the landing impact, :mod:`bipedopt.gait.catalog`):
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -326,12 +327,26 @@ class GaitProblem:
 # -- building ---------------------------------------------------------------------------
 
 
+_SYMBOLIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _symbolic_model(robot) -> SymbolicModel:
+    """The robot's :class:`SymbolicModel`, transcribed once per robot (0.08 s).
+
+    The problems of one robot share it (a sweep builds one per set of added samples).
+    """
+    sym = _SYMBOLIC.get(robot)
+    if sym is None:
+        sym = _SYMBOLIC[robot] = SymbolicModel(robot)
+    return sym
+
+
 class _Builder:
     """Assemble variables, expressions and constraints (internal)."""
 
     def __init__(self, robot, gait: Gait, knots: Knots, options: ProblemOptions):
         self.robot, self.gait, self.knots, self.options = robot, gait, knots, options
-        self.sym = SymbolicModel(robot)
+        self.sym = _symbolic_model(robot)
         self.kin = ChainKinematics(robot)
         self.blocks: list[Block] = []
         self.xs: list[ca.SX] = []

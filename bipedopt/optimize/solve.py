@@ -90,8 +90,11 @@ class SolveOptions:
         scale_first: solve λ* first and the cost only if λ* <= 1 (done anyway from a
             warm start near its limits, :data:`NEAR_LIMIT`, or infeasible). From the
             built-in guess at a speed expected infeasible this halves the time
-            (flat-foot 0.85 / 1.1 m/s: 4.6 / 5.3 s instead of 8.3 / 9.8 s, the same
-            λ*); at a feasible one it costs more (flat-foot 0.6 m/s: 10.1 vs 7.9 s).
+            (flat-foot 0.85 / 1.1 m/s: 4.6 / 5.3 s instead of 8.3 / 9.8 s; measured
+            again with the cap counting IPOPT's iterations: 312 / 384 iterations
+            instead of 418 / 745, at 0.85 the same λ*, at 1.1 another local minimum,
+            1.509 against 1.492); at a feasible one it costs more (flat-foot 0.6 m/s:
+            10.1 vs 7.9 s).
     """
 
     problem: ProblemOptions = field(default_factory=ProblemOptions)

@@ -155,6 +155,8 @@ def test_batch_terms_are_pinocchios_per_sample(hydroid, rng, contacts):
     bad[3, 2] = np.nan  # checked once for the batch, reported as for one sample
     with pytest.raises(ParameterError, match=r"q\[2\] .* = nan is invalid: it must be finite"):
         _batch_terms(hydroid, bad, vs, accs, cs)
+    with pytest.raises(DimensionError, match=r"samples has shape \(19, 9\), expected \(20, 9\)"):
+        _batch_terms(hydroid, qs, vs[:-1], accs, cs)
 
 
 @pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])

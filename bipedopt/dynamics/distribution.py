@@ -653,6 +653,8 @@ def _batch_terms(robot: Biped, qs, vs, accs, contacts: ContactSet) -> _BatchTerm
         if arr.shape != (n, size) or not np.isfinite(arr).all():
             for k in range(arr.shape[0]):
                 check(arr[k])
+            raise DimensionError("samples", (n, size), arr.shape,
+                                 "Give q, v and a with one row per sample each.")
     h, J = np.empty((n, model.nv)), np.empty((n, nc, model.nv))
     rows = jacobian_rows(robot, contacts)
     ends = [(c.side, robot.frame_ids[c.side][c.role], robot.frame_ids[c.side]["sole"])

@@ -49,6 +49,14 @@ _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 6
 """Built problems kept (least recently used first out): each holds its SX graph and IPOPT
 solvers, a few hundred MB; a sweep's certification builds one per set of added samples."""
+_ROOTS: OrderedDict = OrderedDict()
+ROOTS_KEPT = 4
+"""Problems whose derivative Functions were generated (the roots that refined problems
+compose theirs from, :func:`_root`) kept besides :data:`_CACHE`, least recently used
+first out. A sweep's worker alternates between gaits and between NLPs (cold seeds on the
+default transcription, warm walks on the lifted dynamics): with its roots evicted by the
+refined problems of the other gait, it generated them again (the step-0.01 benchmark
+sweep: 17 generations instead of 8, 30 s of its ~440 core-s of solves)."""
 log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
@@ -119,10 +127,20 @@ def cached_problem(robot, gait, knots, distribution="qp",
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        _CACHE[key] = build_problem(gait, robot=robot, knots=knots, options=options)
+        _CACHE[key] = _ROOTS.get(key) or build_problem(gait, robot=robot, knots=knots,
+                                                       options=options)
         while len(_CACHE) > CACHE_SIZE:
             _CACHE.popitem(last=False)
+    if key in _ROOTS:
+        _ROOTS.move_to_end(key)
     return _CACHE[key]
+
+
+def _keep_root(problem: GaitProblem) -> None:
+    """Keep ``problem``, whose derivative Functions were just generated (:data:`_ROOTS`)."""
+    _ROOTS[(id(problem.robot), problem.gait.name, problem.knots, problem.options)] = problem
+    while len(_ROOTS) > ROOTS_KEPT:
+        _ROOTS.popitem(last=False)
 
 
 _DEFAULT_ROBOT: list = []
@@ -251,6 +269,16 @@ class _Solvers:
             limit = _IterationLimit()
             if "derivatives" not in cache:
                 root = _root(self.problem)
+                pr = self.problem
+                if root is None and pr.options.extra_samples:
+                    # no root yet (a walk's first NLP inherits its seed's added samples):
+                    # generate the unrefined problem's, which every later set of added
+                    # samples can compose from (generated here, they would serve this
+                    # sample set only)
+                    base = cached_problem(pr.robot, pr.gait, pr.knots, pr.options.distribution,
+                                          replace(pr.options, extra_samples=()))
+                    _Solvers(base, self.ipopt)._get(kind)
+                    root = _root(pr)
                 if root is not None:
                     from bipedopt.optimize.compose import composed_derivatives
 
@@ -282,6 +310,7 @@ class _Solvers:
                                         (("hess_lag", "hess_l"), ("jac_g", "jac_g"),
                                          ("grad_f", "grad_f"))}
                 cache["root"] = self.problem
+                _keep_root(self.problem)
             cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
 
@@ -317,12 +346,13 @@ def _root(problem: GaitProblem) -> GaitProblem | None:
 
     A built problem that ``problem`` refines by added samples and whose derivative
     Functions were generated (not composed): the one with the most samples. Roots are
-    found through the problems in the cache (a composed problem keeps its root alive,
-    so a root can serve after it has left the cache).
+    found among the kept roots (:data:`_ROOTS`) and through the problems in the cache (a
+    composed problem keeps its root alive, so a root can serve after it has left both).
     """
     from bipedopt.optimize.compose import refines
 
-    roots = {id(r): r for p in _CACHE.values() if (r := p._solvers.get("root")) is not None}
+    roots = {id(r): r for p in (*_CACHE.values(), *_ROOTS.values())
+             if (r := p._solvers.get("root")) is not None}
     roots = [r for r in roots.values() if refines(problem, r)]
     return max(roots, key=lambda r: r.nx, default=None)
 

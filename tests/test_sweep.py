@@ -88,6 +88,35 @@ def test_sweep_finds_the_range_and_bisects_its_ends(call_log):
     assert len(warm) > len(cold)
 
 
+def test_a_range_end_is_bisected_once_the_chains_around_it_are_done():
+    """Without polish the chains' records are final, so a range end's bisection is
+    submitted as soon as every chain holding a speed of it (from one side to the other)
+    is done -- on a pool it then runs beside the last chains -- and only once."""
+    from bipedopt.optimize.sweep import SweepPoint, _bisection_units, _run_bisection
+
+    chains = [[0.2, 0.25, 0.3], [0.35, 0.4, 0.45], [0.5, 0.55]]
+    status = {0.2: "infeasible", 0.25: "optimal", 0.3: "optimal", 0.35: "failed",
+              0.4: "infeasible", 0.45: "infeasible", 0.5: "optimal", 0.55: "optimal"}
+
+    def records(done):
+        return [SweepPoint(v, status[v], 1.0, 0.3, 0.1, 0.9, [], "up", 0.1, 1)
+                for i in done for v in chains[i]]
+
+    started: set = set()
+
+    def units(done):
+        out = _bisection_units("heel-toe", records(done), chains, set(done), started, 0.005,
+                               None, None, "out.csv", fake_solver)
+        assert all(fn is _run_bisection for fn, _ in out)
+        return [(args[1], args[2], args[3]) for _, args in out]
+
+    assert units([0]) == [(0.2, 0.25, False)]  # inside the first chain
+    assert units([0]) == []  # once
+    # 0.3 -> 0.4 across the failed 0.35: needs the second chain; 0.45 -> 0.5 the third
+    assert units([0, 1]) == [(0.3, 0.4, True)]
+    assert units([0, 1, 2]) == [(0.45, 0.5, False)]
+
+
 def test_resumption_keeps_every_point_and_solves_none_twice(tmp_path, monkeypatch):
     from collections import Counter
 

@@ -646,6 +646,30 @@ def _polish_units(g, points, chains, knots, robot, out, solver, round_):
     return units
 
 
+def _bisection_units(g, points, chains, finished, started, resolution, knots, robot, out,
+                     solver) -> list:
+    """Bisection units of the range ends found so far that ``started`` does not hold yet.
+
+    Range ends are between an optimal and an infeasible speed; a "failed" speed (solver
+    or certification failure) is a hole, not an end: it is skipped. ``points`` are the
+    chains' records (and a polish's, not a bisection's), and an end counts once every
+    chain holding a speed from one side to the other is ``finished`` (indices into
+    ``chains``).
+    """
+    done = {round(float(v), 9) for i in finished for v in chains[i]}
+    ordered = sorted((p for p in points if p.status != "failed"), key=lambda p: p.speed)
+    units = []
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        if (a.status == "optimal") == (b.status == "optimal") or (a.speed, b.speed) in started:
+            continue
+        between = [v for c in chains for v in c if a.speed - 1e-9 <= v <= b.speed + 1e-9]
+        if all(round(float(v), 9) in done for v in between):
+            started.add((a.speed, b.speed))
+            units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",
+                                           resolution, knots, robot, out, solver)))
+    return units
+
+
 def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     """Work unit: bisect the boundary between ``lo`` and ``hi`` (``lo_ok``: lo feasible)."""
     store = _Store(out, gait)
@@ -786,9 +810,29 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     def tick():
         bar.show(_unique(points + list(store.done().values())))
 
+    started: set = set()  # the range ends whose bisection was submitted
+    chain_points: list[SweepPoint] = []  # the chains' records (not the bisections')
+    finished: set[int] = set()  # the chains done
+    taken = [0]
+
+    def bisections(records, done) -> list:
+        return _bisection_units(g, records, chains, done, started, resolution, knots,
+                                robot, out, solver)
+
+    def follow(i):
+        # (called after each unit, once its points are in ``points``)
+        new, taken[0] = points[taken[0]:], len(points)
+        if i < len(chains):
+            finished.add(i)
+            chain_points.extend(new)
+        # without polish the chains' records are final: a range end is bisected as soon
+        # as the chains around it have finished, while the others still run
+        return bisections(chain_points, finished) if resolution and not polish else []
+
     try:
         units = [(_run_chain, (g, c, knots, robot, out, solver)) for c in chains]
-        for batch in _run_units(executor, units, tick if progress else None):
+
+        for batch in _run_units(executor, units, tick if progress else None, follow=follow):
             points.extend(batch)
             bar.show(points)
         for round_ in range(1, POLISH_ROUNDS + 1) if polish else ():
@@ -803,15 +847,8 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             if not gains:
                 break
         points = _unique(points)
-        if resolution:
-            units = []
-            # range ends are between an optimal and an infeasible speed; a "failed" speed
-            # (solver or certification failure) is a hole, not an end: it is skipped
-            ordered = sorted((p for p in points if p.status != "failed"), key=lambda p: p.speed)
-            for a, b in zip(ordered, ordered[1:], strict=False):
-                if (a.status == "optimal") != (b.status == "optimal"):
-                    units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",
-                                                   resolution, knots, robot, out, solver)))
+        if resolution:  # the range ends not bisected yet (all of them after a polish)
+            units = bisections(points if polish else chain_points, set(range(len(chains))))
             for batch in _run_units(executor, units, tick if progress else None):
                 points.extend(batch)
                 bar.show(points)
@@ -887,25 +924,37 @@ def _knots_dict(knots):
     return {"ss": int(ss), "ds": int(ds)}
 
 
-def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0):
+def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0, follow=None):
     """Run work units here or on ``executor``; yield each unit's points as it finishes.
 
     ``tick()`` is called every ``every`` seconds while units run on the executor (the
-    progress line counts the points already appended to the store).
+    progress line counts the points already appended to the store). ``follow(i)``, called
+    after the caller has taken the points of unit ``i`` (units numbered in submission
+    order), returns further units to run (none by default).
     """
+    units = list(units)
     if executor is None:
-        for fn, args in units:
+        i = 0
+        while i < len(units):
+            fn, args = units[i]
             yield fn(*args)
+            units += follow(i) if follow is not None else []
+            i += 1
         return
-    futures: list[Future] = [executor.submit(fn, *args) for fn, args in units]
     from concurrent.futures import FIRST_COMPLETED, wait
 
+    futures: dict[Future, int] = {executor.submit(fn, *args): i
+                                  for i, (fn, args) in enumerate(units)}
     try:
         pending = set(futures)
         while pending:
             done, pending = wait(pending, timeout=every, return_when=FIRST_COMPLETED)
             for fut in done:
                 yield fut.result()
+                for fn, args in follow(futures[fut]) if follow is not None else []:
+                    new = executor.submit(fn, *args)
+                    futures[new] = len(futures)
+                    pending.add(new)
             if not done and tick is not None:
                 tick()
     except KeyboardInterrupt:

@@ -831,7 +831,6 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
 
     try:
         units = [(_run_chain, (g, c, knots, robot, out, solver)) for c in chains]
-
         for batch in _run_units(executor, units, tick if progress else None, follow=follow):
             points.extend(batch)
             bar.show(points)

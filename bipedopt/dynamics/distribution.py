@@ -243,18 +243,12 @@ def _limit_rows(robot: Biped, J, h, v, C, l, families, sides, limits):
         |\Gamma_j| \le \Gamma_{max,j}, \qquad |\Gamma_j \dot q_j| \le P_{max,j}
         \iff |\Gamma_j| \le P_{max,j} / |\dot q_j|
     """
-    torque_max, power_max = (np.asarray(x, dtype=float) for x in limits)
-    act = np.asarray(robot.actuated_v)
-    Ja_T, ha, qd = J[:, act].T, h[act], v[act]
-    rows, lows, fams = [], [], []
-    for family, bound in (("torque", torque_max),
-                          ("power", power_max / np.maximum(np.abs(qd), 1e-12))):
-        rows += [Ja_T, -Ja_T]  # Gamma <= bound and -Gamma <= bound
-        lows += [ha - bound, -ha - bound]
-        fams += [family] * (2 * len(act))
-    names = [n for n in robot.actuated_joint_names] * 4
-    return (np.vstack([C, *rows]), np.concatenate([l, *lows]), tuple(families) + tuple(fams),
-            tuple(sides) + tuple(names))
+    C_all, l_all, fams = _batch_limit_rows(
+        robot, _BatchTerms(np.asarray(h)[None], np.asarray(J)[None], {}),
+        np.asarray(v)[None], (C, families, sides),
+        *(np.asarray(x, dtype=float)[None] for x in limits))
+    l_all[0, :len(l)] = l
+    return C_all[0], l_all[0], fams, tuple(sides) + tuple(robot.actuated_joint_names) * 4
 
 
 # -- the result ---------------------------------------------------------------------------
@@ -606,7 +600,12 @@ def _solve_limited(robot: Biped, terms: _BatchTerms, idx: np.ndarray, vs, contac
 
 def _batch_limit_rows(robot: Biped, terms: _BatchTerms, vs, constraints, torque_max,
                       power_max):
-    """:func:`_limit_rows` of every sample: C (N, m, nc), l (N, m) and the row families."""
+    """The actuator-limit rows of every sample appended to C: C (N, m, nc), l (N, m), families.
+
+    ``C lambda >= l`` with, after C's rows, Gamma <= bound and -Gamma <= bound for the
+    torques, then for the powers (bound P_max / |qdot|); :func:`_limit_rows` is its
+    one-sample case.
+    """
     C0, families, _ = constraints
     act = np.asarray(robot.actuated_v)
     n = terms.J.shape[0]
@@ -614,7 +613,7 @@ def _batch_limit_rows(robot: Biped, terms: _BatchTerms, vs, constraints, torque_
     rows, lows, fams = [np.broadcast_to(C0, (n, *C0.shape))], [np.zeros((n, C0.shape[0]))], []
     for family, bound in (("torque", torque_max),
                           ("power", power_max / np.maximum(np.abs(vs[:, act]), 1e-12))):
-        rows += [Ja_T, -Ja_T]
+        rows += [Ja_T, -Ja_T]  # Gamma <= bound and -Gamma <= bound
         lows += [ha - bound, -ha - bound]
         fams += [family] * (2 * len(act))
     return (np.concatenate(rows, axis=1), np.concatenate(lows, axis=1),

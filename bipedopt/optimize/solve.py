@@ -263,28 +263,12 @@ class _Solvers:
     def _get(self, kind: str):
         cache = self.problem._solvers
         if (kind, self.key) not in cache:
+            if "derivatives" not in cache:
+                self._compose(kind)
             nlp = self.problem.nlp
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
             limit = _IterationLimit()
-            if "derivatives" not in cache:
-                root = _root(self.problem)
-                pr = self.problem
-                if root is None and pr.options.extra_samples:
-                    # no root yet (a walk's first NLP inherits its seed's added samples):
-                    # generate the unrefined problem's, which every later set of added
-                    # samples can compose from (generated here, they would serve this
-                    # sample set only)
-                    base = cached_problem(pr.robot, pr.gait, pr.knots, pr.options.distribution,
-                                          replace(pr.options, extra_samples=()))
-                    _Solvers(base, self.ipopt)._get(kind)
-                    root = _root(pr)
-                if root is not None:
-                    from bipedopt.optimize.compose import composed_derivatives
-
-                    cache["derivatives"] = composed_derivatives(
-                        self.problem, root, root._solvers["derivatives"])
-                    cache["root"] = root
             derivatives = cache.get("derivatives", {})
             opts = {**DEFAULT_IPOPT, **SOLVER_KINDS[kind], **self.ipopt,
                     "iteration_callback": limit,
@@ -302,10 +286,9 @@ class _Solvers:
                     cache["oracle"] = ca.Function("nlp", [X, P], fg(X, P), ["x", "p"],
                                                   ["f", "g"])
                 solver = ca.nlpsol(f"gait_{kind}", "ipopt", cache["oracle"], opts)
-            else:  # (the exact derivatives generated from the expressions)
+            else:  # the exact derivatives, generated from the expressions: a root
                 solver = ca.nlpsol(f"gait_{kind}", "ipopt",
                                    {"x": x, "p": p, "f": f, "g": nlp["g"]}, opts)
-            if not derivatives:
                 cache["derivatives"] = {name: solver.get_function(f"nlp_{fn}") for name, fn in
                                         (("hess_lag", "hess_l"), ("jac_g", "jac_g"),
                                          ("grad_f", "grad_f"))}
@@ -313,6 +296,25 @@ class _Solvers:
                 _keep_root(self.problem)
             cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
+
+    def _compose(self, kind: str) -> None:
+        """The derivatives of a problem refining a root, composed from the root's."""
+        pr = self.problem
+        root = _root(pr)
+        if root is None and pr.options.extra_samples:
+            # no root yet (a walk's first NLP inherits its seed's added samples): generate
+            # the unrefined problem's, which every later set of added samples can compose
+            # from (generated here, they would serve this sample set only)
+            base = cached_problem(pr.robot, pr.gait, pr.knots, pr.options.distribution,
+                                  replace(pr.options, extra_samples=()))
+            _Solvers(base, self.ipopt)._get(kind)
+            root = _root(pr)
+        if root is not None:
+            from bipedopt.optimize.compose import composed_derivatives
+
+            pr._solvers["derivatives"] = composed_derivatives(pr, root,
+                                                              root._solvers["derivatives"])
+            pr._solvers["root"] = root
 
     def _solve(self, x0, v, weights, s_bounds, s0, dual=None, limit=None,
                kind=None) -> Result:

@@ -813,7 +813,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     started: set = set()  # the range ends whose bisection was submitted
     chain_points: list[SweepPoint] = []  # the chains' records (not the bisections')
     finished: set[int] = set()  # the chains done
-    taken = [0]
+    taken = 0  # the points already sorted into chain_points
 
     def bisections(records, done) -> list:
         return _bisection_units(g, records, chains, done, started, resolution, knots,
@@ -821,7 +821,8 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
 
     def follow(i):
         # (called after each unit, once its points are in ``points``)
-        new, taken[0] = points[taken[0]:], len(points)
+        nonlocal taken
+        new, taken = points[taken:], len(points)
         if i < len(chains):
             finished.add(i)
             chain_points.extend(new)

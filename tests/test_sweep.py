@@ -380,7 +380,6 @@ def test_problem_cache_is_bounded(monkeypatch):
 
     monkeypatch.setattr(solve, "CACHE_SIZE", 2)
     monkeypatch.setattr(solve, "_CACHE", type(solve._CACHE)())
-    monkeypatch.setattr(solve, "_ROOTS", type(solve._ROOTS)())
     opts = ProblemOptions(lifted=False, nodes_per_interval=2, ds_nodes_per_interval=2)
     first = solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts)
     assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is first
@@ -388,35 +387,6 @@ def test_problem_cache_is_bounded(monkeypatch):
     solve.cached_problem(None, "heel-toe", (5, 3), "paper", opts)
     assert len(solve._CACHE) == 2
     assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is not first  # evicted
-
-
-def test_roots_outlive_the_problem_cache(monkeypatch):
-    """A problem whose derivatives were generated (a root) is kept besides the LRU cache:
-    asked for again after its eviction, it is the same object, and a problem refining it
-    built after the eviction composes its derivatives from it (no generation)."""
-    from dataclasses import replace
-
-    from bipedopt.optimize import solve
-    from bipedopt.optimize.problem import ProblemOptions
-
-    monkeypatch.setattr(solve, "CACHE_SIZE", 1)
-    monkeypatch.setattr(solve, "ROOTS_KEPT", 1)
-    monkeypatch.setattr(solve, "_CACHE", type(solve._CACHE)())
-    monkeypatch.setattr(solve, "_ROOTS", type(solve._ROOTS)())
-    opts = ProblemOptions(lifted=False, nodes_per_interval=2, ds_nodes_per_interval=2)
-    root = solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts)
-    solve._Solvers(root, {})._get("cold")  # generates its derivatives
-    other = solve.cached_problem(None, "heel-toe", (4, 3), "paper", opts)
-    assert list(solve._CACHE.values()) == [other]
-    assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is root
-    refined = solve.cached_problem(None, "heel-toe", (3, 3), "paper",
-                                   replace(opts, extra_samples=(("ss", 0.37),)))
-    assert list(solve._CACHE.values()) == [refined]
-    assert solve._root(refined) is root
-    solve._Solvers(refined, {})._get("cold")
-    assert refined._solvers["root"] is root  # composed, not generated
-    solve._Solvers(other, {})._get("cold")  # a second generated root: the first leaves
-    assert list(solve._ROOTS.values()) == [other]
 
 
 def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
@@ -598,25 +568,3 @@ def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):
     assert calls[3]["options"].problem == replace(SolveOptions().problem, lift_dynamics=True)
 
 
-def test_a_refined_problem_without_a_root_composes_from_the_unrefined_one(monkeypatch):
-    """The first NLP of a walk can come with its seed's added samples: the unrefined
-    problem's derivatives are generated then, and this one's composed from them (so that
-    every later set of added samples composes too)."""
-    from dataclasses import replace
-
-    from bipedopt.optimize import solve
-    from bipedopt.optimize.problem import ProblemOptions
-
-    monkeypatch.setattr(solve, "_CACHE", type(solve._CACHE)())
-    monkeypatch.setattr(solve, "_ROOTS", type(solve._ROOTS)())
-    opts = ProblemOptions(lifted=False, nodes_per_interval=2, ds_nodes_per_interval=2)
-    refined = solve.cached_problem(None, "heel-toe", (3, 3), "paper",
-                                   replace(opts, extra_samples=(("ds", 0.41),)))
-    solve._Solvers(refined, {})._get("warm")
-    root = refined._solvers["root"]
-    assert root is solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts)
-    assert root._solvers["root"] is root and list(solve._ROOTS.values()) == [root]
-    other = solve.cached_problem(None, "heel-toe", (3, 3), "paper",
-                                 replace(opts, extra_samples=(("ss", 0.6),)))
-    solve._Solvers(other, {})._get("warm")
-    assert other._solvers["root"] is root

@@ -235,6 +235,9 @@ class GaitProblem:
         nlp: dict ``{x, p, f, g}`` of SX expressions; p = [v, limit_scale].
         functions: CasADi Functions of (x, p): ``cost``, ``g``, ``phase_params``.
         build_seconds: time spent building.
+        cost_terms: per sample label, its quadrature weight and its term e of the cost
+            (8), ``cost = sum(w * e)`` (the structure :mod:`bipedopt.optimize.kernels`
+            differentiates sample by sample).
     """
 
     robot: object
@@ -252,6 +255,7 @@ class GaitProblem:
     functions: dict[str, ca.Function]
     build_seconds: float
     kinematics: ChainKinematics = field(repr=False)
+    cost_terms: dict = field(default_factory=dict, repr=False)
     _solvers: dict = field(default_factory=dict, repr=False)
 
     def complete(self, x: np.ndarray, v: float) -> np.ndarray:
@@ -361,6 +365,7 @@ class _Builder:
         self._jac_cache: dict = {}
         self.lifted: list[tuple[Block, ca.SX]] = []
         self._impact_cache: dict = {}
+        self.cost_terms: dict[str, tuple[float, ca.SX]] = {}
 
     # variables
     def var(self, name: str, labels: list[str], lb, ub) -> ca.SX:
@@ -741,6 +746,7 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                 b.add("actuation", label, tau / tau_unit - tau_all[k * na:(k + 1) * na], 0.0, 0.0)
                 tau = tau_unit * tau_all[k * na:(k + 1) * na]
             cost += Ti * lay.quadrature_w[k] * ca.sumsqr(tau)
+            b.cost_terms[label] = (lay.quadrature_w[k], Ti * ca.sumsqr(tau) / d)
             for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
                 rec[name].append(value.T)
             _contact_rows(b, contacts, C, lam, label)
@@ -753,8 +759,8 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
                 for point in ("heel", "toe"):
                     if (side, point) not in excluded:
                         b.add("clearance", f"{label} {side} {point}",
-                              b.point_height(side, point, q)
-                              - options.clearance_margin * 4 * tau_k * (1 - tau_k))
+                              b.point_height(side, point, q),
+                              options.clearance_margin * 4 * tau_k * (1 - tau_k))
         if reaction:
             b.lifted.append((b.block(f"{key}.reaction"), ca.vertcat(*reaction_defs)))
         if lift_tau:
@@ -808,7 +814,7 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
         robot=robot, gait=gait, knots=knots, options=options, blocks=b.blocks,
         n_motion=n_motion, nx=x.shape[0], rows=b.rows, lbx=np.array(b.lbx),
         ubx=np.array(b.ubx), phases=layouts, nlp={"x": x, "p": p, "f": cost, "g": g},
-        functions=functions, build_seconds=0.0, kinematics=kin)
+        functions=functions, build_seconds=0.0, kinematics=kin, cost_terms=b.cost_terms)
     problem.build_seconds = time.perf_counter() - t_start
     return problem
 

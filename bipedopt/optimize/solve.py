@@ -19,8 +19,8 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
    limits.
 4. The result is certified by :func:`bipedopt.verify`; where a sampled family fails
    between samples, samples are added there and the problem re-solved (warm; the
-   refined NLP's derivatives are composed from the first one's,
-   :mod:`bipedopt.optimize.compose`). Only a passing report gives
+   refined NLP's derivatives reuse the first one's per-sample kernels,
+   :mod:`bipedopt.optimize.kernels`). Only a passing report gives
    ``status == "optimal"``. If a re-solve with added samples fails, λ* on that refined
    NLP tells why: above 1, the speed is infeasible once the constraints hold there too
    (the result carries that λ* and gait); otherwise ``"failed"``.
@@ -49,14 +49,6 @@ _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 6
 """Built problems kept (least recently used first out): each holds its SX graph and IPOPT
 solvers, a few hundred MB; a sweep's certification builds one per set of added samples."""
-_ROOTS: OrderedDict = OrderedDict()
-ROOTS_KEPT = 4
-"""Problems whose derivative Functions were generated (the roots that refined problems
-compose theirs from, :func:`_root`) kept besides :data:`_CACHE`, least recently used
-first out. A sweep's worker alternates between gaits and between NLPs (cold seeds on the
-default transcription, warm walks on the lifted dynamics): with its roots evicted by the
-refined problems of the other gait, it generated them again (the step-0.01 benchmark
-sweep: 17 generations instead of 8, 30 s of its ~440 core-s of solves)."""
 log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
@@ -127,20 +119,10 @@ def cached_problem(robot, gait, knots, distribution="qp",
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        _CACHE[key] = _ROOTS.get(key) or build_problem(gait, robot=robot, knots=knots,
-                                                       options=options)
+        _CACHE[key] = build_problem(gait, robot=robot, knots=knots, options=options)
         while len(_CACHE) > CACHE_SIZE:
             _CACHE.popitem(last=False)
-    if key in _ROOTS:
-        _ROOTS.move_to_end(key)
     return _CACHE[key]
-
-
-def _keep_root(problem: GaitProblem) -> None:
-    """Keep ``problem``, whose derivative Functions were just generated (:data:`_ROOTS`)."""
-    _ROOTS[(id(problem.robot), problem.gait.name, problem.knots, problem.options)] = problem
-    while len(_ROOTS) > ROOTS_KEPT:
-        _ROOTS.popitem(last=False)
 
 
 _DEFAULT_ROBOT: list = []
@@ -252,7 +234,9 @@ class _Solvers:
     (``"cold"``: the defaults; ``"warm"``: warm-started multipliers, small initial
     barrier; ``"feasible"``: the same, monotone barrier) are built lazily and share
     one set of derivative Functions (exact Hessian of the Lagrangian, constraint
-    Jacobian, gradient): generating them takes 1.5-2 s, a further solver 0.01 s.
+    Jacobian, gradient), assembled from per-sample kernels
+    (:func:`bipedopt.optimize.kernels.kernel_derivatives`: 0.3-0.5 s for a problem's
+    first kernels, 0.1 s when they are known); a further solver takes 0.01 s.
     """
 
     def __init__(self, problem: GaitProblem, ipopt: dict):
@@ -264,57 +248,29 @@ class _Solvers:
         cache = self.problem._solvers
         if (kind, self.key) not in cache:
             if "derivatives" not in cache:
-                self._compose(kind)
+                from bipedopt.optimize.kernels import kernel_derivatives
+
+                cache["derivatives"] = kernel_derivatives(self.problem)
             nlp = self.problem.nlp
             v, s = nlp["p"][0], nlp["p"][1]
             w = ca.SX.sym("w", 2)
             limit = _IterationLimit()
-            derivatives = cache.get("derivatives", {})
             opts = {**DEFAULT_IPOPT, **SOLVER_KINDS[kind], **self.ipopt,
                     "iteration_callback": limit,
                     "iteration_callback_step": CALLBACK_STEP, "calc_lam_p": False,
-                    **derivatives}
-            x, p = ca.vertcat(nlp["x"], s), ca.vertcat(v, w)
-            f = w[0] * nlp["f"] + w[1] * s
-            if derivatives:
-                # IPOPT needs only f and g besides them: one SX Function of the problem,
-                # called from a two-node MX oracle (from the expressions, nlpsol builds
-                # its oracle's SX Functions anew for every solver: 0.14-0.4 s each)
-                if "oracle" not in cache:
-                    fg = ca.Function("nlp_fg", [x, p], [f, nlp["g"]])
-                    X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
-                    cache["oracle"] = ca.Function("nlp", [X, P], fg(X, P), ["x", "p"],
-                                                  ["f", "g"])
-                solver = ca.nlpsol(f"gait_{kind}", "ipopt", cache["oracle"], opts)
-            else:  # the exact derivatives, generated from the expressions: a root
-                solver = ca.nlpsol(f"gait_{kind}", "ipopt",
-                                   {"x": x, "p": p, "f": f, "g": nlp["g"]}, opts)
-                cache["derivatives"] = {name: solver.get_function(f"nlp_{fn}") for name, fn in
-                                        (("hess_lag", "hess_l"), ("jac_g", "jac_g"),
-                                         ("grad_f", "grad_f"))}
-                cache["root"] = self.problem
-                _keep_root(self.problem)
+                    **cache["derivatives"]}
+            if "oracle" not in cache:
+                # IPOPT needs only f and g besides the derivatives: one SX Function of the
+                # problem, called from a two-node MX oracle (from the expressions, nlpsol
+                # builds its oracle's SX Functions anew for every solver: 0.14-0.4 s each)
+                x, p = ca.vertcat(nlp["x"], s), ca.vertcat(v, w)
+                fg = ca.Function("nlp_fg", [x, p], [w[0] * nlp["f"] + w[1] * s, nlp["g"]])
+                X, P = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", p.shape[0])
+                cache["oracle"] = ca.Function("nlp", [X, P], fg(X, P), ["x", "p"],
+                                              ["f", "g"])
+            solver = ca.nlpsol(f"gait_{kind}", "ipopt", cache["oracle"], opts)
             cache[kind, self.key] = (solver, limit)
         return cache[kind, self.key]
-
-    def _compose(self, kind: str) -> None:
-        """The derivatives of a problem refining a root, composed from the root's."""
-        pr = self.problem
-        root = _root(pr)
-        if root is None and pr.options.extra_samples:
-            # no root yet (a walk's first NLP inherits its seed's added samples): generate
-            # the unrefined problem's, which every later set of added samples can compose
-            # from (generated here, they would serve this sample set only)
-            base = cached_problem(pr.robot, pr.gait, pr.knots, pr.options.distribution,
-                                  replace(pr.options, extra_samples=()))
-            _Solvers(base, self.ipopt)._get(kind)
-            root = _root(pr)
-        if root is not None:
-            from bipedopt.optimize.compose import composed_derivatives
-
-            pr._solvers["derivatives"] = composed_derivatives(pr, root,
-                                                              root._solvers["derivatives"])
-            pr._solvers["root"] = root
 
     def _solve(self, x0, v, weights, s_bounds, s0, dual=None, limit=None,
                kind=None) -> Result:
@@ -341,22 +297,6 @@ class _Solvers:
     def solve_scale(self, x0, v, scale0, dual=None, kind=None) -> Result:
         """The companion problem: the smallest limit scale (``result.scale``)."""
         return self._solve(x0, v, (0.0, 1.0), (1e-3, 1e3), scale0, dual, kind=kind)
-
-
-def _root(problem: GaitProblem) -> GaitProblem | None:
-    """The root to compose ``problem``'s derivatives from, or None.
-
-    A built problem that ``problem`` refines by added samples and whose derivative
-    Functions were generated (not composed): the one with the most samples. Roots are
-    found among the kept roots (:data:`_ROOTS`) and through the problems in the cache (a
-    composed problem keeps its root alive, so a root can serve after it has left both).
-    """
-    from bipedopt.optimize.compose import refines
-
-    roots = {id(r): r for p in (*_CACHE.values(), *_ROOTS.values())
-             if (r := p._solvers.get("root")) is not None}
-    roots = [r for r in roots.values() if refines(problem, r)]
-    return max(roots, key=lambda r: r.nx, default=None)
 
 
 def _check_speed(v) -> float:

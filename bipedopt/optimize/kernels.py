@@ -1,0 +1,191 @@
+"""Exact derivatives of a gait NLP, assembled from per-sample kernels.
+
+With the lifted transcription (:attr:`ProblemOptions.lifted`) every constraint sample's
+rows and its term of the cost depend on a few variables only: that sample's spline
+values, closed-chain angles and wrenches, and d. The samples of one phase are the same
+function of their own variables (the row bounds carry what differs, such as the
+clearance taper), so one *kernel* per phase and sample kind, differentiated once,
+serves all of them:
+
+    L(x, lam) = sum_k [lam_k^T g_k(P_k x) + w_k e_k(P_k x)] + lam_r^T g_r(x)
+
+with P_k the 0/1 selection of sample k's variables, w_k its quadrature weight, e_k its
+cost term (:attr:`GaitProblem.cost_terms`) and g_r the remaining rows (impacts,
+boundaries, spline ties), differentiated as one expression. The Hessian, the constraint
+Jacobian and the cost gradient are each kernel's, mapped over its samples
+(``Function.map``) and scattered into the NLP's sparsity by one constant sparse matrix.
+
+Kernels are recognised by their expression (two samples share one when their
+Functions, with generic inputs, serialize alike), not by what the builder meant, and
+kept in a process-wide cache: a refined NLP (certification's added samples) and every
+problem of the same gait reuse them. Generating the heel-toe NLP's derivatives takes
+about 0.5 s this way instead of 1.4 s from the whole expression, and their values are
+those of CasADi's derivatives of that expression to rounding (tested).
+"""
+
+from __future__ import annotations
+
+import re
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+SAMPLE_LABEL = re.compile(r"^(\w+\[\d+\])")
+"""A row label that starts with a sample label, e.g. ``"ss[3] right toe"``."""
+
+KERNELS_KEPT = 64
+"""Differentiated kernels kept by the process (least recently used dropped first)."""
+
+_KERNELS: OrderedDict[str, _Kernel] = OrderedDict()
+
+
+@dataclass
+class _Kernel:
+    """The derivatives of one kernel ``out(xl, v)``: ``nr`` rows, then a cost term if any."""
+
+    nr: int
+    hess: ca.Function  # (xl, v, lam) -> triu of the Hessian of lam^T out
+    jac: ca.Function | None  # (xl, v) -> (rows, d rows / d xl); None without rows
+    grad: ca.Function | None  # (xl, v) -> (term, d term / d xl); None without a term
+
+
+@dataclass
+class _Group:
+    """Rows (and a cost term) that one kernel evaluates, with its variables."""
+
+    rows: list[int]
+    idx: list[int]  # the variables (x, s) it depends on, ascending
+    weight: float | None  # the quadrature weight of its cost term (None: no term)
+    function: ca.Function  # (xl, v) -> out, on the NLP's own symbols
+
+
+def _kernel(group: _Group) -> tuple[str, _Kernel]:
+    """The group's kernel: its signature and its derivatives (cached by signature)."""
+    f, nr = group.function, len(group.rows)
+    xg, vg = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("v")
+    out = f.call([xg, vg])[0]
+    key = f"{nr} {group.weight is not None} " + \
+        ca.Function("kernel", [xg, vg], [out]).serialize()
+    if key in _KERNELS:
+        _KERNELS.move_to_end(key)
+        return key, _KERNELS[key]
+    lam = ca.SX.sym("lam", out.shape[0])
+    rows, term = out[:nr], out[nr:]
+    kern = _Kernel(
+        nr=nr,
+        hess=ca.Function("kernel_hess", [xg, vg, lam],
+                         [ca.triu(ca.hessian(ca.dot(lam, out), xg)[0])]),
+        jac=ca.Function("kernel_jac", [xg, vg], [rows, ca.jacobian(rows, xg)]) if nr else None,
+        grad=ca.Function("kernel_grad", [xg, vg], [term, ca.jacobian(term, xg)])
+        if group.weight is not None else None)
+    _KERNELS[key] = kern
+    while len(_KERNELS) > KERNELS_KEPT:
+        _KERNELS.popitem(last=False)
+    return key, kern
+
+
+def _groups(problem, X: ca.SX) -> list[_Group]:
+    """The NLP's rows and cost terms as groups: one per sample, the spline ties, the rest."""
+    g, v = problem.nlp["g"], problem.nlp["p"][0]
+    by_label: dict[str, list[int]] = {}
+    spline, rest = [], []
+    for r in problem.rows:
+        m = SAMPLE_LABEL.match(r.label)
+        rows = list(range(r.start, r.start + r.size))
+        if r.family == "spline":  # (per-sample basis constants: no two alike)
+            spline.extend(rows)
+        elif m and m.group(1) in problem.cost_terms:
+            by_label.setdefault(m.group(1), []).extend(rows)
+        else:
+            rest.extend(rows)
+    sparsity = ca.jacobian_sparsity(g, X).T  # column j: the variables of row j
+    colind, var = sparsity.colind(), sparsity.row()
+    xs = ca.vertsplit(X)
+
+    def group(rows, term=None, weight=None) -> _Group:
+        idx = {var[k] for j in rows for k in range(colind[j], colind[j + 1])}
+        outs = [g[rows]] if rows else []
+        if term is not None:
+            idx |= set(ca.jacobian_sparsity(term, X).get_col())
+            outs.append(term)
+        idx = sorted(idx)
+        xl = ca.vertcat(*(xs[i] for i in idx)) if idx else ca.SX(0, 1)
+        return _Group(rows, idx, weight, ca.Function("group", [xl, v], [ca.vertcat(*outs)]))
+
+    groups = [group(by_label.get(label, []), term, w)
+              for label, (w, term) in problem.cost_terms.items()]
+    groups += [group(rows) for rows in (spline, rest) if rows]
+    return groups
+
+
+def _scatter(parts, shape) -> ca.MX:
+    """Sum the nonzero vectors ``parts`` [(values, rows, cols, weights)] into one matrix."""
+    R = np.concatenate([p[1] for p in parts]).astype(int)
+    C = np.concatenate([p[2] for p in parts]).astype(int)
+    W = np.concatenate([p[3] for p in parts])
+    sp = ca.Sparsity.triplet(shape[0], shape[1], R.tolist(), C.tolist())
+    # the position of each (row, col) among sp's nonzeros (column-major, rows ascending)
+    colind, rows = np.array(sp.colind()), np.array(sp.row())
+    lin = np.repeat(np.arange(shape[1]), np.diff(colind)) * shape[0] + rows
+    pos = np.searchsorted(lin, C * shape[0] + R)
+    S = ca.DM(ca.Sparsity.triplet(sp.nnz(), pos.size, pos.tolist(), list(range(pos.size))),
+              W)
+    return ca.MX(sp, ca.mtimes(S, ca.vertcat(*(ca.vec(p[0]) for p in parts))))
+
+
+def kernel_derivatives(problem) -> dict[str, ca.Function]:
+    """``hess_lag``, ``jac_g`` and ``grad_f`` of ``problem``'s IPOPT NLP, from kernels.
+
+    The NLP is that of :class:`bipedopt.optimize.solve._Solvers`: variables ``(x, s)``,
+    parameters ``(v, w_cost, w_scale)``, objective ``w_cost cost + w_scale s`` (the
+    cost as ``sum(w * e)`` over :attr:`GaitProblem.cost_terms`, which must cover it).
+    """
+    nlp = problem.nlp
+    X = ca.vertcat(nlp["x"], nlp["p"][1])
+    nX, ng = X.shape[0], nlp["g"].shape[0]
+    members: dict[str, tuple[_Kernel, list[_Group]]] = {}
+    for grp in _groups(problem, X):
+        key, kern = _kernel(grp)
+        members.setdefault(key, (kern, []))[1].append(grp)
+
+    Xm, Pm = ca.MX.sym("x", nX), ca.MX.sym("p", 3)
+    LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+    hess, jac, gval, grad, fval = [], [], [], [], []
+    for kern, grps in members.values():
+        N, nl, nr = len(grps), len(grps[0].idx), kern.nr
+        XL = ca.reshape(Xm[[i for gr in grps for i in gr.idx]], nl, N)
+        idx = np.array([gr.idx for gr in grps], dtype=int).reshape(N, nl)
+        rows = np.array([gr.rows for gr in grps], dtype=int).reshape(N, nr)
+        lam = [ca.reshape(LG[rows.ravel().tolist()], nr, N)] if nr else []
+        if kern.grad is not None:
+            w = np.array([gr.weight for gr in grps])
+            lam.append(LF * Pm[1] * ca.DM(w).T)
+        H = kern.hess.map(N)(XL, Pm[0], ca.vertcat(*lam))
+        hr, hc = (np.array(a, dtype=int) for a in kern.hess.sparsity_out(0).get_triplet())
+        hess.append((H.nz[:], idx[:, hr].ravel(), idx[:, hc].ravel(), np.ones(N * hr.size)))
+        if kern.jac is not None:
+            out, J = kern.jac.map(N)(XL, Pm[0])
+            jr, jc = (np.array(a, dtype=int) for a in kern.jac.sparsity_out(1).get_triplet())
+            jac.append((J.nz[:], rows[:, jr].ravel(), idx[:, jc].ravel(), np.ones(N * jr.size)))
+            gval.append((ca.vec(out), rows.ravel(), np.zeros(N * nr), np.ones(N * nr)))
+        if kern.grad is not None:
+            e, G = kern.grad.map(N)(XL, Pm[0])
+            gc = np.array(kern.grad.sparsity_out(1).get_triplet()[1], dtype=int)
+            grad.append((G.nz[:], idx[:, gc].ravel(), np.zeros(N * gc.size),
+                         np.repeat(w, gc.size)))
+            fval.append(ca.mtimes(e, ca.DM(w)))
+    f = Pm[2] * Xm[nX - 1] + (Pm[1] * ca.sum1(ca.vertcat(*fval)) if fval else 0)
+    e_s = ca.DM(ca.Sparsity.triplet(nX, 1, [nX - 1], [0]), 1.0)
+    gradient = Pm[2] * e_s + (Pm[1] * _scatter(grad, (nX, 1)) if grad else 0)
+    g = _scatter(gval, (ng, 1)) if gval else ca.MX(ng, 1)
+    return {
+        "hess_lag": ca.Function("nlp_hess_l", [Xm, Pm, LF, LG], [_scatter(hess, (nX, nX))],
+                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+        # (IPOPT's interface copies g and the gradient as dense vectors)
+        "jac_g": ca.Function("nlp_jac_g", [Xm, Pm], [ca.densify(g), _scatter(jac, (ng, nX))],
+                             ["x", "p"], ["g", "jac_g_x"]),
+        "grad_f": ca.Function("nlp_grad_f", [Xm, Pm], [f, ca.densify(gradient)],
+                              ["x", "p"], ["f", "grad_f_x"]),
+    }

@@ -1,5 +1,7 @@
 """Shared fixtures. Models are vendored (urdf/) or generated, so tests run offline."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -16,3 +18,9 @@ def hydroid() -> Biped:
 def rng() -> np.random.Generator:
     """A fresh generator with a fixed seed for each test."""
     return np.random.default_rng(20211)
+
+
+# Solves in the tests run on CasADi's virtual machine: no kernel is compiled in the
+# background while the suite runs (tests/test_compiled.py turns compiling on for its
+# own cache). Subprocesses (the CLI and example tests) inherit this.
+os.environ.setdefault("BIPEDOPT_COMPILE", "0")

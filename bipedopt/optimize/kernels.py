@@ -21,6 +21,11 @@ kept in a process-wide cache: a refined NLP (certification's added samples) and 
 problem of the same gait reuse them. Generating the heel-toe NLP's derivatives takes
 about 0.5 s this way instead of 1.4 s from the whole expression, and their values are
 those of CasADi's derivatives of that expression to rounding (tested).
+
+Each kernel is also compiled to machine code once per machine, in the background, and
+kept on disk (:mod:`bipedopt.optimize.compiled`): with the compiled kernels an IPOPT
+iteration of the heel-toe NLP takes ~10 ms instead of ~15, and nothing is
+differentiated at all. The compiled code computes the same bits.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+from bipedopt.optimize import compiled
 
 SAMPLE_LABEL = re.compile(r"^(\w+\[\d+\])")
 """A row label that starts with a sample label, e.g. ``"ss[3] right toe"``."""
@@ -43,12 +50,38 @@ _KERNELS: OrderedDict[str, _Kernel] = OrderedDict()
 
 @dataclass
 class _Kernel:
-    """The derivatives of one kernel ``out(xl, v)``: ``nr`` rows, then a cost term if any."""
+    """The derivatives of one kernel ``out(xl, v)``: ``nr`` rows, then a cost term if any.
+
+    ``hess``: (xl, v, lam) -> triu of the Hessian of lam^T out; ``jac``: (xl, v) ->
+    (rows, d rows / d xl), None without rows; ``grad``: (xl, v) -> (term, d term / d xl),
+    None without a cost term. Each is CasADi's SX Function, or the same compiled
+    (:mod:`bipedopt.optimize.compiled`) once its library is in the cache.
+    """
 
     nr: int
-    hess: ca.Function  # (xl, v, lam) -> triu of the Hessian of lam^T out
-    jac: ca.Function | None  # (xl, v) -> (rows, d rows / d xl); None without rows
-    grad: ca.Function | None  # (xl, v) -> (term, d term / d xl); None without a term
+    hess: ca.Function
+    jac: ca.Function | None
+    grad: ca.Function | None
+    name: str  # compiled.kernel_name of its signature
+    signature: str
+    compile: bool  # worth compiling (not the spline ties: each refined NLP has its own)
+    compiled: bool = False  # its Functions are the compiled ones
+
+    def upgrade(self) -> bool:
+        """Use the compiled Functions if they are now in the cache; True if still missing."""
+        if self.compiled or not (self.compile and compiled.enabled()):
+            return False
+        fns = compiled.load(self.name)
+        if fns is None:
+            return True
+        for attr, fn in fns.items():
+            if (fn is None) != (getattr(self, attr) is None) or fn is not None and \
+                    fn.sparsity_out(fn.n_out() - 1) != getattr(self, attr).sparsity_out(
+                        fn.n_out() - 1):
+                return False  # (not this kernel's: kept on the virtual machine)
+        self.hess, self.jac, self.grad = fns["hess"], fns["jac"], fns["grad"]
+        self.compiled = True
+        return False
 
 
 @dataclass
@@ -59,31 +92,51 @@ class _Group:
     idx: list[int]  # the variables (x, s) it depends on, ascending
     weight: float | None  # the quadrature weight of its cost term (None: no term)
     function: ca.Function  # (xl, v) -> out, on the NLP's own symbols
+    compile: bool = True  # worth compiling (see _Kernel)
+
+
+def differentiate(signature: str) -> dict[str, ca.Function | None]:
+    """The derivative Functions of the kernel with ``signature`` (see :func:`_kernel`).
+
+    The same in every process (a compiled kernel is built from the signature alone).
+    """
+    nr, cost, text = signature.split(" ", 2)
+    nr, primal = int(nr), ca.Function.deserialize(text)
+    x, v = ca.SX.sym("x", primal.size1_in(0)), ca.SX.sym("v")
+    out = primal.call([x, v])[0]
+    lam = ca.SX.sym("lam", out.shape[0])
+    rows, term = out[:nr], out[nr:]
+    return {
+        "hess": ca.Function("kernel_hess", [x, v, lam],
+                            [ca.triu(ca.hessian(ca.dot(lam, out), x)[0])]),
+        "jac": ca.Function("kernel_jac", [x, v], [rows, ca.jacobian(rows, x)]) if nr else None,
+        "grad": ca.Function("kernel_grad", [x, v], [term, ca.jacobian(term, x)])
+        if cost == "cost" else None,
+    }
 
 
 def _kernel(group: _Group) -> tuple[str, _Kernel]:
-    """The group's kernel: its signature and its derivatives (cached by signature)."""
+    """The group's kernel, cached by its signature.
+
+    The signature: the number of rows, whether a cost term follows, and its Function
+    with generic inputs, serialized.
+    """
     f, nr = group.function, len(group.rows)
-    xg, vg = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("v")
-    out = f.call([xg, vg])[0]
-    key = f"{nr} {group.weight is not None} " + \
-        ca.Function("kernel", [xg, vg], [out]).serialize()
-    if key in _KERNELS:
-        _KERNELS.move_to_end(key)
-        return key, _KERNELS[key]
-    lam = ca.SX.sym("lam", out.shape[0])
-    rows, term = out[:nr], out[nr:]
-    kern = _Kernel(
-        nr=nr,
-        hess=ca.Function("kernel_hess", [xg, vg, lam],
-                         [ca.triu(ca.hessian(ca.dot(lam, out), xg)[0])]),
-        jac=ca.Function("kernel_jac", [xg, vg], [rows, ca.jacobian(rows, xg)]) if nr else None,
-        grad=ca.Function("kernel_grad", [xg, vg], [term, ca.jacobian(term, xg)])
-        if group.weight is not None else None)
-    _KERNELS[key] = kern
+    x, v = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("v")
+    primal = ca.Function("kernel", [x, v], f.call([x, v]))
+    signature = f"{nr} {'cost' if group.weight is not None else 'rows'} " + \
+        primal.serialize()
+    if signature in _KERNELS:
+        _KERNELS.move_to_end(signature)
+        return signature, _KERNELS[signature]
+    name = compiled.kernel_name(signature)
+    fns = compiled.load(name) if group.compile else None
+    kern = _Kernel(nr=nr, **(fns or differentiate(signature)), name=name,
+                   signature=signature, compile=group.compile, compiled=fns is not None)
+    _KERNELS[signature] = kern
     while len(_KERNELS) > KERNELS_KEPT:
         _KERNELS.popitem(last=False)
-    return key, kern
+    return signature, kern
 
 
 def _groups(problem, X: ca.SX) -> list[_Group]:
@@ -104,7 +157,7 @@ def _groups(problem, X: ca.SX) -> list[_Group]:
     colind, var = sparsity.colind(), sparsity.row()
     xs = ca.vertsplit(X)
 
-    def group(rows, term=None, weight=None) -> _Group:
+    def group(rows, term=None, weight=None, compile=True) -> _Group:
         idx = {var[k] for j in rows for k in range(colind[j], colind[j + 1])}
         outs = [g[rows]] if rows else []
         if term is not None:
@@ -112,11 +165,15 @@ def _groups(problem, X: ca.SX) -> list[_Group]:
             outs.append(term)
         idx = sorted(idx)
         xl = ca.vertcat(*(xs[i] for i in idx)) if idx else ca.SX(0, 1)
-        return _Group(rows, idx, weight, ca.Function("group", [xl, v], [ca.vertcat(*outs)]))
+        return _Group(rows, idx, weight, ca.Function("group", [xl, v], [ca.vertcat(*outs)]),
+                      compile)
 
     groups = [group(by_label.get(label, []), term, w)
               for label, (w, term) in problem.cost_terms.items()]
-    groups += [group(rows) for rows in (spline, rest) if rows]
+    if spline:
+        groups.append(group(spline, compile=False))
+    if rest:
+        groups.append(group(rest))
     return groups
 
 
@@ -135,12 +192,14 @@ def _scatter(parts, shape) -> ca.MX:
     return ca.MX(sp, ca.mtimes(S, ca.vertcat(*(ca.vec(p[0]) for p in parts))))
 
 
-def kernel_derivatives(problem) -> dict[str, ca.Function]:
+def kernel_derivatives(problem, wait: bool = False) -> dict[str, ca.Function]:
     """``hess_lag``, ``jac_g`` and ``grad_f`` of ``problem``'s IPOPT NLP, from kernels.
 
     The NLP is that of :class:`bipedopt.optimize.solve._Solvers`: variables ``(x, s)``,
     parameters ``(v, w_cost, w_scale)``, objective ``w_cost cost + w_scale s`` (the
     cost as ``sum(w * e)`` over :attr:`GaitProblem.cost_terms`, which must cover it).
+    Kernels compiled in the cache are used; those not yet compiled start compiling in
+    the background (``wait``: this call waits for them, and uses them).
     """
     nlp = problem.nlp
     X = ca.vertcat(nlp["x"], nlp["p"][1])
@@ -149,6 +208,10 @@ def kernel_derivatives(problem) -> dict[str, ca.Function]:
     for grp in _groups(problem, X):
         key, kern = _kernel(grp)
         members.setdefault(key, (kern, []))[1].append(grp)
+    if compiled.compile_kernels([(kern.name, kern.signature) for kern, _ in members.values()
+                                 if kern.upgrade()], wait=wait):
+        for kern, _ in members.values():
+            kern.upgrade()
 
     Xm, Pm = ca.MX.sym("x", nX), ca.MX.sym("p", 3)
     LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)

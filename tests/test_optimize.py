@@ -335,6 +335,29 @@ def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
     assert res.stats["iter_count"] > 3
 
 
+def test_casadis_openblas_runs_one_thread_unless_the_user_chose(monkeypatch):
+    """Reference: OpenBLAS's own count (``openblas_get_num_threads``), after the limit and
+    after a solver was built (the library IPOPT's plugin loads is the one limited)."""
+    import ctypes
+    import os
+
+    import casadi as ca
+
+    from bipedopt.optimize import solve
+
+    blas = ctypes.CDLL(os.path.join(os.path.dirname(ca.__file__), "libcasadi-tp-openblas.so.0"))
+    monkeypatch.setattr(solve, "_BLAS_LIMITED", [])
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    blas.openblas_set_num_threads(2)
+    solve._limit_blas_threads()
+    assert blas.openblas_get_num_threads() == 2  # the user's choice is kept
+    monkeypatch.setattr(solve, "_BLAS_LIMITED", [])
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS")
+    problem = cached_problem(None, "heel-toe", None)
+    solve._Solvers(problem, {"ipopt.max_iter": 999})._get("cold")  # a new solver
+    assert blas.openblas_get_num_threads() == solve.BLAS_THREADS == 1
+
+
 def test_a_further_solver_of_a_problem_takes_the_iterates_of_one_built_on_its_expressions(
         monkeypatch):
     """Solvers after the first of a problem evaluate f and g through one SX Function of

@@ -28,9 +28,11 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import logging
 import math
+import os
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
@@ -224,6 +226,31 @@ class _IterationLimit(ca.Callback):
         return [1 if iteration >= self.limit else 0]
 
 
+BLAS_THREADS = 1
+"""Threads of the OpenBLAS bundled with CasADi, which IPOPT's MUMPS calls; set before the
+first solver (:func:`_limit_blas_threads`) unless ``OPENBLAS_NUM_THREADS`` is set. On
+KKT systems of a few thousand rows threads do not pay, and they can cost: flat-foot
+1.1 m/s from the built-in guess took 300 iterations in 18.4 s with 2 threads (54 ms an
+iteration in MUMPS, 8.4 s of system time in the threads' spinning) and 265 iterations
+in 2.1 s with one (6 ms; the same ~5 ms an iteration elsewhere, e.g. heel-toe 0.9 m/s).
+A sweep's pool keeps every core busy with its own process anyway."""
+_BLAS_LIMITED: list[bool] = []
+
+
+def _limit_blas_threads() -> None:
+    """Set CasADi's OpenBLAS to :data:`BLAS_THREADS` threads (once per process)."""
+    if _BLAS_LIMITED:
+        return
+    _BLAS_LIMITED.append(True)
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return  # (the user's choice)
+    path = os.path.join(os.path.dirname(ca.__file__), "libcasadi-tp-openblas.so.0")
+    try:  # (loaded here, it is the library IPOPT's plugin links to when it loads)
+        ctypes.CDLL(path).openblas_set_num_threads(BLAS_THREADS)
+    except (OSError, AttributeError):  # (another CasADi build: its own threading)
+        log.debug("CasADi's OpenBLAS not found at %s: its threads left as they are", path)
+
+
 class _Solvers:
     """IPOPT solvers of a problem, cached on it.
 
@@ -247,6 +274,7 @@ class _Solvers:
     def _get(self, kind: str):
         cache = self.problem._solvers
         if (kind, self.key) not in cache:
+            _limit_blas_threads()
             if "derivatives" not in cache:
                 from bipedopt.optimize.kernels import kernel_derivatives
 

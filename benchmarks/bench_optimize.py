@@ -4,7 +4,10 @@ Run:  python benchmarks/bench_optimize.py [--speed 0.9] [--neighbour 0.88]
           [--flat-foot-speed 0.6] [--flat-foot-neighbour 0.58] [--maxiter 300]
           [--time-limit 240]
 
-* cold: build the NLP (cache cleared) and solve from the built-in guess;
+* cold: build the NLP (caches cleared) and solve from the built-in guess, twice: with
+  the derivative kernels on CasADi's virtual machine (``BIPEDOPT_COMPILE=0``: a first
+  run on a new machine) and compiled (from the kernel cache: run ``bipedopt compile``
+  first, or the line says how many were not compiled yet);
 * warm: cached NLP, warm start from the solution at a neighbouring speed;
 * baseline: the *same NLP as the warm solve* solved as the paper did -- SQP with
   finite-difference gradients (scipy SLSQP, forward differences of the numeric CasADi
@@ -68,6 +71,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import time
 
 import numpy as np
@@ -75,6 +79,8 @@ from scipy.optimize import minimize
 from scipy.optimize._numdiff import approx_derivative
 
 from bipedopt import ProblemOptions, optimize_gait
+from bipedopt.optimize import compiled as compiled_module
+from bipedopt.optimize import kernels as kernels_module
 from bipedopt.optimize import solve as solve_module
 from bipedopt.optimize.refine import transfer
 
@@ -217,12 +223,19 @@ def main() -> None:
     print(f"{'gait':<10} {'case':<38} {'seconds':>8} {'iter':>6} {'status':<11} {'cost':>9}")
     for gait, v, vn in (("flat-foot", args.flat_foot_speed, args.flat_foot_neighbour),
                         ("heel-toe", args.speed, args.neighbour)):
-        solve_module._CACHE.clear()
-        t = time.perf_counter()
-        cold = optimize_gait(v, gait)
-        t_cold = time.perf_counter() - t
-        print(f"{gait:<10} {f'cold v={v} (build + solve)':<38} {t_cold:8.2f} "
-              f"{cold.stats['iterations']:6d} {cold.status:<11} {cold.cost:9.1f}")
+        for mode in ("0", "1"):  # the virtual machine, then the compiled kernels
+            os.environ["BIPEDOPT_COMPILE"] = mode
+            solve_module._CACHE.clear()
+            kernels_module._KERNELS.clear()
+            compiled_module._LOADED.clear()
+            t = time.perf_counter()
+            cold = optimize_gait(v, gait)
+            t_cold = time.perf_counter() - t
+            kern = kernels_module._KERNELS.values()
+            label = "virtual machine" if mode == "0" else \
+                f"{sum(k.compiled for k in kern)}/{sum(k.compile for k in kern)} compiled"
+            print(f"{gait:<10} {f'cold v={v} ({label})':<38} {t_cold:8.2f} "
+                  f"{cold.stats['iterations']:6d} {cold.status:<11} {cold.cost:9.1f}")
         neighbour = optimize_gait(vn, gait, initial_guess=cold)
         t = time.perf_counter()
         warm = optimize_gait(v, gait, initial_guess=neighbour)

@@ -3,7 +3,8 @@
 Commands: ``optimize`` (solve one gait at one speed; optionally write the
 solution, an HTML animation and the figures), ``info [sol.npz]`` (the robot, or
 a saved solution), ``verify sol.npz`` (re-certify), ``plot sol.npz`` (the
-paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``).
+paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``),
+``sweep`` (speed sweeps, Fig. 8), ``compile`` (the NLP kernels, once per machine).
 
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`. Errors that a user can cause (:class:`BipedOptError`) are
@@ -180,6 +181,32 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compile(args: argparse.Namespace) -> int:
+    """Compile the NLP kernels of the built-in robot's gaits into the cache, and wait."""
+    from bipedopt.gait.catalog import get_gait
+    from bipedopt.optimize import compiled
+    from bipedopt.optimize.kernels import precompile
+    from bipedopt.optimize.problem import ProblemOptions, build_problem
+
+    if not compiled.enabled():
+        raise BipedOptError("compiling is turned off (BIPEDOPT_COMPILE=0): unset it to "
+                            "compile the kernels")
+    if compiled.compiler() is None:
+        raise BipedOptError("no C compiler found (CC, default cc): install one (e.g. "
+                            "`apt-get install gcc`) or set CC")
+    gaits = [get_gait(g) for g in args.gait]  # (unknown names: a clear error first)
+    t = time.perf_counter()
+    problems = [build_problem(g, knots=args.knots, options=ProblemOptions(lift_dynamics=lift))
+                for g in gaits for lift in (False, True)]
+    counts = precompile(problems)
+    print(f"{counts['compiled']} of {counts['kernels']} kernels compiled "
+          f"({time.perf_counter() - t:.0f} s) in {compiled.cache_dir()}")
+    if counts["missing"]:
+        print(f"{counts['missing']} left to CasADi's virtual machine (compilation failed: "
+              "see the .failed files there)")
+    return 0
+
+
 def _cmd_play(args: argparse.Namespace) -> int:
     """Play a saved solution in meshcat on localhost, or write it as an HTML page."""
     sol = _load(args.solution)
@@ -340,6 +367,17 @@ def build_parser() -> argparse.ArgumentParser:
                     "cold once (30)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
+    comp = commands.add_parser(
+        "compile", help="compile the NLP kernels once (faster solves afterwards)",
+        description="Compile the exact-derivative kernels of each gait's NLPs (the cold "
+        "and the sweep's warm transcription) to machine code, into the kernel cache "
+        "(BIPEDOPT_CACHE, default ~/.cache/bipedopt), and wait for them. Without this, "
+        "they compile in the background the first time a problem needs them.",
+    )
+    comp.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
+                      help="gaits (default: both)")
+    comp.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
+    comp.set_defaults(func=_cmd_compile)
     return parser
 
 

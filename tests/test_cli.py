@@ -32,3 +32,16 @@ def test_python_dash_m_bipedopt_info():
                             capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     assert "44.8" in result.stdout
+
+
+def test_compile_says_why_it_cannot(capsys, monkeypatch):
+    monkeypatch.setenv("BIPEDOPT_COMPILE", "0")
+    assert main(["compile"]) == 1
+    assert "BIPEDOPT_COMPILE=0" in capsys.readouterr().err
+    monkeypatch.setenv("BIPEDOPT_COMPILE", "1")
+    monkeypatch.setenv("CC", "no-such-compiler-bipedopt")
+    assert main(["compile"]) == 1
+    assert "no C compiler" in capsys.readouterr().err
+    monkeypatch.setenv("CC", "cc")
+    assert main(["compile", "--gait", "gait3"]) == 1
+    assert "gait3" in capsys.readouterr().err

@@ -124,3 +124,16 @@ def test_a_kernel_being_compiled_is_left_to_its_process_unless_the_lock_is_stale
     old = time.time() - 2 * compiled.STALE_LOCK
     os.utime(lock, (old, old))
     assert compiled._take_lock(lock) and time.time() - lock.stat().st_mtime < 60
+
+
+def test_precompile_waits_for_every_kernel_and_counts_the_failures(cache, hydroid,
+                                                                     monkeypatch):
+    """With a "compiler" that always fails, every kernel ends on the virtual machine:
+    precompile returns once each has failed, and says how many are missing."""
+    from bipedopt.optimize.kernels import precompile
+
+    monkeypatch.setenv("CC", "false")
+    problem = build_problem("heel-toe", robot=hydroid)
+    counts = precompile([problem], timeout=600)
+    assert counts == {"kernels": 7, "compiled": 0, "missing": 7}  # 6 sample kinds, the rest
+    assert len(list(cache.glob("*.failed"))) == 7 and not list(cache.glob("*.lock"))

@@ -252,3 +252,31 @@ def kernel_derivatives(problem, wait: bool = False) -> dict[str, ca.Function]:
         "grad_f": ca.Function("nlp_grad_f", [Xm, Pm], [f, ca.densify(gradient)],
                               ["x", "p"], ["f", "grad_f_x"]),
     }
+
+
+def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str, int]:
+    """Compile the kernels of ``problems`` into the cache now (see :mod:`compiled`).
+
+    One background process per problem whose kernels are missing (the NLPs compile side
+    by side); ``wait``: until every missing kernel is compiled or has failed (or
+    ``timeout`` [s]). Returns the counts ``{"kernels", "compiled", "missing"}`` at the
+    end (``missing``: still on the virtual machine, e.g. without a C compiler).
+    """
+    import time
+
+    kernels: dict[str, _Kernel] = {}
+    for problem in problems:
+        X = ca.vertcat(problem.nlp["x"], problem.nlp["p"][1])
+        mine = {key: kern for key, kern in (_kernel(g) for g in _groups(problem, X))
+                if kern.compile}
+        kernels.update(mine)
+        compiled.compile_kernels([(k.name, k.signature) for k in mine.values() if k.upgrade()])
+    folder, t0 = compiled.cache_dir(), time.monotonic()
+    pending = [k for k in kernels.values() if k.upgrade()]
+    while wait and pending and compiled.enabled() and compiled.compiler() is not None \
+            and time.monotonic() - t0 < timeout:
+        time.sleep(0.5)
+        pending = [k for k in pending if k.upgrade()
+                   and not (folder / f"{k.name}.failed").exists()]
+    missing = sum(not k.compiled for k in kernels.values())
+    return {"kernels": len(kernels), "compiled": len(kernels) - missing, "missing": missing}

@@ -415,6 +415,23 @@ def test_initial_guess_lies_strictly_inside_the_bounds(gait):
 
 
 @pytest.mark.parametrize("gait", GAITS)
+def test_initial_guess_is_the_same_to_the_last_bit_every_time(gait):
+    """IPOPT's path from the guess depends on its last bits. With ProxSuite's
+    equilibration its batched QPs (the double-support wrenches) alternated between two
+    results 2e-14 N apart from call to call (flat-foot 0.25 m/s); without, every call
+    gives the same bits (reference: the first call)."""
+    from bipedopt.optimize.guess import initial_guess
+    from bipedopt.optimize.solve import cached_problem
+
+    problem = cached_problem(None, gait, None)
+    first = initial_guess(problem, 0.25)
+    for v in (0.6, 0.25, 0.6, 0.25):
+        x = initial_guess(problem, v)
+        if v == 0.25:
+            assert x.tobytes() == first.tobytes()
+
+
+@pytest.mark.parametrize("gait", GAITS)
 def test_initial_guess_satisfies_the_equalities(gait):
     """Closed chain by construction; with QP wrenches the DS base equations (11) hold."""
     problem = _problem(gait)

@@ -416,10 +416,11 @@ def test_initial_guess_lies_strictly_inside_the_bounds(gait):
 
 @pytest.mark.parametrize("gait", GAITS)
 def test_initial_guess_is_the_same_to_the_last_bit_every_time(gait):
-    """IPOPT's path from the guess depends on its last bits. With ProxSuite's
-    equilibration its batched QPs (the double-support wrenches) alternated between two
-    results 2e-14 N apart from call to call (flat-foot 0.25 m/s); without, every call
-    gives the same bits (reference: the first call)."""
+    """IPOPT's path from the guess depends on its last bits, and ProxSuite's batched QPs
+    (the double-support wrenches) differ in theirs from call to call (up to 4e-17 m g,
+    with where their arrays lie in memory; 2e-14 N with ProxSuite's equilibration): the
+    guess rounds them (``refine.WRENCH_DIGITS``). Reference: the first call, after other
+    problems were built and solved in this process (as in the suite)."""
     from bipedopt.optimize.guess import initial_guess
     from bipedopt.optimize.solve import cached_problem
 

@@ -46,11 +46,20 @@ def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
     return fill_wrenches(target, target.complete(x, v), v)
 
 
+WRENCH_DIGITS = 12
+"""Decimals of m g kept of the QP wrenches of a start (1e-12 m g = 4.4e-10 N; the QPs are
+solved to 1e-10 N). ProxSuite's vectorised arithmetic gives results whose last bits
+depend on where its arrays lie in memory (the built-in guess's wrenches differed by up
+to 4e-17 m g from call to call in one process), and IPOPT's path from the built-in
+guess depends on those bits (flat-foot 0.25 m/s: 272 or 851 iterations)."""
+
+
 def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
     """Set the DS wrench variables of ``x`` to the distribution QP of its motion.
 
     The lifted blocks are completed before (the samples' motion) and after (the
-    torques depend on the wrenches).
+    torques depend on the wrenches). The wrenches are rounded to :data:`WRENCH_DIGITS`
+    decimals of m g, so that a start has the same bits in every process.
     """
     x = problem.complete(x, v)
     blocks = [b for b in problem.blocks if b.name.endswith(".wrench")]
@@ -64,7 +73,7 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
             continue
         q, qd, qdd = (np.array(out[5 * i + k]) for k in range(3))
         dists = distribute_batch(problem.robot, q, qd, qdd, lay.contacts)
-        lam = np.concatenate([dd.lam for dd in dists]) / weight
+        lam = np.round(np.concatenate([dd.lam for dd in dists]) / weight, WRENCH_DIGITS)
         blk = problem.block(name)
         x[blk.slice] = np.clip(lam, problem.lbx[blk.slice], problem.ubx[blk.slice])
     return problem.complete(x, v)

@@ -89,3 +89,11 @@ def test_samples_alike_share_a_kernel_and_refined_problems_reuse_them(monkeypatc
     kernel_derivatives(build_problem("heel-toe", robot=hydroid,
                                      options=ProblemOptions(extra_samples=EXTRA)))
     assert len(kernels._KERNELS) == 6 + 2 + 1
+
+
+def test_a_cost_without_its_terms_is_refused(hydroid):
+    from dataclasses import replace
+
+    problem = replace(build_problem("heel-toe", robot=hydroid), cost_terms={})
+    with pytest.raises(ValueError, match="cost_terms"):
+        kernel_derivatives(problem)

@@ -40,8 +40,9 @@ import casadi as ca
 log = logging.getLogger("bipedopt")
 
 FLAGS = ("-O1", "-shared", "-fPIC")
-"""Compiler flags. -O1: 8x faster than the virtual machine on a sample's Hessian; -O2
-takes 2.3x longer to compile and runs no faster (heel-toe double-support kernel)."""
+"""Compiler flags. -O1: 8-10x faster than the virtual machine on a sample's Hessian
+(heel-toe double-support kernel: 4.8 s to compile, 15 samples in 0.21 ms against 2.0);
+-O2 took 2.6x longer to compile (12.6 s) and ran slower (0.30 ms)."""
 MAX_INSTRUCTIONS = 400_000
 """Larger Functions stay on the virtual machine: the compile time grows faster than the
 instruction count (the heel-toe impacts' Hessian, 284 k instructions: 34 s, 2.8x

@@ -31,6 +31,7 @@ differentiated at all. The compiled code computes the same bits.
 from __future__ import annotations
 
 import re
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -202,6 +203,9 @@ def kernel_derivatives(problem, wait: bool = False) -> dict[str, ca.Function]:
     the background (``wait``: this call waits for them, and uses them).
     """
     nlp = problem.nlp
+    if not problem.cost_terms and ca.depends_on(nlp["f"], nlp["x"]):
+        raise ValueError("the problem's cost has no cost_terms: its derivatives would miss "
+                         "it (build the problem with build_problem)")
     X = ca.vertcat(nlp["x"], nlp["p"][1])
     nX, ng = X.shape[0], nlp["g"].shape[0]
     members: dict[str, tuple[_Kernel, list[_Group]]] = {}
@@ -262,8 +266,6 @@ def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str
     ``timeout`` [s]). Returns the counts ``{"kernels", "compiled", "missing"}`` at the
     end (``missing``: still on the virtual machine, e.g. without a C compiler).
     """
-    import time
-
     kernels: dict[str, _Kernel] = {}
     for problem in problems:
         X = ca.vertcat(problem.nlp["x"], problem.nlp["p"][1])

@@ -33,11 +33,8 @@ def _most_shared(problem, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(compiled, "compile_kernels", lambda kernels, wait=False: [])
         kernel_derivatives(problem)
-    counts = {}
-    for group in kernels._groups(problem, ca.vertcat(problem.nlp["x"], problem.nlp["p"][1])):
-        key, kern = kernels._kernel(group)
-        counts[key] = (counts.get(key, (0, kern))[0] + 1, kern)
-    return max(counts.values(), key=lambda c: c[0])
+    return max(((len(groups), kern) for kern, groups in kernels._members(problem).values()),
+               key=lambda c: c[0])
 
 
 def _values(derivatives, problem, rng):

@@ -193,6 +193,24 @@ def _scatter(parts, shape) -> ca.MX:
     return ca.MX(sp, ca.mtimes(S, ca.vertcat(*(ca.vec(p[0]) for p in parts))))
 
 
+def _members(problem) -> dict[str, tuple[_Kernel, list[_Group]]]:
+    """The problem's kernels by signature, each with the groups it evaluates, in order."""
+    X = ca.vertcat(problem.nlp["x"], problem.nlp["p"][1])
+    members: dict[str, tuple[_Kernel, list[_Group]]] = {}
+    for grp in _groups(problem, X):
+        key, kern = _kernel(grp)
+        members.setdefault(key, (kern, []))[1].append(grp)
+    return members
+
+
+def _compile_missing(kernels: list[_Kernel], wait: bool = False) -> None:
+    """Start compiling those of ``kernels`` not compiled yet (``wait``: and take them up)."""
+    if compiled.compile_kernels([(k.name, k.signature) for k in kernels if k.upgrade()],
+                                wait=wait):
+        for kern in kernels:
+            kern.upgrade()
+
+
 def kernel_derivatives(problem, wait: bool = False) -> dict[str, ca.Function]:
     """``hess_lag``, ``jac_g`` and ``grad_f`` of ``problem``'s IPOPT NLP, from kernels.
 
@@ -206,16 +224,9 @@ def kernel_derivatives(problem, wait: bool = False) -> dict[str, ca.Function]:
     if not problem.cost_terms and ca.depends_on(nlp["f"], nlp["x"]):
         raise ValueError("the problem's cost has no cost_terms: its derivatives would miss "
                          "it (build the problem with build_problem)")
-    X = ca.vertcat(nlp["x"], nlp["p"][1])
-    nX, ng = X.shape[0], nlp["g"].shape[0]
-    members: dict[str, tuple[_Kernel, list[_Group]]] = {}
-    for grp in _groups(problem, X):
-        key, kern = _kernel(grp)
-        members.setdefault(key, (kern, []))[1].append(grp)
-    if compiled.compile_kernels([(kern.name, kern.signature) for kern, _ in members.values()
-                                 if kern.upgrade()], wait=wait):
-        for kern, _ in members.values():
-            kern.upgrade()
+    nX, ng = nlp["x"].shape[0] + 1, nlp["g"].shape[0]  # (variables (x, s))
+    members = _members(problem)
+    _compile_missing([kern for kern, _ in members.values()], wait)
 
     Xm, Pm = ca.MX.sym("x", nX), ca.MX.sym("p", 3)
     LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
@@ -267,12 +278,10 @@ def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str
     end (``missing``: still on the virtual machine, e.g. without a C compiler).
     """
     kernels: dict[str, _Kernel] = {}
-    for problem in problems:
-        X = ca.vertcat(problem.nlp["x"], problem.nlp["p"][1])
-        mine = {key: kern for key, kern in (_kernel(g) for g in _groups(problem, X))
-                if kern.compile}
+    for problem in problems:  # (one compiling process per problem: side by side)
+        mine = {key: kern for key, (kern, _) in _members(problem).items() if kern.compile}
         kernels.update(mine)
-        compiled.compile_kernels([(k.name, k.signature) for k in mine.values() if k.upgrade()])
+        _compile_missing(list(mine.values()))
     folder, t0 = compiled.cache_dir(), time.monotonic()
     pending = [k for k in kernels.values() if k.upgrade()]
     while wait and pending and compiled.enabled() and compiled.compiler() is not None \

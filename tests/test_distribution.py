@@ -1,5 +1,7 @@
 """Double-support force distribution (paper §4.3): ProxSuite QP vs closed forms and qrqp."""
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
@@ -14,6 +16,8 @@ from states import (
 from bipedopt.dynamics.contact import contact_jacobian, contact_jacobian_function
 from bipedopt.dynamics.distribution import (
     FAMILIES,
+    INTERIOR,
+    MAX_ITER_IN,
     distribute,
     distribute_batch,
     distribution_qp,
@@ -78,6 +82,80 @@ def test_qp_equals_closed_form_when_no_inequality_is_active(hydroid, rng, contac
         worst = max(worst, np.max(np.abs(d.lam - p.lam)), np.max(np.abs(d.tau - p.tau)))
         assert _dynamics_residual(hydroid, q, v, a, d) < 1e-8
     assert worst < 1e-8
+
+
+@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+def test_interior_samples_skip_proxsuite_with_its_answer(hydroid, rng, contacts):
+    """Where no row is active, the KKT solution under the equalities is the QP's optimum.
+
+    Those samples are not given to ProxSuite (solver ``INTERIOR``); ProxSuite's answer to
+    the same QP agrees to its accuracy, and the others are still ProxSuite's.
+    """
+    samples = list(_random_samples(hydroid, contacts, rng, 100, v_scale=1.0, a_scale=4.0))
+    qs, vs, accs = (np.array(x) for x in zip(*samples, strict=True))
+    batch = distribute_batch(hydroid, qs, vs, accs, contacts)
+    solvers = {d.solver.split(":")[0] for d in batch}
+    assert {"closed-form", "proxqp"} <= solvers  # both paths are exercised
+    for (q, v, a), b in zip(samples, batch, strict=True):
+        qp = distribution_qp(hydroid, q, v, a, contacts)
+        if b.solver == INTERIOR:
+            assert b.status == "ok" and b.min_margin() >= 0.0
+            np.testing.assert_allclose(b.lam, _proxsuite(qp), rtol=0, atol=1e-8)
+            assert distribute(hydroid, q, v, a, contacts).solver == INTERIOR
+        else:  # an active row: the equality-only optimum violates some row
+            lam = np.linalg.lstsq(np.block([[qp.H, qp.A.T], [qp.A, np.zeros((3, 3))]]),
+                                  np.r_[-qp.g, qp.b], rcond=None)[0][:qp.n]
+            assert np.min(qp.C @ lam) < 0
+
+
+def _proxsuite(qp):
+    """ProxSuite's solution of ``qp`` (its default settings)."""
+    import proxsuite
+
+    solver = proxsuite.proxqp.dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
+    solver.settings.eps_abs = 1e-10
+    solver.init(qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+    solver.solve()
+    assert solver.results.info.status == proxsuite.proxqp.PROXQP_SOLVED
+    return np.array(solver.results.x)
+
+
+def test_degenerate_limited_qp_ends_at_the_reference_point(hydroid):
+    """A sample whose limits leave (almost) a single distribution: bounded inner iterations.
+
+    From ``verify`` of heel-toe 0.92 m/s (the step-0.01 benchmark sweep): the NLP's
+    torques are held at their limits, ProxSuite's inner loop does not converge, and with
+    its default 1500 inner iterations per outer one this sample took 535,768 iterations
+    and 5.3 s (now ~6,500), with the same answer. It meets every row and the dynamics to
+    1e-6 of the base load (the tolerance of an unconverged iterate).
+    """
+    q = np.array([-0.22066104475918852, 0.8550574829419033, 0.4385848757128503,
+                  -0.7960596555156039, 0.20356710718293994, -0.09471077815327714,
+                  -0.5589025165168833, 0.619387980601406, -0.21232703316822177])
+    v = np.array([0.8379790508502445, 0.029573019330206785, 0.41535446428869677,
+                  0.10716467329038265, 0.6192761248121501, 1.101763077040151,
+                  -2.282490001402608, 4.6390580235867525, 2.9046241825248815])
+    a = np.array([-1.3507573499555015, -2.058950146995617, 1.878483369937314,
+                  -8.887314427713566, 9.734402958239643, 1.2106228569505388,
+                  -8.645629277502808, -5.4012469996776415, 42.37978242924663])
+    limits = (np.array([29.700000296980967, 9.900009899999999, 19.800000197997857,
+                        29.700029699999995, 9.900009899999999, 19.800019799999998]),
+              np.array([178.20017819999998, 99.00009899999999, 297.00029699999993,
+                        178.20017819999998, 99.00009899999999, 297.00029699999993]))
+    d = distribute(hydroid, q, v, a, GAIT2, limits=limits)
+    qp = distribution_qp(hydroid, q, v, a, GAIT2, limits=limits)
+    assert d.status == "ok"
+    scale = 1e-6 * np.max(np.abs(qp.b))  # (the tolerance of an unconverged iterate)
+    assert np.min(qp.C @ d.lam - qp.l) >= -scale and d.residual <= scale
+    assert d.iterations <= 2000 * MAX_ITER_IN
+    # the QP is infeasible by 2.7e-5 N: its least-violation wrench, which CasADi's qrqp
+    # (independent of ProxSuite) finds from the same phase-1 QP
+    n, m = qp.n, qp.C.shape[0]
+    eps = 1e-6 / max(1.0, float(np.max(np.abs(qp.H))))
+    H = np.block([[eps * qp.H, np.zeros((n, m))], [np.zeros((m, n)), np.eye(m)]])
+    phase1 = replace(qp, H=H, g=np.r_[eps * qp.g, np.zeros(m)],
+                     A=np.hstack([qp.A, np.zeros((3, m))]), C=np.hstack([qp.C, np.eye(m)]))
+    np.testing.assert_allclose(d.lam, _qrqp(phase1)[:n], rtol=0, atol=scale)
 
 
 # (b) active inequalities: compare with an independent QP solver --------------------------

@@ -346,11 +346,21 @@ def _inf(x: np.ndarray) -> float:
 # -- solving ------------------------------------------------------------------------------
 
 
+MAX_ITER_IN = 50
+"""ProxSuite's inner (semismooth Newton) iterations per outer iteration (its default:
+1500). On a QP whose feasible set is (almost) a point, as in ``verify`` at heel-toe
+0.92 m/s of the step-0.01 benchmark sweep (the NLP's torques held at a limit), the
+inner loop does not converge: 1000 outer iterations took 504,649 inner ones and 5.0 s,
+where 50 per outer iteration take 0.04 s and end 3e-10 N from the same point (which
+meets every row to 1.6e-9 N); on the other QPs it needs fewer than 20."""
+
+
 def _configure(qp_solver, max_iter: int = 2000) -> None:
     s = qp_solver.settings
     s.eps_abs = _EPS_ABS
     s.eps_rel = 0.0
     s.max_iter = max_iter
+    s.max_iter_in = MAX_ITER_IN
     s.verbose = False
 
 
@@ -365,6 +375,48 @@ def _init(qp_solver, H, g, A, b, C, l, u) -> None:
     has_in = C.shape[0] > 0
     qp_solver.init(H, g, A, b, C if has_in else None, l if has_in else None,
                    u if has_in else None, compute_preconditioner=False)
+
+
+INTERIOR = "closed-form:interior"
+"""Solver name of a distribution whose QP has no active inequality.
+
+Where the minimiser under the equalities alone (:func:`_equality_optimum`) meets every
+row of C, it is the QP's optimum (the KKT conditions hold with zero inequality
+multipliers) and ProxSuite is not called: in a verification's grid 30-99 % of the
+double-support samples (flat-foot 0.5, heel-toe 0.6 and 0.9 m/s)."""
+
+
+def _equality_optimum(H, g, A, b) -> np.ndarray:
+    """The minimiser of 1/2 x^T H x + g^T x s.t. A x = b, for N stacked QPs: x (N, n).
+
+    Solves the KKT systems ``[[H, A^T], [A, 0]] [x; y] = [-g; b]``; a sample whose system
+    is singular or is not met to :data:`_EPS_ABS` (relative to its largest right-hand
+    side, at least 1) gets NaN.
+    """
+    n_s, n, m = H.shape[0], H.shape[1], A.shape[1]
+    K = np.zeros((n_s, n + m, n + m))
+    K[:, :n, :n], K[:, :n, n:], K[:, n:, :n] = H, np.swapaxes(A, 1, 2), A
+    rhs = np.concatenate([-g, b], axis=1)
+    try:
+        z = np.linalg.solve(K, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # (one system is singular: each on its own)
+        z = np.full((n_s, n + m), np.nan)
+        for k in range(n_s):
+            try:
+                z[k] = np.linalg.solve(K[k], rhs[k])
+            except np.linalg.LinAlgError:
+                pass
+    with np.errstate(invalid="ignore"):
+        err = np.abs(np.einsum("kij,kj->ki", K, z) - rhs).max(axis=1)
+    z[~(err <= _EPS_ABS * np.maximum(1.0, np.abs(rhs).max(axis=1)))] = np.nan
+    return z[:, :n]
+
+
+def _meets_rows(values, l, u) -> np.ndarray | bool:
+    """Whether rows ``values`` (..., m) of C x lie in [l, u] (False where x is NaN)."""
+    with np.errstate(invalid="ignore"):
+        ok = np.all((values >= l) & (values <= u), axis=-1)
+    return ok if np.ndim(ok) else bool(ok)
 
 
 def _least_violation(qp: DistributionQP) -> tuple[np.ndarray, float]:
@@ -449,6 +501,9 @@ def solve_distribution(robot: Biped, qp: DistributionQP, *, tol: float = 1e-8) -
     """
     if qp.n == 0:
         return _unconstrained_contacts(robot, qp, tol)
+    lam = _equality_optimum(qp.H[None], qp.g[None], qp.A[None], qp.b[None])[0]
+    if _meets_rows(lam @ qp.C.T, qp.l, qp.u):
+        return _result(robot, qp, lam, tol=tol, solver=INTERIOR)
     solver = _dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
     _configure(solver)
     _init(solver, qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
@@ -550,11 +605,11 @@ def distribute_batch(robot: Biped, qs, vs, accs, contacts, mu: float | None = No
                              "Give (torque_max, power_max), per actuated joint "
                              f"({', '.join(robot.actuated_joint_names)}), the same for "
                              "every sample or one row per sample.") from None
-    over = [i for i, dd in enumerate(out)
-            if np.any(np.abs(dd.tau) > torque_max[i] + tol)
-            or np.any(np.abs(dd.tau * vs[i][act]) > power_max[i] + tol)]
-    if over:
-        out_over = _solve_limited(robot, terms, np.asarray(over), vs, contacts, mu, constraints,
+    tau = np.array([dd.tau for dd in out])
+    over = np.flatnonzero(np.any(np.abs(tau) > torque_max + tol, axis=1)
+                          | np.any(np.abs(tau * vs[:, act]) > power_max + tol, axis=1))
+    if over.size:
+        out_over = _solve_limited(robot, terms, over, vs, contacts, mu, constraints,
                                   (torque_max, power_max), tol, num_threads)
         for i, dd in zip(over, out_over, strict=True):
             out[i] = dd
@@ -719,18 +774,22 @@ def _solve_batch(robot: Biped, terms: _BatchTerms, vs, contacts: ContactSet, mu:
     C = constraints[0]
     m = C.shape[0]
     l, u = np.zeros(m), np.full(m, np.inf)
-    batch = _dense.BatchQP(n_samples)
-    for k in range(n_samples):
+    lam = _equality_optimum(H, g, A, b)  # (the optimum where no row is active: INTERIOR)
+    rest = np.flatnonzero(~_meets_rows(lam @ C.T, l, u))
+    names, iterations = [INTERIOR] * n_samples, [0] * n_samples
+    batch = _dense.BatchQP(len(rest))
+    for k in rest:
         solver = batch.init_qp_in_place(nc, len(base), m)
         _configure(solver)
         _init(solver, H[k], g[k], A[k], b[k], C, l, u)
-    _solve_in_parallel(batch, num_threads)
-    results = [batch.get(k).results for k in range(n_samples)]
-    names = [f"proxqp:{res.info.status.name}" for res in results]
-    iterations = [res.info.iter for res in results]
-    out = _batch_results(robot, terms, np.array([res.x for res in results]), contacts,
-                         constraints, tol, names, iterations)
-    for k, res in enumerate(results):
+    if len(rest):
+        _solve_in_parallel(batch, num_threads)
+    results = [batch.get(j).results for j in range(len(rest))]
+    for k, res in zip(rest, results, strict=True):
+        lam[k] = res.x
+        names[k], iterations[k] = f"proxqp:{res.info.status.name}", res.info.iter
+    out = _batch_results(robot, terms, lam, contacts, constraints, tol, names, iterations)
+    for k, res in zip(rest, results, strict=True):
         if res.info.status != _SOLVED or out[k].status != "ok":
             qp = _sample_qp(robot, terms, k, vs[k], contacts, mu, constraints)
             out[k] = _diagnose(robot, qp, tol, names[k], iterations[k])

@@ -270,6 +270,52 @@ def test_same_result_with_a_process_pool(call_log):
     np.testing.assert_array_equal(parallel.cost, serial.cost)
 
 
+def test_priority_pool_runs_bisections_first_and_feeds_its_slots():
+    """Units wait in the wrapper, not in the pool: a later bisection overtakes chains.
+
+    One slot over a one-thread pool: while a first unit holds the slot, two chain units
+    and then a bisection are submitted; the bisection runs next, then the chains in
+    submission order. A cancelled waiting unit never runs; an error reaches its future.
+    """
+    import threading
+    from concurrent.futures import CancelledError, ThreadPoolExecutor
+
+    from bipedopt.optimize.sweep import _PriorityPool, _unit_priority
+
+    order, gate = [], threading.Event()
+
+    def _run_chain(name):
+        order.append(name)
+        return name
+
+    def _run_bisection(name):
+        order.append(name)
+        return name
+
+    def hold():
+        gate.wait(10)
+        return "held"
+
+    def fail():
+        raise ValueError("unit failed")
+
+    with _PriorityPool(ThreadPoolExecutor(max_workers=1), 1, _unit_priority) as pool:
+        first = pool.submit(hold)
+        chains = [pool.submit(_run_chain, f"chain {k}") for k in range(2)]
+        dropped = pool.submit(_run_chain, "dropped")
+        bisection = pool.submit(_run_bisection, "bisection")
+        broken = pool.submit(fail)
+        assert dropped.cancel() and not any(f.done() for f in (*chains, bisection))
+        gate.set()
+        assert first.result(10) == "held" and bisection.result(10) == "bisection"
+        assert [f.result(10) for f in chains] == ["chain 0", "chain 1"]
+        with pytest.raises(ValueError, match="unit failed"):
+            broken.result(10)
+        with pytest.raises(CancelledError):
+            dropped.result(0)
+    assert order == ["bisection", "chain 0", "chain 1"]
+
+
 def test_same_result_with_a_dask_local_cluster(call_log):
     distributed = pytest.importorskip("dask.distributed")
     serial = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,

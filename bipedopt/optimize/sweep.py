@@ -26,7 +26,13 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor
+from concurrent.futures import (
+    BrokenExecutor,
+    CancelledError,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+)
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -801,7 +807,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         out = Path(tmp.name) / "sweep.csv"
     own = None
     if executor is None and jobs and jobs > 1:
-        executor = own = ProcessPoolExecutor(max_workers=jobs)
+        executor = own = _local_pool(jobs)
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
     bar = _Progress(len(speeds), progress, g)
     points: list[SweepPoint] = []
@@ -886,8 +892,7 @@ def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> lis
         return [sweep_speeds(gait, speeds, jobs=jobs, **kwargs) for gait in gaits]
     from concurrent.futures import ThreadPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=jobs) as pool, \
-            ThreadPoolExecutor(max_workers=len(gaits)) as threads:
+    with _local_pool(jobs) as pool, ThreadPoolExecutor(max_workers=len(gaits)) as threads:
         futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kwargs)
                    for gait in gaits]
         return [f.result() for f in futures]
@@ -922,6 +927,80 @@ def _knots_dict(knots):
         return dict(knots)
     ss, ds = (knots.ss, knots.ds) if hasattr(knots, "ss") else knots
     return {"ss": int(ss), "ds": int(ds)}
+
+
+class _PriorityPool(Executor):
+    """An executor that feeds ``pool`` at most ``slots`` units at a time, by priority.
+
+    ``priority(fn)``: smaller runs first (ties in submission order). A bisection
+    (priority 0) becomes ready only when the chains around its range end have finished,
+    and it is on the path to the sweep's result; queued behind every chain submitted
+    at the start (``ProcessPoolExecutor`` runs its queue in order), the last range end
+    of the step-0.01 benchmark sweep started when the last chain did and ran alone
+    for 15 s. The futures are this executor's own (``pool`` sees a unit only when a
+    slot is free), so that a pending unit can still be overtaken or cancelled.
+    """
+
+    def __init__(self, pool: Executor, slots: int, priority):
+        import heapq
+        import threading
+
+        self.pool, self.slots, self.priority = pool, max(1, int(slots)), priority
+        self._heap: list = []
+        self._push, self._pop = heapq.heappush, heapq.heappop
+        self._lock, self._running, self._count = threading.Lock(), 0, 0
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        fut: Future = Future()
+        with self._lock:
+            self._push(self._heap, (self.priority(fn), self._count, fut, fn, args, kwargs))
+            self._count += 1
+        self._dispatch()
+        return fut
+
+    def _dispatch(self) -> None:
+        while True:
+            with self._lock:
+                if self._running >= self.slots or not self._heap:
+                    return
+                _, _, fut, fn, args, kwargs = self._pop(self._heap)
+                if not fut.set_running_or_notify_cancel():
+                    continue  # (cancelled while it waited)
+                self._running += 1
+            try:
+                inner = self.pool.submit(fn, *args, **kwargs)
+            except BaseException as err:  # (e.g. a broken or shut-down pool)
+                self._finished(fut, None, err)
+                continue
+            inner.add_done_callback(lambda f, fut=fut: self._finished(fut, f))
+
+    def _finished(self, fut: Future, inner: Future | None, err: BaseException | None = None):
+        with self._lock:
+            self._running -= 1
+        if inner is not None:
+            err = inner.exception() if not inner.cancelled() else CancelledError()
+        if err is None:
+            fut.set_result(inner.result())
+        else:
+            fut.set_exception(err)
+        self._dispatch()
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        if cancel_futures:
+            with self._lock:
+                pending, self._heap = self._heap, []
+            for item in pending:
+                item[2].cancel()
+        self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+def _unit_priority(fn) -> int:
+    """Bisections before chains and polish walks (see :class:`_PriorityPool`)."""
+    return 0 if getattr(fn, "__name__", "") == "_run_bisection" else 1
+
+
+def _local_pool(jobs: int) -> _PriorityPool:
+    return _PriorityPool(ProcessPoolExecutor(max_workers=jobs), jobs, _unit_priority)
 
 
 def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0, follow=None):

@@ -849,17 +849,16 @@ def _batch_results(robot: Biped, terms: _BatchTerms, lam: np.ndarray, contacts,
     names = (*family_margins, "dynamics")
     failing = [tuple(f for f, bad in zip(names, row, strict=True) if bad) if any(row) else ()
                for row in fails.tolist()]
+    # one sample's arrays are rows of the stacked ones (each wrench row of a copy)
     cops = {side: cop[side].tolist() for side in SIDES}
-    residuals = residual.tolist()
-    out = []
-    for k in range(n_samples):
-        out.append(Distribution(contacts, tau[k], lam[k],
-                                {side: wrenches[side][k].copy() for side in SIDES},
-                                {side: cops[side][k] for side in SIDES},
-                                "infeasible" if failing[k] else "ok", failing[k],
-                                {f: m[k] for f, m in family_margins.items()},
-                                residuals[k], solvers[k], int(iterations[k])))
-    return out
+    rows_of = {side: list(np.array(wrenches[side], dtype=float)) for side in SIDES}
+    margins_of = {f: list(m) for f, m in family_margins.items()}
+    taus, lams, residuals = list(tau), list(lam), residual.tolist()
+    return [Distribution(contacts, taus[k], lams[k], {s: rows_of[s][k] for s in SIDES},
+                         {s: cops[s][k] for s in SIDES}, "infeasible" if failing[k] else "ok",
+                         failing[k], {f: m[k] for f, m in margins_of.items()}, residuals[k],
+                         solvers[k], int(iterations[k]))
+            for k in range(n_samples)]
 
 
 @functools.cache

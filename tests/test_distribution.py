@@ -17,6 +17,7 @@ from bipedopt.dynamics.contact import contact_jacobian, contact_jacobian_functio
 from bipedopt.dynamics.distribution import (
     FAMILIES,
     INTERIOR,
+    MAX_ITER,
     MAX_ITER_IN,
     distribute,
     distribute_batch,
@@ -126,7 +127,8 @@ def test_degenerate_limited_qp_ends_at_the_reference_point(hydroid):
     From ``verify`` of heel-toe 0.92 m/s (the step-0.01 benchmark sweep): the NLP's
     torques are held at their limits, ProxSuite's inner loop does not converge, and with
     its default 1500 inner iterations per outer one this sample took 535,768 iterations
-    and 5.3 s (now ~6,500), with the same answer. It meets every row and the dynamics to
+    and 5.3 s (now ~2,500: at most 50 inner iterations in each of
+    MAX_ITER outer ones), with the same answer. It meets every row and the dynamics to
     1e-6 of the base load (the tolerance of an unconverged iterate).
     """
     q = np.array([-0.22066104475918852, 0.8550574829419033, 0.4385848757128503,
@@ -147,7 +149,7 @@ def test_degenerate_limited_qp_ends_at_the_reference_point(hydroid):
     assert d.status == "ok"
     scale = 1e-6 * np.max(np.abs(qp.b))  # (the tolerance of an unconverged iterate)
     assert np.min(qp.C @ d.lam - qp.l) >= -scale and d.residual <= scale
-    assert d.iterations <= 2000 * MAX_ITER_IN
+    assert d.iterations <= MAX_ITER * MAX_ITER_IN
     # the QP is infeasible by 2.7e-5 N: its least-violation wrench, which CasADi's qrqp
     # (independent of ProxSuite) finds from the same phase-1 QP
     n, m = qp.n, qp.C.shape[0]

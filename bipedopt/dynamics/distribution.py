@@ -355,7 +355,16 @@ where 50 per outer iteration take 0.04 s and end 3e-10 N from the same point (wh
 meets every row to 1.6e-9 N); on the other QPs it needs fewer than 20."""
 
 
-def _configure(qp_solver, max_iter: int = 2000) -> None:
+MAX_ITER = 200
+"""ProxSuite's outer iterations per QP (was 2000, and 1000 with the actuator rows). In
+the step-0.01 benchmark sweep 128 k of 131 k QPs converged, in 8 outer iterations
+(median; 99.9 %: 18; one took 662), 1.6 k were found infeasible (median 12) and 1.4 k
+ran to the cap, unconverged: at the cap they took 8 of ProxSuite's 21 s. An unconverged
+QP goes to the diagnosis (or, with the actuator rows, its iterate is accepted if it meets
+every row to 1e-6 of the load), as before."""
+
+
+def _configure(qp_solver, max_iter: int = MAX_ITER) -> None:
     s = qp_solver.settings
     s.eps_abs = _EPS_ABS
     s.eps_rel = 0.0
@@ -637,7 +646,7 @@ def _solve_limited(robot: Biped, terms: _BatchTerms, idx: np.ndarray, vs, contac
     for k in range(len(idx)):
         H, g, A, b = distribution_terms(robot, sub.J[k], sub.h[k])
         solver = batch.init_qp_in_place(H.shape[0], A.shape[0], C.shape[1])
-        _configure(solver, max_iter=1000)
+        _configure(solver)
         solver.settings.eps_primal_inf = 1e-14
         solver.settings.eps_dual_inf = 1e-14
         _init(solver, H, g, A, b, C[k], l[k], u)

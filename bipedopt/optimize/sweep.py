@@ -8,10 +8,10 @@ lifted dynamics, :func:`solve_gait`). A speed that fails
 from its neighbour is retried from the built-in guess before it is declared
 infeasible. Then every boundary between a feasible and an infeasible speed is
 bisected to ``resolution`` (one work unit per boundary). The decomposition depends on
-the speed list only, so the result is the same whatever ``executor`` runs the units --
-up to rounding, with the real solver: a cold start's IPOPT path can change with the last
-bits of the built-in guess, which differ between processes (flat-foot 0.25 m/s: 272 to
-851 iterations, the same optimum; docs/results.md, "Solver effort").
+the speed list only, so the result is the same whatever ``executor`` runs the units, to
+the last bit (the built-in guess's wrenches are rounded, ``refine.WRENCH_DIGITS``: a cold
+start's IPOPT path changes with their last bits). A local pool (``jobs``) runs the
+bisections before the chains still waiting (:class:`_PriorityPool`).
 
 With ``out=``, every finished point is appended to that CSV file as soon as it is
 solved (and its solution saved beside it, in ``<out>.solutions/``); re-running with

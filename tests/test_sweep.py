@@ -316,6 +316,32 @@ def test_priority_pool_runs_bisections_first_and_feeds_its_slots():
     assert order == ["bisection", "chain 0", "chain 1"]
 
 
+def test_priority_pool_lets_the_gaits_take_turns():
+    """Two gaits' chains, one gait's all submitted first, run alternately by gait."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bipedopt.optimize.sweep import _PriorityPool, _unit_priority
+
+    order, gate = [], threading.Event()
+
+    def _run_chain(gait, k):
+        order.append((gait, k))
+
+    def hold():
+        gate.wait(10)
+
+    with _PriorityPool(ThreadPoolExecutor(max_workers=1), 1, _unit_priority) as pool:
+        pool.submit(hold)
+        futures = [pool.submit(_run_chain, gait, k)
+                   for gait in ("heel-toe", "flat-foot") for k in range(3)]
+        gate.set()
+        for f in futures:
+            f.result(10)
+    assert order == [("heel-toe", 0), ("flat-foot", 0), ("heel-toe", 1), ("flat-foot", 1),
+                     ("heel-toe", 2), ("flat-foot", 2)]
+
+
 def test_same_result_with_a_dask_local_cluster(call_log):
     distributed = pytest.importorskip("dask.distributed")
     serial = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,

@@ -932,13 +932,17 @@ def _knots_dict(knots):
 class _PriorityPool(Executor):
     """An executor that feeds ``pool`` at most ``slots`` units at a time, by priority.
 
-    ``priority(fn)``: smaller runs first (ties in submission order). A bisection
-    (priority 0) becomes ready only when the chains around its range end have finished,
-    and it is on the path to the sweep's result; queued behind every chain submitted
-    at the start (``ProcessPoolExecutor`` runs its queue in order), the last range end
-    of the step-0.01 benchmark sweep started when the last chain did and ran alone
-    for 15 s. The futures are this executor's own (``pool`` sees a unit only when a
-    slot is free), so that a pending unit can still be overtaken or cancelled.
+    ``priority(fn)``: smaller runs first. A bisection (priority 0) becomes ready only
+    when the chains around its range end have finished, and it is on the path to the
+    sweep's result; queued behind every chain submitted at the start
+    (``ProcessPoolExecutor`` runs its queue in order), the last range end of the
+    step-0.01 benchmark sweep started when the last chain did and ran alone for 15 s.
+    Ties go by each gait's own submission count (a unit's first argument is its gait),
+    then by submission order: the gaits of :func:`sweep_gaits`, whose threads submit
+    their chains at the same time, take turns (one gait's thread used to queue all its
+    chains before the other's second, and that gait's range end waited for them). The
+    futures are this executor's own (``pool`` sees a unit only when a slot is free), so
+    that a pending unit can still be overtaken or cancelled.
     """
 
     def __init__(self, pool: Executor, slots: int, priority):
@@ -949,11 +953,15 @@ class _PriorityPool(Executor):
         self._heap: list = []
         self._push, self._pop = heapq.heappush, heapq.heappop
         self._lock, self._running, self._count = threading.Lock(), 0, 0
+        self._turns: dict = {}  # units submitted per gait (the unit's first argument)
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
         fut: Future = Future()
+        group = args[0] if args and isinstance(args[0], str) else None
         with self._lock:
-            self._push(self._heap, (self.priority(fn), self._count, fut, fn, args, kwargs))
+            turn = self._turns[group] = self._turns.get(group, -1) + 1
+            self._push(self._heap, (self.priority(fn), turn, self._count, fut, fn, args,
+                                    kwargs))
             self._count += 1
         self._dispatch()
         return fut
@@ -963,7 +971,7 @@ class _PriorityPool(Executor):
             with self._lock:
                 if self._running >= self.slots or not self._heap:
                     return
-                _, _, fut, fn, args, kwargs = self._pop(self._heap)
+                *_, fut, fn, args, kwargs = self._pop(self._heap)
                 if not fut.set_running_or_notify_cancel():
                     continue  # (cancelled while it waited)
                 self._running += 1
@@ -990,7 +998,7 @@ class _PriorityPool(Executor):
             with self._lock:
                 pending, self._heap = self._heap, []
             for item in pending:
-                item[2].cancel()
+                item[-4].cancel()
         self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
 
 

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import heapq
 import json
 import math
 import sys
+import threading
 import time
 from concurrent.futures import (
     BrokenExecutor,
@@ -946,12 +948,8 @@ class _PriorityPool(Executor):
     """
 
     def __init__(self, pool: Executor, slots: int, priority):
-        import heapq
-        import threading
-
         self.pool, self.slots, self.priority = pool, max(1, int(slots)), priority
         self._heap: list = []
-        self._push, self._pop = heapq.heappush, heapq.heappop
         self._lock, self._running, self._count = threading.Lock(), 0, 0
         self._turns: dict = {}  # units submitted per gait (the unit's first argument)
 
@@ -960,8 +958,8 @@ class _PriorityPool(Executor):
         group = args[0] if args and isinstance(args[0], str) else None
         with self._lock:
             turn = self._turns[group] = self._turns.get(group, -1) + 1
-            self._push(self._heap, (self.priority(fn), turn, self._count, fut, fn, args,
-                                    kwargs))
+            heapq.heappush(self._heap, (self.priority(fn), turn, self._count, fut, fn, args,
+                                        kwargs))
             self._count += 1
         self._dispatch()
         return fut
@@ -971,7 +969,7 @@ class _PriorityPool(Executor):
             with self._lock:
                 if self._running >= self.slots or not self._heap:
                     return
-                *_, fut, fn, args, kwargs = self._pop(self._heap)
+                *_, fut, fn, args, kwargs = heapq.heappop(self._heap)
                 if not fut.set_running_or_notify_cancel():
                     continue  # (cancelled while it waited)
                 self._running += 1

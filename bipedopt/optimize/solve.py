@@ -50,7 +50,9 @@ from bipedopt.solution import GaitSolution
 _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 6
 """Built problems kept (least recently used first out): each holds its SX graph and IPOPT
-solvers, a few hundred MB; a sweep's certification builds one per set of added samples."""
+solvers (a benchmark-sweep worker, with six kept, peaked at 640 MB after 48 builds); a
+sweep's certification builds one per set of added samples (61 distinct in the step-0.01
+benchmark sweep, 9 of them built twice after an eviction)."""
 log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,

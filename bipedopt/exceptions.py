@@ -212,3 +212,19 @@ class SingularMassMatrixError(ModelStructureError):
         else:
             reason = f"the mass matrix is singular (smallest eigenvalue {min_eigenvalue:.3g})"
         super().__init__(joint or "model", reason, hint)
+
+
+class SolutionFileError(BipedOptError):
+    """A saved solution cannot be used as it is.
+
+    Attributes:
+        path: the file (or what holds the solution).
+        problem: what is wrong with it.
+        fix: how to get a usable one.
+    """
+
+    def __init__(self, path: str, problem: str, fix: str):
+        self.path = path
+        self.problem = problem
+        self.fix = fix
+        super().__init__(f"{path}: {problem}; {fix}.")

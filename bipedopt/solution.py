@@ -2,15 +2,39 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bipedopt.exceptions import BipedOptError, ParameterError
+from bipedopt.exceptions import BipedOptError, ParameterError, SolutionFileError
+from bipedopt.gait.catalog import get_gait
+from bipedopt.gait.motion import GaitMotion, PhaseSamples
+from bipedopt.gait.transcription import Knots, ProblemOptions
 
 STATUSES = ("optimal", "infeasible", "failed")
+FORMAT = "bipedopt.GaitSolution/2"
+"""The file format :meth:`GaitSolution.save` writes (``/1`` files carry no motion)."""
+
+
+@dataclass
+class WarmStart:
+    """Solver state from which a later solve can start.
+
+    Attributes:
+        lam_x, lam_g: IPOPT's multipliers of the variable bounds and constraint rows at
+            the solution's ``x`` (saved with the solution).
+        problem: the NLP ``x`` belongs to (this process only; not saved).
+        companion: the λ* solve (problem, primal-dual result) from which the next
+            speed's λ* is warm-started (this process only; not saved).
+    """
+
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+    problem: object = field(default=None, repr=False)
+    companion: object = field(default=None, repr=False)
 
 
 @dataclass
@@ -41,18 +65,20 @@ class GaitSolution:
         foot_wrench: side -> (N x 3) force x, force z [N], moment about y [N.m] at the
             ``<side>_sole`` frame, world axes; zero off the ground.
         impulses: per impact: ``{"time", "label", side: (ix, iz, m_y) at the sole}``.
-        margins: constraint family -> (smallest margin, where); > 0 satisfied.
+        margins: constraint family -> (smallest margin, where) at the NLP's rows;
+            >= 0 satisfied.
         stats: iterations, build and solve seconds, solver stages.
-        knots: knot counts {"ss": n, "ds": m}.
+        knots: knot counts per phase kind.
         x: the decision vector.
-        distribution: ``"qp"`` or ``"paper"``.
-        problem_options: the :class:`~bipedopt.ProblemOptions` of the NLP (as a dict),
-            including the samples added by certification.
+        problem_options: the :class:`~bipedopt.ProblemOptions` of the NLP, including the
+            samples added by certification.
         robot: the :class:`bipedopt.Biped`.
-        lam_x, lam_g: IPOPT's multipliers of the variable bounds and constraint rows at
-            ``x`` (a warm start of the next speed uses them); None if not solved.
-        companion: the λ* solve (problem, primal-dual result) in this process, from
-            which the next speed's λ* is warm-started; not saved.
+        motion: the step's splines (:class:`~bipedopt.gait.motion.GaitMotion`), what
+            certification and playback evaluate; None for a file of format ``/1``.
+        nlp_samples: per phase, the torques and wrenches the NLP claims at its samples
+            (:class:`~bipedopt.gait.motion.PhaseSamples`), checked by certification.
+        report: the certification (:class:`~bipedopt.VerificationReport`), if run.
+        warm: solver state for warm starts (:class:`WarmStart`), None if not solved.
     """
 
     gait: str
@@ -75,16 +101,34 @@ class GaitSolution:
     impulses: list[dict]
     margins: dict[str, tuple[float, str]]
     stats: dict
-    knots: dict[str, int]
+    knots: Knots
     x: np.ndarray
-    distribution: str = "qp"
-    problem_options: dict = field(default_factory=dict, repr=False)
+    problem_options: ProblemOptions = field(default_factory=ProblemOptions, repr=False)
     robot: object = field(default=None, repr=False)
-    problem: object = field(default=None, repr=False, compare=False)
+    motion: GaitMotion | None = field(default=None, repr=False, compare=False)
+    nlp_samples: tuple[PhaseSamples, ...] = field(default=(), repr=False, compare=False)
     report: object = field(default=None, repr=False, compare=False)
-    lam_x: np.ndarray | None = field(default=None, repr=False, compare=False)
-    lam_g: np.ndarray | None = field(default=None, repr=False, compare=False)
-    companion: object = field(default=None, repr=False, compare=False)
+    warm: WarmStart | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def distribution(self) -> str:
+        """The NLP's double-support wrench model, ``"qp"`` or ``"paper"``."""
+        return self.problem_options.distribution
+
+    @property
+    def lam_x(self) -> np.ndarray | None:
+        """IPOPT's multipliers of the variable bounds at ``x`` (None if not solved)."""
+        return None if self.warm is None else self.warm.lam_x
+
+    @property
+    def lam_g(self) -> np.ndarray | None:
+        """IPOPT's multipliers of the constraint rows at ``x`` (None if not solved)."""
+        return None if self.warm is None else self.warm.lam_g
+
+    @property
+    def companion(self):
+        """The λ* solve (problem, result) of this process, or None."""
+        return None if self.warm is None else self.warm.companion
 
     @property
     def ok(self) -> bool:
@@ -101,27 +145,19 @@ class GaitSolution:
                 f"cost={self.cost:.1f}, d={self.step_length:.3f} m, "
                 f"T_DS={self.ds_duration:.3f} s, limit_scale={self.limit_scale:.3f})")
 
-    def _problem(self):
-        if self.problem is None:
-            from bipedopt.optimize.problem import ProblemOptions
-            from bipedopt.optimize.solve import cached_problem
-
-            opts = dict(self.problem_options)
-            opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
-            self.problem = cached_problem(self.robot, self.gait, self.knots, self.distribution,
-                                          ProblemOptions(**opts))
-            self.x = _insert_dependent(self.problem, np.asarray(self.x), self.speed)
-        return self.problem
-
     def sample(self, n: int = 400) -> dict:
-        """Re-evaluate the splines on about ``n`` samples (with wrenches and torques).
+        """Re-evaluate the motion on about ``n`` samples (with wrenches and torques).
 
         Returns:
             dict with keys ``t, q, v, a, tau, phase, foot_wrench`` as the attributes.
         """
-        from bipedopt.optimize.evaluate import dense_samples
+        return self._motion().samples(n, self.distribution)
 
-        return dense_samples(self._problem(), self.x, self.speed, n)
+    def _motion(self) -> GaitMotion:
+        if self.motion is None:
+            raise SolutionFileError("this solution", f"format {FORMAT[:-1]}1 without motion",
+                                    "re-solve it (optimize_gait) and save it again")
+        return self.motion
 
     # -- seeing it (bipedopt.viz) ---------------------------------------------------------
 
@@ -167,21 +203,26 @@ class GaitSolution:
         """Save to a ``.npz`` file (arrays plus JSON metadata); see :func:`load_solution`."""
         path = Path(path)
         meta = {
-            "format": "bipedopt.GaitSolution/1",
+            "format": FORMAT,
             "gait": self.gait, "speed": self.speed, "status": self.status,
             "message": self.message, "cost": self.cost, "step_length": self.step_length,
             "duration": self.duration, "ds_duration": self.ds_duration,
             "limit_scale": self.limit_scale, "violated": self.violated,
             "impulses": [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
                           for k, v in imp.items()} for imp in self.impulses],
-            "margins": self.margins, "stats": self.stats, "knots": self.knots,
-            "distribution": self.distribution, "problem_options": self.problem_options,
+            "margins": self.margins, "stats": self.stats,
+            "knots": {"ss": self.knots.ss, "ds": self.knots.ds},
+            "distribution": self.distribution,
+            "problem_options": dataclasses.asdict(self.problem_options),
+            "nlp_sample_keys": [s.key for s in self.nlp_samples],
             "robot": _robot_meta(self.robot),
         }
         arrays = {"t": self.t, "q": self.q, "v": self.v, "a": self.a, "tau": self.tau,
                   "phase": self.phase.astype(str), "x": self.x,
                   **({"lam_x": self.lam_x, "lam_g": self.lam_g} if self.lam_g is not None else {}),
-                  **{f"foot_wrench_{s}": w for s, w in self.foot_wrench.items()}}
+                  **{f"foot_wrench_{s}": w for s, w in self.foot_wrench.items()},
+                  **(self.motion.arrays() if self.motion is not None else {}),
+                  **{k: v for i, s in enumerate(self.nlp_samples) for k, v in s.arrays(i).items()}}
         with path.open("wb") as f:
             np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
         return path
@@ -216,24 +257,13 @@ def _robot_from_meta(meta: dict):
     return Biped.from_urdf_string(meta["urdf"], spec, name=meta["name"])
 
 
-def _insert_dependent(problem, x: np.ndarray, v: float) -> np.ndarray:
-    """``x`` in ``problem``'s layout, from a file saved before the closed chain was lifted.
-
-    Such a vector is the same without the ``.dependent`` blocks: they are inserted with
-    their definitions. Any other size is returned unchanged (and does not fit).
-    """
-    dependent = [b for b in problem.blocks if b.name.endswith(".dependent")]
-    if not dependent or x.size != problem.nx - sum(b.size for b in dependent):
-        return x
-    keep = np.ones(problem.nx, dtype=bool)
-    for b in dependent:
-        keep[b.slice] = False
-    out = np.zeros(problem.nx)
-    out[keep] = x
-    full = problem.complete(out, v)
-    for b in dependent:
-        out[b.slice] = full[b.slice]
-    return out
+def problem_options_from(meta: dict) -> ProblemOptions:
+    """The :class:`ProblemOptions` saved in a file's metadata (JSON has no tuples)."""
+    opts = dict(meta.get("problem_options", {}))
+    opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
+    if "distribution" in meta:
+        opts.setdefault("distribution", meta["distribution"])
+    return ProblemOptions(**opts)
 
 
 def load_solution(path: str | Path) -> GaitSolution:
@@ -252,23 +282,26 @@ def load_solution(path: str | Path) -> GaitSolution:
     except (OSError, ValueError, KeyError) as err:
         raise ParameterError("path", str(path), "a .npz file saved by GaitSolution.save",
                              f"({err})") from err
-    if meta.get("format") != "bipedopt.GaitSolution/1":
+    if meta.get("format") not in (FORMAT, FORMAT[:-1] + "1"):
         raise BipedOptError(f"{path} is not a bipedopt solution file")
     wrench = {k[len("foot_wrench_"):]: v for k, v in arrays.items()
               if k.startswith("foot_wrench_")}
     impulses = [{k: (np.array(v) if isinstance(v, list) else v) for k, v in imp.items()}
                 for imp in meta["impulses"]]
     margins = {k: (float(v[0]), str(v[1])) for k, v in meta["margins"].items()}
-    problem_options = dict(meta.get("problem_options", {}))
-    if "extra_samples" in problem_options:  # JSON has no tuples
-        problem_options["extra_samples"] = tuple(tuple(p) for p in problem_options["extra_samples"])
+    robot = _robot_from_meta(meta["robot"])
+    knots = Knots(**meta["knots"])
+    motion = (GaitMotion.from_arrays(robot, get_gait(meta["gait"]), knots, arrays)
+              if "motion_numbers" in arrays else None)
+    samples = tuple(PhaseSamples.from_arrays(key, i, arrays)
+                    for i, key in enumerate(meta.get("nlp_sample_keys", ())))
+    warm = WarmStart(arrays["lam_x"], arrays["lam_g"]) if "lam_g" in arrays else None
     return GaitSolution(
         gait=meta["gait"], speed=meta["speed"], status=meta["status"], message=meta["message"],
         cost=meta["cost"], step_length=meta["step_length"], duration=meta["duration"],
         ds_duration=meta["ds_duration"], limit_scale=meta["limit_scale"],
         violated=list(meta["violated"]), t=arrays["t"], q=arrays["q"], v=arrays["v"],
         a=arrays["a"], tau=arrays["tau"], phase=arrays["phase"], foot_wrench=wrench,
-        impulses=impulses, margins=margins, stats=meta["stats"], knots=meta["knots"],
-        x=arrays["x"], distribution=meta["distribution"],
-        problem_options=problem_options, robot=_robot_from_meta(meta["robot"]),
-        lam_x=arrays.get("lam_x"), lam_g=arrays.get("lam_g"))
+        impulses=impulses, margins=margins, stats=meta["stats"], knots=knots,
+        x=arrays["x"], problem_options=problem_options_from(meta), robot=robot,
+        motion=motion, nlp_samples=samples, warm=warm)

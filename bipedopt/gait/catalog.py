@@ -56,6 +56,25 @@ class Foothold:
         """Contact kind: ``"flat"``, ``"heel"`` or ``"toe"``."""
         return "flat" if self.point == "sole" else self.point
 
+    @classmethod
+    def of_kind(cls, kind: str) -> Foothold:
+        """A foothold with contact ``kind`` (``"flat"``, ``"heel"``, ``"toe"``) on footprint 0."""
+        return cls({"flat": "sole"}.get(kind, kind), 0)
+
+    @property
+    def points(self) -> tuple[str, ...]:
+        """The foot points on the ground: a flat sole has its heel and toe down too."""
+        return FOOT_POINTS[self.point]
+
+
+FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
+"""The foot points on the ground for each foothold point."""
+
+
+def points_in_contact(support: dict[str, Foothold]) -> set[tuple[str, str]]:
+    """(side, point) of every foot point on the ground under ``support``."""
+    return {(side, p) for side, hold in support.items() for p in hold.points}
+
 
 @dataclass(frozen=True)
 class Configuration:
@@ -129,6 +148,16 @@ class Transition:
     at: Configuration | None = None
     swap: bool = False
 
+    def grounded(self) -> set[tuple[str, str]]:
+        """(side, point) on the ground at the transition instant.
+
+        Those of ``at`` (the landing configuration) and of the contacts after the impact.
+        """
+        out = points_in_contact(self.at.support) if self.at is not None else set()
+        if self.impact is not None:
+            out |= points_in_contact({s: Foothold.of_kind(k) for s, k in self.impact.items()})
+        return out
+
 
 @dataclass(frozen=True)
 class Gait:
@@ -169,6 +198,34 @@ class Gait:
     def landing(self) -> Transition:
         """The final transition (landing impact with leg swap)."""
         return self.transitions[-1]
+
+    def ground_sets(self, i: int) -> tuple[set, set, set]:
+        """Foot points on the ground in phase ``i``: ``(during, at its start, at its end)``.
+
+        At t = 0 the points of the landing configuration are down, legs swapped (the step
+        starts just after the previous landing); at a phase's start those of the phase
+        before and of its transition; at its end those of the transition that ends it.
+        """
+        other = {"left": "right", "right": "left"}
+        before = points_in_contact({other[s]: h for s, h in self.landing.at.support.items()})
+        for k, phase in enumerate(self.phases):
+            during = points_in_contact(phase.configuration.support)
+            after = self.transitions[k].grounded()
+            if k == i:
+                return during, before, after
+            before = during | after
+        raise IndexError(f"gait {self.name!r} has {len(self.phases)} phases, not {i + 1}")
+
+    def grounded(self, i: int, tau: float) -> set[tuple[str, str]]:
+        """Foot points on the ground in phase ``i`` at normalised time ``tau`` in [0, 1]."""
+        during, before, after = self.ground_sets(i)
+        return during | (before if tau == 0.0 else set()) | (after if tau == 1.0 else set())
+
+    def touchdown_points(self, i: int) -> list[tuple[str, str]]:
+        """Heel/toe points that touch the ground at transition ``i`` (not down in phase ``i``)."""
+        new = self.transitions[i].grounded() - points_in_contact(
+            self.phases[i].configuration.support)
+        return sorted(p for p in new if p[1] in ("heel", "toe"))
 
 
 _SS = Phase("single support", "ss",

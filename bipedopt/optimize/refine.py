@@ -21,8 +21,10 @@ def transfer(solution, problem) -> np.ndarray:
     if solution.gait != problem.gait.name:
         raise ParameterError("initial_guess", f"a {solution.gait} solution",
                              f"a solution of the same gait ({problem.gait.name})")
-    source = solution._problem()
-    return transfer_vector(source, np.asarray(solution.x), problem, solution.speed)
+    from bipedopt.optimize.cache import problem_of
+
+    source, x_src = problem_of(solution)
+    return transfer_vector(source, x_src, problem, solution.speed)
 
 
 def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:

@@ -29,12 +29,10 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import logging
 import math
 import os
 import time
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -42,17 +40,12 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.evaluate import dense_samples
+from bipedopt.optimize.cache import cached_problem, default_robot, problem_of
+from bipedopt.optimize.evaluate import claims_of, motion_of
 from bipedopt.optimize.guess import initial_guess as builtin_guess
-from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions, build_problem
-from bipedopt.solution import GaitSolution
+from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
+from bipedopt.solution import GaitSolution, WarmStart
 
-_CACHE: OrderedDict = OrderedDict()
-CACHE_SIZE = 6
-"""Built problems kept (least recently used first out): each holds its SX graph and IPOPT
-solvers (a benchmark-sweep worker, with six kept, peaked at 640 MB after 48 builds); a
-sweep's certification builds one per set of added samples (61 distinct in the step-0.01
-benchmark sweep, 9 of them built twice after an eviction)."""
 log = logging.getLogger("bipedopt")
 DEFAULT_IPOPT = {
     "ipopt.print_level": 0,
@@ -110,34 +103,6 @@ class SolveOptions:
     refine_rounds: int = 3
     fallback: bool = True
     scale_first: bool = False
-
-
-def cached_problem(robot, gait, knots, distribution="qp",
-                   options: ProblemOptions | None = None) -> GaitProblem:
-    """Build (once per robot, gait, knots and options) and return the problem."""
-    robot = robot or _default_robot()
-    gait = get_gait(gait)
-    knots = Knots.parse(knots, gait)
-    options = replace(options or ProblemOptions(), distribution=distribution)
-    key = (id(robot), gait.name, knots, options)
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-    else:
-        _CACHE[key] = build_problem(gait, robot=robot, knots=knots, options=options)
-        while len(_CACHE) > CACHE_SIZE:
-            _CACHE.popitem(last=False)
-    return _CACHE[key]
-
-
-_DEFAULT_ROBOT: list = []
-
-
-def _default_robot():
-    from bipedopt.robot.biped import Biped
-
-    if not _DEFAULT_ROBOT:
-        _DEFAULT_ROBOT.append(Biped.hydroid())
-    return _DEFAULT_ROBOT[0]
 
 
 WARM_IPOPT = {
@@ -368,7 +333,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     gait_ = get_gait(gait)
     options = options or SolveOptions()
     problem_options = replace(options.problem, distribution=distribution)
-    robot = robot or _default_robot()
+    robot = robot or default_robot()
     knots_ = Knots.parse(knots, gait_)
     problem_options = _inherit_samples(problem_options, initial_guess, gait_, knots_)
     t0 = time.perf_counter()
@@ -502,12 +467,13 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     stats = {"iterations": int(sum(s["iterations"] for s in stages)), "stages": stages,
              "build_seconds": build_seconds, "solve_seconds": solve_seconds,
              "n_motion": problem.n_motion, "nx": problem.nx, "ng": problem.ng}
+    warm_state = WarmStart(*((best.lam_x, best.lam_g) if solved else (None, None)),
+                           problem=problem,
+                           companion=(problem, companion) if companion is not None
+                           and companion.success else None)
     sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
-                        options.samples)
-    if companion is not None and companion.success:
-        sol.companion = (problem, companion)
+                        options.samples, warm_state)
     if solved:
-        sol.lam_x, sol.lam_g = best.lam_x, best.lam_g
         t_cert = time.perf_counter()
         sol, unsolved = _certify(sol, problem, robot, gait_, knots_, distribution, options,
                                  stats, v)
@@ -516,7 +482,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         # speed infeasible under the added rows (λ* > 1) from a solver failure (flat-foot
         # 0.73 m/s from the λ*-first start: λ* 0.996 before the samples, 1.006 with them)
         unsolved = unsolved if options.fallback else None
-        final = sol._problem() if unsolved is None else unsolved
+        final = problem_of(sol)[0] if unsolved is None else unsolved
         if (options.limit_scale or unsolved is not None) and not (
                 sol.companion is not None and sol.companion[0] is final):
             # (λ* is already known when the start went through it and certification
@@ -538,9 +504,11 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                            f"{companion.scale:.4f} (gait shown at that scale; {before}"
                            f"certification failed: {'; '.join(sol.report.failures())})")
                 sol = make_solution(final, companion.x, v, "infeasible", message,
-                                    companion.scale, stats, options.samples)
+                                    companion.scale, stats, options.samples,
+                                    WarmStart(problem=final), sol.report)
             if companion.success:
-                sol.limit_scale, sol.companion = companion.scale, (final, companion)
+                sol = replace(sol, limit_scale=companion.scale,
+                              warm=replace(sol.warm, companion=(final, companion)))
             stats["solve_seconds"] += time.perf_counter() - t_scale
             stats["iterations"] = int(sum(s["iterations"] for s in stages))
     return sol
@@ -555,9 +523,9 @@ def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOpti
     """A warm start of the same gait and knots brings the samples its certification added."""
     if not isinstance(guess, GaitSolution) or guess.gait != gait.name:
         return options
-    if dict(guess.knots) != {"ss": knots.ss, "ds": knots.ds}:
+    if guess.knots != knots:
         return options
-    added = tuple(tuple(p) for p in guess.problem_options.get("extra_samples", ()))
+    added = tuple(tuple(p) for p in guess.problem_options.extra_samples)
     extra = tuple(dict.fromkeys((*options.extra_samples, *added)))
     return replace(options, extra_samples=extra)
 
@@ -581,7 +549,7 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
     unsolved = None
     for round_ in range(options.refine_rounds + 1):
         report = verify(sol, n=options.verify_samples)
-        sol.report = report
+        sol = replace(sol, report=report)
         failing = [c.name for c in report.checks.values() if not c.passed]
         if not failing:
             return sol, None
@@ -611,13 +579,11 @@ def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distri
             break
         stats["extra_samples"] = len(problem.options.extra_samples)
         stats["nx"], stats["ng"] = problem.nx, problem.ng  # the certified NLP's size
-        companion = sol.companion
         sol = make_solution(problem, res.x, v, "optimal", sol.message, sol.limit_scale, stats,
-                            options.samples)
-        sol.companion = companion
-        sol.lam_x, sol.lam_g = res.lam_x, res.lam_g
-    sol.status = "failed"
-    sol.message += "; certification failed: " + "; ".join(sol.report.failures())
+                            options.samples, WarmStart(res.lam_x, res.lam_g, problem,
+                                                       sol.companion), sol.report)
+    sol = replace(sol, status="failed", message=sol.message + "; certification failed: "
+                  + "; ".join(sol.report.failures()))
     return sol, unsolved
 
 
@@ -660,8 +626,8 @@ def _start(problem: GaitProblem, guess, v: float):
 
         if guess.lam_g is None or guess.gait != problem.gait.name:  # (transfer says why)
             return np.clip(transfer(guess, problem), problem.lbx, problem.ubx), True, None
-        x, dual = warm_point(guess._problem(), guess.x, guess.lam_x, guess.lam_g, problem,
-                             guess.speed)
+        source, x_src = problem_of(guess)
+        x, dual = warm_point(source, x_src, guess.lam_x, guess.lam_g, problem, guess.speed)
         return np.clip(x, problem.lbx, problem.ubx), True, dual
     x = np.asarray(guess, dtype=float).ravel()
     if x.shape != (problem.nx,):
@@ -671,25 +637,25 @@ def _start(problem: GaitProblem, guess, v: float):
 
 
 def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
-                  limit_scale: float, stats: dict, n: int = 400) -> GaitSolution:
+                  limit_scale: float, stats: dict, n: int = 400, warm: WarmStart | None = None,
+                  report=None) -> GaitSolution:
     """Assemble a :class:`GaitSolution` from a decision vector."""
     p = [v, 1.0]
     g = np.array(problem.functions["g"](x, p)).ravel()
     margins = problem.margins(g)
     violated = [f for f, (m, _) in margins.items() if m < -1e-6]
     scale = limit_scale if status == "infeasible" and math.isfinite(limit_scale) else 1.0
-    dense = dense_samples(problem, x, v, n, scale)
-    d = float(x[problem.block("d").slice][0])
-    T_ds = float(x[problem.block("T_ds").slice][0])
+    motion = motion_of(problem, x, v)
+    dense = motion.samples(n, problem.options.distribution, scale)
     impulses = [{"time": e["time"], "label": e["label"], "left": e["left"],
                  "right": e["right"]} for e in dense["impulses"]]
     return GaitSolution(
         gait=problem.gait.name, speed=v, status=status, message=message,
-        cost=float(problem.functions["cost"](x, p)), step_length=d, duration=d / v,
-        ds_duration=T_ds, limit_scale=float(limit_scale), violated=violated,
-        t=dense["t"], q=dense["q"], v=dense["v"], a=dense["a"], tau=dense["tau"],
-        phase=dense["phase"], foot_wrench=dense["foot_wrench"], impulses=impulses,
-        margins=margins, stats=stats, knots={"ss": problem.knots.ss, "ds": problem.knots.ds},
-        x=np.asarray(x, dtype=float), distribution=problem.options.distribution,
-        problem_options=dataclasses.asdict(problem.options), robot=problem.robot,
-        problem=problem)
+        cost=float(problem.functions["cost"](x, p)), step_length=motion.d,
+        duration=motion.d / v, ds_duration=motion.T_ds, limit_scale=float(limit_scale),
+        violated=violated, t=dense["t"], q=dense["q"], v=dense["v"], a=dense["a"],
+        tau=dense["tau"], phase=dense["phase"], foot_wrench=dense["foot_wrench"],
+        impulses=impulses, margins=margins, stats=stats, knots=problem.knots,
+        x=np.asarray(x, dtype=float), problem_options=problem.options, robot=problem.robot,
+        motion=motion, nlp_samples=claims_of(problem, x, v),
+        warm=warm or WarmStart(problem=problem), report=report)

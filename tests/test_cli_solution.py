@@ -76,37 +76,40 @@ def test_a_npz_without_metadata_is_rejected(tmp_path, capsys):
 
 
 def test_verify_prints_the_report_and_exits_3_when_a_check_fails(saved, capsys):
+    from bipedopt.constraints import FAMILIES
+
     assert main(["verify", str(saved), "--samples", "200"]) == 3  # the guess is no optimum
     out = capsys.readouterr().out
     assert "verification on 200 samples: FAILED" in out
-    for family in ("dynamics", "closure", "torque", "contact"):
-        assert re.search(rf"(ok  |FAIL) {family}", out), family
+    for family in (f.name for f in FAMILIES if f.check is not None):
+        assert re.search(rf"(ok  |FAIL) {family} ", out), family
 
 
-def test_verify_of_a_solution_that_does_not_fit_the_problem_is_one_line(saved, tmp_path,
-                                                                        capsys):
+def test_verify_of_a_motion_that_does_not_fit_its_gait_is_one_line(saved, tmp_path, capsys):
     sol = load_solution(saved)
-    sol.x = sol.x[:-3]  # as a file written by another bipedopt version
-    path = sol.save(tmp_path / "truncated.npz")
+    motion = dataclasses.replace(sol.motion, params=(sol.motion.params[0][:, :-1],
+                                                     *sol.motion.params[1:]))
+    path = dataclasses.replace(sol, motion=motion).save(tmp_path / "truncated.npz")
     assert main(["verify", str(path)]) == 1
-    assert "does not fit the problem" in _one_line_error(capsys)
+    assert "splines have shape" in _one_line_error(capsys)
 
 
 def test_a_solution_saved_before_the_closure_lifting_still_fits(saved, tmp_path):
-    """Files written before the closed chain's angles were lifted lack the ``.dependent``
-    blocks: they are inserted on loading, the other entries kept as they are."""
+    """Decision vectors of NLPs with the closed chain in closed form lack the ``.dependent``
+    blocks: they are inserted when the solution's problem is looked up, the other entries
+    kept as they are."""
+    from bipedopt.optimize.cache import problem_of
+
     sol = load_solution(saved)
-    problem = sol._problem()
+    problem, x = problem_of(sol)
     keep = np.ones(problem.nx, dtype=bool)
     for b in problem.blocks:
         if b.name.endswith(".dependent"):
             keep[b.slice] = False
     assert 0 < (~keep).sum() < problem.nx
-    old = load_solution(saved)
-    old.x = sol.x[keep]
+    old = dataclasses.replace(sol, x=x[keep])
     back = load_solution(old.save(tmp_path / "before.npz"))
-    back._problem()
-    np.testing.assert_allclose(back.x, sol.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(problem_of(back)[1], x, rtol=0, atol=1e-12)
 
 
 # -- plot --------------------------------------------------------------------------------

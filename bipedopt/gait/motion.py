@@ -19,6 +19,7 @@ import numpy as np
 
 from bipedopt.dynamics.contact import contact_set, impact
 from bipedopt.dynamics.distribution import distribute_batch, paper_distribution
+from bipedopt.exceptions import SolutionFileError
 from bipedopt.gait.catalog import LEG_SWAP, PAPER_ORDER, SIDES, Gait
 from bipedopt.gait.parametrization import ChainKinematics
 from bipedopt.gait.splines import basis
@@ -227,6 +228,13 @@ class GaitMotion:
         d, T_ds, T = (float(x) for x in arrays["motion_numbers"])
         params = tuple(np.asarray(arrays[f"motion_params_{i}"], dtype=float)
                        for i in range(len(gait.phases)))
+        for phase, p in zip(gait.phases, params, strict=True):
+            shape = (len(phase.configuration.independent()), knots[phase.key] + 2)
+            if p.shape != shape:
+                raise SolutionFileError(
+                    "the saved motion", f"its {phase.name} splines have shape {p.shape}, "
+                    f"not {shape} ({knots[phase.key]} knots of {gait.name})",
+                    "re-solve it with `bipedopt optimize` and save it again")
         return cls(robot, gait, knots, d, T_ds, T, params)
 
 

@@ -261,7 +261,7 @@ def _formats(text: str) -> tuple[str, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with one subparser per command."""
+    """The argument parser with one subparser per command, in the order ``--help`` lists them."""
     parser = argparse.ArgumentParser(
         prog="bipedopt",
         description="Optimal periodic walking gaits of planar bipeds with feet "
@@ -269,14 +269,45 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    solution = _solution_parent(optional=False)
+    _add_info(commands)
+    _add_optimize(commands)
+    _add_verify(commands, solution)
+    _add_plot(commands, solution)
+    _add_play(commands, solution)
+    _add_sweep(commands)
+    _add_compile(commands)
+    return parser
+
+
+def _solution_parent(*, optional: bool) -> argparse.ArgumentParser:
+    """The parent parser of every command that reads a saved solution: its ``solution`` argument.
+
+    Args:
+        optional: ``info`` summarizes the robot when no file is given, so its argument may be
+            omitted (default ``None``); the other commands need a file.
+    """
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("solution", metavar="SOL.npz", nargs="?" if optional else None,
+                        default=None, help="a solution file saved by `bipedopt optimize --out`"
+                        + (" (default: summarize the robot instead)" if optional else ""))
+    return parent
+
+
+def _add_info(commands: argparse._SubParsersAction) -> None:
+    """``info [SOL.npz]``: the robot model, or a saved solution."""
     info = commands.add_parser(
-        "info", help="summarize the Hydroid robot model: masses, lengths, actuator limits",
+        "info", parents=[_solution_parent(optional=True)],
+        help="summarize the Hydroid robot model: masses, lengths, actuator limits",
         description="Print the planar Hydroid's masses, segment lengths, foot geometry, "
-        "and Table IV actuator limits.",
+        "and Table IV actuator limits; given a saved solution, print its result, peak "
+        "torques, constraint margins and impacts instead.",
     )
-    info.add_argument("solution", nargs="?", default=None, metavar="SOL.npz",
-                      help="a saved solution to summarize instead of the robot")
     info.set_defaults(func=_cmd_info)
+
+
+def _add_optimize(commands: argparse._SubParsersAction) -> None:
+    """``optimize``: one gait at one speed, optionally saved, animated and plotted."""
     opt = commands.add_parser(
         "optimize", help="optimize a periodic gait at one speed (default: heel-toe, 0.9 m/s)",
         description="Solve the paper's parametric optimization of one gait at one walking "
@@ -300,37 +331,44 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--quiet", action="store_true", help="no progress lines")
     opt.set_defaults(func=_cmd_optimize)
 
+
+def _add_verify(commands: argparse._SubParsersAction, solution: argparse.ArgumentParser) -> None:
+    """``verify SOL.npz``: re-certify a saved solution."""
     ver = commands.add_parser(
-        "verify", help="re-certify a saved solution on a dense grid",
+        "verify", parents=[solution], help="re-certify a saved solution on a dense grid",
         description="Re-evaluate a saved solution with Pinocchio numerics and the ProxSuite "
         "distribution QP on a dense grid and print the certification report. Exit code 0 "
         "when every check passes, 3 when one fails, 1 for an unreadable file.",
     )
-    ver.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
     ver.add_argument("--samples", type=_positive_int, default=2000,
                      help="grid samples per step (2000)")
     ver.set_defaults(func=_cmd_verify)
 
+
+def _add_plot(commands: argparse._SubParsersAction, solution: argparse.ArgumentParser) -> None:
+    """``plot SOL.npz``: the paper's figures of a saved solution."""
     plot = commands.add_parser(
-        "plot", help="write the paper's figures of a saved solution",
+        "plot", parents=[solution], help="write the paper's figures of a saved solution",
         description="Write the stick diagram (Figs. 9/10), foot orientations (Figs. "
         "11/13), torques with the Table IV limits (Figs. 12/14) and the ground "
         "reactions of a saved solution.",
     )
-    plot.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
     plot.add_argument("--figures", default="figures", metavar="DIR",
                       help="output directory (./figures)")
     plot.add_argument("--format", type=_formats, default=("png",), metavar="FMT[,FMT]",
                       help="png, svg and/or pdf (png)")
     plot.set_defaults(func=_cmd_plot)
 
+
+def _add_play(commands: argparse._SubParsersAction, solution: argparse.ArgumentParser) -> None:
+    """``play SOL.npz``: meshcat on localhost, or an HTML page."""
     play = commands.add_parser(
-        "play", help="play a saved solution in meshcat (or write an HTML page)",
+        "play", parents=[solution],
+        help="play a saved solution in meshcat (or write an HTML page)",
         description="Start a meshcat server on localhost, print its URL and play several "
         "steps of a saved solution (legs swapped every step); keep serving until Ctrl-C. "
         "With --html, write a self-contained animation page instead.",
     )
-    play.add_argument("solution", metavar="SOL.npz", help="a file saved by optimize --out")
     play.add_argument("--steps", type=_positive_int, default=4, help="number of steps (4)")
     play.add_argument("--rate", type=_positive_float, default=1.0,
                       help="playback speed, 1 = real time (1.0)")
@@ -341,6 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--html", default=None, metavar="PAGE.html",
                       help="write a self-contained HTML animation instead of serving")
     play.set_defaults(func=_cmd_play)
+
+
+def _add_sweep(commands: argparse._SubParsersAction) -> None:
+    """``sweep``: speed sweeps of one or more gaits (Fig. 8)."""
     sw = commands.add_parser(
         "sweep", help="sweep walking speeds: feasible ranges and the Fig. 8 plot",
         description="Solve each gait over a range of speeds by continuation, bisect the ends "
@@ -367,6 +409,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "cold once (30)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
+
+
+def _add_compile(commands: argparse._SubParsersAction) -> None:
+    """``compile``: the NLP kernels, into the kernel cache."""
     comp = commands.add_parser(
         "compile", help="compile the NLP kernels once (faster solves afterwards)",
         description="Compile the exact-derivative kernels of each gait's NLPs (the cold "
@@ -378,7 +424,6 @@ def build_parser() -> argparse.ArgumentParser:
                       help="gaits (default: both)")
     comp.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
     comp.set_defaults(func=_cmd_compile)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:

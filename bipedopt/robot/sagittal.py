@@ -343,6 +343,33 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
             reference posture.
     """
     path = Path(urdf_path)
+    xml, fixed = _read_urdf(path)
+    keep, reference = _checked_keep(fixed, keep, reference)
+    base = base or PlanarBase()
+    origin = planar_base_origin(fixed, base.at, configuration(fixed, reference))
+    planar_xml = add_planar_base(xml, base.link, origin, base_joints, source=str(path))
+    model = pin.buildModelFromXML(planar_xml)
+    visual = _visual_model(model, planar_xml, path, package_dirs) if visuals else None
+    kept = set(keep) | set(base_joints)
+    lock = [j for j in range(1, model.njoints) if model.names[j] not in kept]
+    q_ref = configuration(model, reference)
+    locked = _locked_values(model, lock, q_ref)
+    if visual is not None:
+        reduced, (visual,) = pin.buildReducedModel(model, [visual], lock, q_ref)
+    else:
+        reduced = pin.buildReducedModel(model, lock, q_ref)
+    reduced.name = model.name
+    _check_pitch_axes(reduced, keep)
+    return SagittalModel(reduced, visual, path, keep, locked, origin,
+                         base.link or root_link(xml, str(path)))
+
+
+def _read_urdf(path: Path) -> tuple[str, pin.Model]:
+    """The URDF text of ``path`` and its fixed-base Pinocchio model.
+
+    Raises:
+        URDFError: the file does not exist, or Pinocchio cannot parse it.
+    """
     if not path.is_file():
         raise URDFError(str(path), "no such file")
     xml = path.read_text()
@@ -350,6 +377,20 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
         fixed = pin.buildModelFromXML(xml)
     except (ValueError, RuntimeError) as err:
         raise URDFError(str(path), str(err).splitlines()[0]) from err
+    return xml, fixed
+
+
+def _checked_keep(fixed: pin.Model, keep: Sequence[str], reference: Mapping[str, float] | None
+                  ) -> tuple[tuple[str, ...], dict[str, float]]:
+    """``keep`` as a tuple and ``reference`` as a dict, once every kept name is a joint.
+
+    A kept joint is a coordinate of the reduced model, so it cannot also be locked at a
+    reference angle.
+
+    Raises:
+        JointNotFoundError: a kept name is not a joint of ``fixed``.
+        ParameterError: ``reference`` names a kept joint.
+    """
     names = list(fixed.names)[1:]
     keep = tuple(keep)
     for name in keep:
@@ -361,22 +402,30 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
         raise ParameterError("reference", overlap, "angles of locked joints only",
                              "Kept joints are coordinates, not locked: drop them from "
                              "reference.")
-    base = base or PlanarBase()
-    origin = planar_base_origin(fixed, base.at, configuration(fixed, reference))
-    planar_xml = add_planar_base(xml, base.link, origin, base_joints, source=str(path))
-    model = pin.buildModelFromXML(planar_xml)
+    return keep, reference
+
+
+def _visual_model(model: pin.Model, planar_xml: str, path: Path,
+                  package_dirs: Sequence[str | Path] | None) -> pin.GeometryModel | None:
+    """The visual geometry of ``planar_xml``, or None (with a warning) if its meshes are missing.
+
+    The warning points at the caller of :func:`sagittal` (``stacklevel=3``).
+    """
     dirs = [str(d) for d in package_dirs] if package_dirs else default_package_dirs(path)
-    visual = None
     try:
-        if visuals:
-            visual = pin.buildGeomFromUrdfString(model, planar_xml, pin.GeometryType.VISUAL,
-                                                 package_dirs=dirs)
+        return pin.buildGeomFromUrdfString(model, planar_xml, pin.GeometryType.VISUAL,
+                                           package_dirs=dirs)
     except (ValueError, RuntimeError) as err:
         warnings.warn(f"{path}: visual meshes not loaded ({str(err).splitlines()[0]}); pass "
-                      "package_dirs=[folder containing the package folder]", stacklevel=2)
-    kept = set(keep) | set(base_joints)
-    lock = [j for j in range(1, model.njoints) if model.names[j] not in kept]
-    q_ref = configuration(model, reference)
+                      "package_dirs=[folder containing the package folder]", stacklevel=3)
+    return None
+
+
+def _locked_values(model: pin.Model, lock: Sequence[int], q_ref: np.ndarray) -> dict[str, float]:
+    """The angle [rad] (or position [m]) of each locked joint in ``q_ref``, by name.
+
+    A joint with nq = 2 is an unbounded revolute joint storing (cos, sin).
+    """
     locked = {}
     for j in lock:
         joint = model.joints[j]
@@ -384,11 +433,18 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
             locked[model.names[j]] = float(q_ref[joint.idx_q])
         elif joint.nq == 2:
             locked[model.names[j]] = math.atan2(q_ref[joint.idx_q + 1], q_ref[joint.idx_q])
-    if visual is not None:
-        reduced, (visual,) = pin.buildReducedModel(model, [visual], lock, q_ref)
-    else:
-        reduced = pin.buildReducedModel(model, lock, q_ref)
-    reduced.name = model.name
+    return locked
+
+
+def _check_pitch_axes(reduced: pin.Model, keep: Sequence[str]) -> None:
+    """Check that every kept joint is one-DoF revolute about the world y axis at q = neutral.
+
+    The reduced model's neutral posture is the reference posture of the 3D robot, and the
+    planar model is only the sagittal dynamics when every kept axis is along y there.
+
+    Raises:
+        LegChainError: a kept joint is not revolute, or its axis is not along y.
+    """
     data = reduced.createData()
     pin.forwardKinematics(reduced, data, pin.neutral(reduced))
     for name in keep:
@@ -403,8 +459,6 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
                 "posture, not about the y (pitch) axis",
                 "Keep only pitch joints, and lock the others (yaw, roll) where the pitch axes "
                 "are along y (usually 0).")
-    return SagittalModel(reduced, visual, path, keep, locked, origin,
-                         base.link or root_link(xml, str(path)))
 
 
 # -- writing a model as URDF -----------------------------------------------------------------
@@ -469,12 +523,23 @@ def model_to_urdf(model: pin.Model, visual_model: pin.GeometryModel | None = Non
     Raises:
         ModelStructureError: a joint is not one-DoF revolute/prismatic.
     """
-    robot = ET.Element("robot", name=name or model.name or "robot")
-    frames = model.frames
-    taken = {f.name for f in frames} | set(model.names)
-    main_body: dict[int, int] = {}  # joint -> index of the body frame at the joint
-    link_of: dict[int, str] = {}  # frame index -> name of the URDF link it sits on
-    for i, f in enumerate(frames):
+    writer = _URDFWriter(model, name)
+    for i, frame in enumerate(model.frames):
+        if i > 0:  # frame 0 is the universe
+            writer.add_frame(i, frame)
+    if visual_model is not None:
+        writer.add_visuals(visual_model)
+    return _tostring(writer.robot)
+
+
+def _main_bodies(model: pin.Model) -> dict[int, int]:
+    """For each joint, the index of its first body frame (where its body, and inertia, sit).
+
+    Raises:
+        ModelStructureError: the root (joint 0) has no body frame.
+    """
+    main_body: dict[int, int] = {}
+    for i, f in enumerate(model.frames):
         if i == 0:
             continue
         if f.type == pin.FrameType.BODY and f.parentJoint not in main_body:
@@ -482,91 +547,149 @@ def model_to_urdf(model: pin.Model, visual_model: pin.GeometryModel | None = Non
     if 0 not in main_body:
         raise ModelStructureError(model.name, "has no root body frame",
                                   "Build the model from a URDF.")
+    return main_body
 
-    def body_placement(jid: int) -> pin.SE3:
-        return frames[main_body[jid]].placement
 
-    def unique(base: str) -> str:
+def _add_inertial(link: ET.Element, inertia: pin.Inertia) -> None:
+    """Write ``inertia`` (expressed in the link frame) as the link's <inertial> element."""
+    el = _sub(link, "inertial")
+    _sub(el, "origin", xyz=_xyz(inertia.lever), rpy="0 0 0")
+    _sub(el, "mass", value=_fmt(inertia.mass))
+    I = inertia.inertia  # noqa: E741 -- about the CoM, in the link frame
+    _sub(el, "inertia", ixx=_fmt(I[0, 0]), ixy=_fmt(I[0, 1]), ixz=_fmt(I[0, 2]),
+         iyy=_fmt(I[1, 1]), iyz=_fmt(I[1, 2]), izz=_fmt(I[2, 2]))
+
+
+class _URDFWriter:
+    """Writes a model's frames, in their order, as URDF links and joints.
+
+    Frames are visited in index order, so a frame's parent frame is written before it:
+    ``link_of`` maps the frames already written as links to their link names.
+
+    Attributes:
+        model: the model written.
+        robot: the <robot> element being filled.
+        main_body: joint -> index of its body frame (:func:`_main_bodies`).
+        link_of: frame index -> name of the URDF link it sits on.
+        taken: names in use, for new link and joint names.
+    """
+
+    def __init__(self, model: pin.Model, name: str | None):
+        self.model = model
+        self.frames = model.frames
+        self.robot = ET.Element("robot", name=name or model.name or "robot")
+        self.taken = {f.name for f in self.frames} | set(model.names)
+        self.main_body = _main_bodies(model)
+        self.link_of: dict[int, str] = {}
+
+    def body_placement(self, jid: int) -> pin.SE3:
+        """Placement of joint ``jid``'s body frame in the joint frame."""
+        return self.frames[self.main_body[jid]].placement
+
+    def unique(self, base: str) -> str:
+        """``base``, or ``base_1``, ``base_2``, ... if taken; the result is then taken."""
         out, k = base, 1
-        while out in taken:
+        while out in self.taken:
             out, k = f"{base}_{k}", k + 1
-        taken.add(out)
+        self.taken.add(out)
         return out
 
-    for i, f in enumerate(frames):
-        if i == 0:
-            continue
-        j = f.parentJoint
+    def add_frame(self, i: int, f: pin.Frame) -> None:
+        """Write frame ``i`` by its type: body, joint (moving or fixed), or operational."""
         if f.type == pin.FrameType.BODY:
-            link = _sub(robot, "link", name=f.name)
-            link_of[i] = f.name
-            if main_body[j] == i:
-                inertia = f.placement.actInv(model.inertias[j])
-                if inertia.mass > 0:
-                    el = _sub(link, "inertial")
-                    _sub(el, "origin", xyz=_xyz(inertia.lever), rpy="0 0 0")
-                    _sub(el, "mass", value=_fmt(inertia.mass))
-                    I = inertia.inertia  # noqa: E741 -- about the CoM, in the link frame
-                    _sub(el, "inertia", ixx=_fmt(I[0, 0]), ixy=_fmt(I[0, 1]), ixz=_fmt(I[0, 2]),
-                         iyy=_fmt(I[1, 1]), iyz=_fmt(I[1, 2]), izz=_fmt(I[2, 2]))
-            if f.parentFrame != 0 or j != 0:
-                prev = frames[f.parentFrame]
-                if prev.type == pin.FrameType.JOINT:
-                    continue  # written with the joint
-                if prev.type != pin.FrameType.FIXED_JOINT:  # e.g. a body frame on a body
-                    if f.parentFrame in link_of and f.parentFrame != i:
-                        parent, place = link_of[f.parentFrame], prev.placement
-                    else:
-                        parent, place = frames[main_body[j]].name, body_placement(j)
-                    _add_joint_element(robot, unique(f"{f.name}_joint"), "fixed", parent, f.name,
-                                       **_origin(place.actInv(f.placement)))
+            self.add_body(i, f)
         elif f.type in (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT):
-            children = [k for k, g in enumerate(frames)
-                        if g.parentFrame == i and g.type == pin.FrameType.BODY and k != i]
-            # The parent link: the frame before this one if it was written as a link, else the
-            # body of the parent joint (reduced models may point a locked joint at itself).
-            prev = frames[f.parentFrame]
-            if f.parentFrame in link_of:
-                parent_link, parent_place = link_of[f.parentFrame], prev.placement
+            self.add_joint(i, f)
+        else:
+            self.add_operational(i, f)
+
+    def add_body(self, i: int, f: pin.Frame) -> None:
+        """A body frame: a link (with the joint's inertia on its main body) fixed to its parent.
+
+        A body right after a joint frame is that joint's child, written with the joint.
+        """
+        j = f.parentJoint
+        link = _sub(self.robot, "link", name=f.name)
+        self.link_of[i] = f.name
+        if self.main_body[j] == i:
+            inertia = f.placement.actInv(self.model.inertias[j])
+            if inertia.mass > 0:
+                _add_inertial(link, inertia)
+        if f.parentFrame == 0 and j == 0:
+            return  # the root link
+        prev = self.frames[f.parentFrame]
+        if prev.type == pin.FrameType.JOINT:
+            return  # written with the joint
+        if prev.type != pin.FrameType.FIXED_JOINT:  # e.g. a body frame on a body
+            if f.parentFrame in self.link_of and f.parentFrame != i:
+                parent, place = self.link_of[f.parentFrame], prev.placement
             else:
-                jp = prev.parentJoint if f.parentFrame != i else (
-                    model.parents[j] if f.type == pin.FrameType.JOINT else j)
-                parent_link, parent_place = frames[main_body[jp]].name, body_placement(jp)
-            if not children:
-                child = unique(f"{f.name}_link")
-                _sub(robot, "link", name=child)
-            else:
-                child = frames[children[0]].name
-            if f.type == pin.FrameType.JOINT:
-                kind, axis = _joint_urdf(model.joints[j], model.names[j])
-                idx_q, idx_v = model.joints[j].idx_q, model.joints[j].idx_v
-                placement = parent_place.actInv(model.jointPlacements[j])
-                _add_joint_element(robot, model.names[j], kind, parent_link, child,
-                                   **_origin(placement), axis=axis,
-                                   limit=(_finite(model.lowerPositionLimit[idx_q]),
-                                          _finite(model.upperPositionLimit[idx_q]),
-                                          _finite(model.effortLimit[idx_v]),
-                                          _finite(model.velocityLimit[idx_v])))
-            else:
-                _add_joint_element(robot, f.name, "fixed", parent_link, child,
-                                   **_origin(parent_place.actInv(f.placement)))
-        else:  # operational or sensor frame: a massless link
-            name_ = f.name
-            parent = frames[main_body[j]].name
-            _sub(robot, "link", name=name_)
-            link_of[i] = name_
-            _add_joint_element(robot, unique(f"{name_}_frame_joint"), "fixed", parent, name_,
-                               **_origin(body_placement(j).actInv(f.placement)))
-    if visual_model is not None:
-        links = {e.get("name"): e for e in robot.findall("link")}
+                parent, place = self.frames[self.main_body[j]].name, self.body_placement(j)
+            _add_joint_element(self.robot, self.unique(f"{f.name}_joint"), "fixed", parent,
+                               f.name, **_origin(place.actInv(f.placement)))
+
+    def add_joint(self, i: int, f: pin.Frame) -> None:
+        """A joint frame: a URDF joint (moving with its limits, or fixed) to its child link."""
+        parent_link, parent_place = self.joint_parent(i, f)
+        child = self.joint_child(i, f)
+        if f.type == pin.FrameType.JOINT:
+            model, j = self.model, f.parentJoint
+            kind, axis = _joint_urdf(model.joints[j], model.names[j])
+            idx_q, idx_v = model.joints[j].idx_q, model.joints[j].idx_v
+            placement = parent_place.actInv(model.jointPlacements[j])
+            _add_joint_element(self.robot, model.names[j], kind, parent_link, child,
+                               **_origin(placement), axis=axis,
+                               limit=(_finite(model.lowerPositionLimit[idx_q]),
+                                      _finite(model.upperPositionLimit[idx_q]),
+                                      _finite(model.effortLimit[idx_v]),
+                                      _finite(model.velocityLimit[idx_v])))
+        else:
+            _add_joint_element(self.robot, f.name, "fixed", parent_link, child,
+                               **_origin(parent_place.actInv(f.placement)))
+
+    def joint_parent(self, i: int, f: pin.Frame) -> tuple[str, pin.SE3]:
+        """The parent link of joint frame ``i`` and the placement of that link's frame.
+
+        The parent is the frame before this one if it was written as a link, else the body
+        of the parent joint (reduced models may point a locked joint at itself).
+        """
+        prev = self.frames[f.parentFrame]
+        if f.parentFrame in self.link_of:
+            return self.link_of[f.parentFrame], prev.placement
+        j = f.parentJoint
+        jp = prev.parentJoint if f.parentFrame != i else (
+            self.model.parents[j] if f.type == pin.FrameType.JOINT else j)
+        return self.frames[self.main_body[jp]].name, self.body_placement(jp)
+
+    def joint_child(self, i: int, f: pin.Frame) -> str:
+        """The child link of joint frame ``i``: its first body frame, else a new empty link."""
+        children = [k for k, g in enumerate(self.frames)
+                    if g.parentFrame == i and g.type == pin.FrameType.BODY and k != i]
+        if children:
+            return self.frames[children[0]].name
+        child = self.unique(f"{f.name}_link")
+        _sub(self.robot, "link", name=child)
+        return child
+
+    def add_operational(self, i: int, f: pin.Frame) -> None:
+        """An operational or sensor frame: a massless link fixed to its joint's body."""
+        j = f.parentJoint
+        parent = self.frames[self.main_body[j]].name
+        _sub(self.robot, "link", name=f.name)
+        self.link_of[i] = f.name
+        _add_joint_element(self.robot, self.unique(f"{f.name}_frame_joint"), "fixed", parent,
+                           f.name, **_origin(self.body_placement(j).actInv(f.placement)))
+
+    def add_visuals(self, visual_model: pin.GeometryModel) -> None:
+        """Each visual object on the link of its joint's body; unwritable shapes are skipped."""
+        links = {e.get("name"): e for e in self.robot.findall("link")}
         for k, g in enumerate(visual_model.geometryObjects):
-            link = links[frames[main_body[g.parentJoint]].name]
+            link = links[self.frames[self.main_body[g.parentJoint]].name]
             visual = ET.Element("visual", name=g.name)
             _sub(visual, "origin", **{key: _xyz(v) for key, v in _origin(
-                body_placement(g.parentJoint).actInv(g.placement)).items()})
+                self.body_placement(g.parentJoint).actInv(g.placement)).items()})
             if not _geometry_element(visual, g):
                 continue
             material = _sub(visual, "material", name=f"material_{k}")
             _sub(material, "color", rgba=_xyz(g.meshColor))
             link.append(visual)
-    return _tostring(robot)

@@ -214,6 +214,45 @@ def _check_finite(arr: np.ndarray, what: str, names) -> None:
                              f"in {what}.")
 
 
+def _joint_id(model: pin.Model, name: str) -> int:
+    """The id of joint ``name`` in ``model``.
+
+    Raises:
+        JointNotFoundError: ``model`` has no such joint.
+    """
+    if not model.existJointName(name):
+        raise JointNotFoundError(name, list(model.names)[1:])
+    return model.getJointId(name)
+
+
+def _role_joint_ids(model: pin.Model, spec: BipedSpec) -> tuple[list[int], dict[str, list[int]]]:
+    """The ids of the base joints and, per side, of the hip, knee and ankle of ``spec``."""
+    base = [_joint_id(model, n) for n in spec.base]
+    legs = {s: [_joint_id(model, getattr(spec.leg(s), r)) for r in ("hip", "knee", "ankle")]
+            for s in SIDES}
+    return base, legs
+
+
+def _foot_frame_ids(model: pin.Model, spec: BipedSpec) -> dict[str, dict[str, int]]:
+    """Per side, the frame ids of the heel, toe and sole of ``spec``.
+
+    Raises:
+        FrameNotFoundError: a frame is not in ``model`` (the hint says how ``spec.foot``
+            adds it, when ``spec`` has no foot geometry).
+    """
+    hint = "" if spec.foot else ("Name an existing frame, or give BipedSpec(foot=FootSpec("
+                                 "heel, toe, height)) to add the missing foot frames.")
+    ids = {}
+    for side in SIDES:
+        ids[side] = {}
+        for role in ("heel", "toe", "sole"):
+            name = getattr(spec.leg(side), role)
+            if not model.existFrame(name):
+                raise FrameNotFoundError(name, [f.name for f in model.frames], hint)
+            ids[side][role] = model.getFrameId(name)
+    return ids
+
+
 class Biped:
     """A planar biped with feet: Pinocchio model, leg/foot roles, actuator limits.
 
@@ -253,16 +292,7 @@ class Biped:
         name: str | None = None,
         urdf: str | None = None,
     ):
-        joint_names = list(model.names)
-
-        def joint_id(name: str) -> int:
-            if not model.existJointName(name):
-                raise JointNotFoundError(name, joint_names[1:])
-            return model.getJointId(name)
-
-        base_joint_ids = [joint_id(n) for n in spec.base]
-        joint_ids = {s: [joint_id(getattr(spec.leg(s), r)) for r in ("hip", "knee", "ankle")]
-                     for s in SIDES}
+        base_joint_ids, joint_ids = _role_joint_ids(model, spec)
         added = self._add_foot_frames(model, spec, joint_ids)
         if added:
             model = added
@@ -271,53 +301,14 @@ class Biped:
         self.spec = spec
         self.name = name or model.name
         self.friction = float(spec.friction)  # validated by BipedSpec
-        frame_names = [f.name for f in model.frames]
-        hint = "" if spec.foot else ("Name an existing frame, or give BipedSpec(foot=FootSpec("
-                                     "heel, toe, height)) to add the missing foot frames.")
-
-        def frame_id(name: str) -> int:
-            if not model.existFrame(name):
-                raise FrameNotFoundError(name, frame_names, hint)
-            return model.getFrameId(name)
-
         self.base_joint_ids = base_joint_ids
         self.joint_ids = joint_ids
-        self.frame_ids = {s: {r: frame_id(getattr(spec.leg(s), r)) for r in ("heel", "toe", "sole")}
-                          for s in SIDES}
-        for jid in self.base_joint_ids + sum(self.joint_ids.values(), []):
-            if model.joints[jid].nq != 1 or model.joints[jid].nv != 1:
-                raise ModelStructureError(
-                    model.names[jid], "has more than one degree of freedom",
-                    "Use separate one-DoF joints (no composite/planar joint).")
-        if model.nv != 9 or model.nq != 9:
-            raise ModelStructureError(
-                self.name, f"has nq={model.nq}, nv={model.nv}; a planar biped has 9 "
-                "(3 base + 2 legs x 3 joints)", "Lock extra joints (bipedopt.robot.sagittal).")
+        self.frame_ids = _foot_frame_ids(model, spec)
+        self._check_dofs()
         self._check_base(spec)
         self._check_legs()
-        self.actuated_joint_ids = sorted(sum(self.joint_ids.values(), []))
-        self.actuated_joint_names = [model.names[j] for j in self.actuated_joint_ids]
-        self.actuated_v = np.array([model.joints[j].idx_v for j in self.actuated_joint_ids])
-        self.base_v = np.array([model.joints[j].idx_v for j in self.base_joint_ids])
-        self.S = np.zeros((len(self.actuated_v), model.nv))  # tau = S^T Gamma
-        self.S[np.arange(len(self.actuated_v)), self.actuated_v] = 1.0
-        self.torque_limit = self._limits(spec.torque_limits, model.effortLimit, "torque (effort)")
-        self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
-        iq = [model.joints[j].idx_q for j in self.actuated_joint_ids]
-        self.position_limit = np.column_stack([model.lowerPositionLimit[iq],
-                                               model.upperPositionLimit[iq]])
-        missing = [n for n in self.actuated_joint_names if n not in spec.power_limits]
-        if missing:
-            raise MissingLimitError(
-                ", ".join(missing), "power", None,
-                "Power limits are not part of URDF: pass BipedSpec(power_limits={joint: watts}).")
-        for n in self.actuated_joint_names:
-            value = spec.power_limits[n]
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
-                raise MissingLimitError(n, "power", value, "Give a power limit > 0 [W] in "
-                                        "BipedSpec(power_limits=...).")
-        self.power_limit = np.array(
-            [float(spec.power_limits[n]) for n in self.actuated_joint_names])
+        self._index_actuators()
+        self._set_limits(spec)
         self._check_mass_matrix()
         self._derive_geometry()
         self._check_symmetric_inertia()
@@ -448,6 +439,53 @@ class Biped:
             model.addFrame(pin.Frame(getattr(spec.leg(side), role), ankle, body, placement,
                                      pin.FrameType.OP_FRAME))
         return model
+
+    def _check_dofs(self) -> None:
+        """Every base and leg joint has one DoF, and the model has the planar biped's nine."""
+        model = self.model
+        for jid in self.base_joint_ids + sum(self.joint_ids.values(), []):
+            if model.joints[jid].nq != 1 or model.joints[jid].nv != 1:
+                raise ModelStructureError(
+                    model.names[jid], "has more than one degree of freedom",
+                    "Use separate one-DoF joints (no composite/planar joint).")
+        if model.nv != 9 or model.nq != 9:
+            raise ModelStructureError(
+                self.name, f"has nq={model.nq}, nv={model.nv}; a planar biped has 9 "
+                "(3 base + 2 legs x 3 joints)", "Lock extra joints (bipedopt.robot.sagittal).")
+
+    def _index_actuators(self) -> None:
+        """The actuated joints (the legs', in model order), their v indices and S."""
+        model = self.model
+        self.actuated_joint_ids = sorted(sum(self.joint_ids.values(), []))
+        self.actuated_joint_names = [model.names[j] for j in self.actuated_joint_ids]
+        self.actuated_v = np.array([model.joints[j].idx_v for j in self.actuated_joint_ids])
+        self.base_v = np.array([model.joints[j].idx_v for j in self.base_joint_ids])
+        self.S = np.zeros((len(self.actuated_v), model.nv))  # tau = S^T Gamma
+        self.S[np.arange(len(self.actuated_v)), self.actuated_v] = 1.0
+
+    def _set_limits(self, spec: BipedSpec) -> None:
+        """Torque and velocity limits (``spec`` over the URDF), joint angles, power (``spec``)."""
+        model = self.model
+        self.torque_limit = self._limits(spec.torque_limits, model.effortLimit, "torque (effort)")
+        self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
+        iq = [model.joints[j].idx_q for j in self.actuated_joint_ids]
+        self.position_limit = np.column_stack([model.lowerPositionLimit[iq],
+                                               model.upperPositionLimit[iq]])
+        self.power_limit = self._power_limits(spec)
+
+    def _power_limits(self, spec: BipedSpec) -> np.ndarray:
+        """The power limit [W] of each actuated joint; URDF has none, so ``spec`` gives all."""
+        missing = [n for n in self.actuated_joint_names if n not in spec.power_limits]
+        if missing:
+            raise MissingLimitError(
+                ", ".join(missing), "power", None,
+                "Power limits are not part of URDF: pass BipedSpec(power_limits={joint: watts}).")
+        for n in self.actuated_joint_names:
+            value = spec.power_limits[n]
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise MissingLimitError(n, "power", value, "Give a power limit > 0 [W] in "
+                                        "BipedSpec(power_limits=...).")
+        return np.array([float(spec.power_limits[n]) for n in self.actuated_joint_names])
 
     def _check_base(self, spec: BipedSpec) -> None:
         kinds = [self.model.joints[j].shortname() for j in self.base_joint_ids]

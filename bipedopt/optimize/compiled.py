@@ -69,8 +69,37 @@ def enabled() -> bool:
 
 
 FORMAT = 1
-"""Version of what a compiled kernel holds (:func:`bipedopt.optimize.kernels.differentiate`'s
-Functions): part of each kernel's name, so that a change makes new names."""
+"""Version of what a compiled kernel holds (:func:`differentiate`'s Functions): part of
+each kernel's name, so that a change to them makes new names."""
+
+
+def differentiate(signature: str) -> dict[str, ca.Function | None]:
+    """The derivative Functions of a kernel, built from its signature alone.
+
+    The signature (written by :mod:`bipedopt.optimize.kernels`) is ``"<nr> cost|rows
+    <primal>"``: the number of rows, whether a cost term follows them, and the kernel's
+    Function ``out(x, v)`` serialized. Built from that text only, the Functions are the
+    same in every process: the child that compiles a kernel compiles what its parent
+    evaluates on the virtual machine.
+
+    Returns:
+        ``hess``: (x, v, lam) -> triu of the Hessian of lam^T out; ``jac``: (x, v) ->
+        (rows, d rows / d x), None without rows; ``grad``: (x, v) -> (term, d term / d x),
+        None without a cost term.
+    """
+    nr, cost, text = signature.split(" ", 2)
+    nr, primal = int(nr), ca.Function.deserialize(text)
+    x, v = ca.SX.sym("x", primal.size1_in(0)), ca.SX.sym("v")
+    out = primal.call([x, v])[0]
+    lam = ca.SX.sym("lam", out.shape[0])
+    rows, term = out[:nr], out[nr:]
+    return {
+        "hess": ca.Function("kernel_hess", [x, v, lam],
+                            [ca.triu(ca.hessian(ca.dot(lam, out), x)[0])]),
+        "jac": ca.Function("kernel_jac", [x, v], [rows, ca.jacobian(rows, x)]) if nr else None,
+        "grad": ca.Function("kernel_grad", [x, v], [term, ca.jacobian(term, x)])
+        if cost == "cost" else None,
+    }
 
 
 def kernel_name(signature: str) -> str:
@@ -98,9 +127,9 @@ def _external(lib: str, function: str) -> ca.Function | None:
 def load(name: str) -> dict[str, ca.Function | None] | None:
     """The compiled derivative Functions of kernel ``name``, or None unless all are.
 
-    The Functions are :func:`bipedopt.optimize.kernels.differentiate`'s. Reads the
-    kernel's ``.done`` record (``attribute status`` lines, status ``so``,
-    ``none`` (no such Function) or ``vm`` (left to the virtual machine)).
+    The Functions are :func:`differentiate`'s. Reads the kernel's ``.done`` record
+    (``attribute status`` lines, status ``so``, ``none`` (no such Function) or ``vm``
+    (left to the virtual machine)).
     """
     if not enabled():
         return None
@@ -178,8 +207,6 @@ def compile_kernels(kernels: list[tuple[str, str]], wait: bool = False) -> list[
 
 def _compile(name: str) -> None:
     """Differentiate, generate and compile the kernel ``name`` of the cache (the child)."""
-    from bipedopt.optimize.kernels import differentiate
-
     folder = cache_dir()
     source, lock = folder / f"{name}.kernel", folder / f"{name}.lock"
     try:

@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from bipedopt.optimize import compiled
+from bipedopt.optimize.compiled import differentiate
 
 SAMPLE_LABEL = re.compile(r"^(\w+\[\d+\])")
 """A row label that starts with a sample label, e.g. ``"ss[3] right toe"``."""
@@ -94,26 +95,6 @@ class _Group:
     weight: float | None  # the quadrature weight of its cost term (None: no term)
     function: ca.Function  # (xl, v) -> out, on the NLP's own symbols
     compile: bool = True  # worth compiling (see _Kernel)
-
-
-def differentiate(signature: str) -> dict[str, ca.Function | None]:
-    """The derivative Functions of the kernel with ``signature`` (see :func:`_kernel`).
-
-    The same in every process (a compiled kernel is built from the signature alone).
-    """
-    nr, cost, text = signature.split(" ", 2)
-    nr, primal = int(nr), ca.Function.deserialize(text)
-    x, v = ca.SX.sym("x", primal.size1_in(0)), ca.SX.sym("v")
-    out = primal.call([x, v])[0]
-    lam = ca.SX.sym("lam", out.shape[0])
-    rows, term = out[:nr], out[nr:]
-    return {
-        "hess": ca.Function("kernel_hess", [x, v, lam],
-                            [ca.triu(ca.hessian(ca.dot(lam, out), x)[0])]),
-        "jac": ca.Function("kernel_jac", [x, v], [rows, ca.jacobian(rows, x)]) if nr else None,
-        "grad": ca.Function("kernel_grad", [x, v], [term, ca.jacobian(term, x)])
-        if cost == "cost" else None,
-    }
 
 
 def _kernel(group: _Group) -> tuple[str, _Kernel]:

@@ -187,7 +187,7 @@ def jacobian_rows(robot: Biped, contacts: ContactSet) -> list[tuple[int, slice, 
     """
     out, start = [], 0
     for c in contacts:
-        rows = _ROWS[c.kind]  # evenly spaced: a basic slice (a view, 3x cheaper than a list)
+        rows = _ROWS[c.kind]  # evenly spaced: a basic slice (a view; a list index copies)
         step = rows[1] - rows[0] if len(rows) > 1 else 1
         assert rows == tuple(range(rows[0], rows[-1] + 1, step))
         out.append((contact_frame(robot, c), slice(rows[0], rows[-1] + 1, step),

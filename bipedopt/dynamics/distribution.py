@@ -348,20 +348,17 @@ def _inf(x: np.ndarray) -> float:
 
 MAX_ITER_IN = 50
 """ProxSuite's inner (semismooth Newton) iterations per outer iteration (its default:
-1500). On a QP whose feasible set is (almost) a point, as in ``verify`` at heel-toe
-0.92 m/s of the step-0.01 benchmark sweep (the NLP's torques held at a limit), the
-inner loop does not converge: 1000 outer iterations took 504,649 inner ones and 5.0 s,
-where 50 per outer iteration take 0.04 s and end 3e-10 N from the same point (which
-meets every row to 1.6e-9 N); on the other QPs it needs fewer than 20."""
+1500). Where a QP's feasible set is (almost) a point (the NLP's torques held at a limit)
+the inner loop does not converge, and without a cap one QP costs seconds; capped, it
+ends at the same point to within 1e-9 N at a small fraction of that cost. QPs that
+converge need fewer than 20."""
 
 
 MAX_ITER = 200
-"""ProxSuite's outer iterations per QP (was 2000, and 1000 with the actuator rows). In
-the step-0.01 benchmark sweep 128 k of 131 k QPs converged, in 8 outer iterations
-(median; 99.9 %: 18; one took 662), 1.6 k were found infeasible (median 12) and 1.4 k
-ran to the cap, unconverged: at the cap they took 8 of ProxSuite's 21 s. An unconverged
-QP goes to the diagnosis (or, with the actuator rows, its iterate is accepted if it meets
-every row to 1e-6 of the load), as before."""
+"""ProxSuite's outer iterations per QP. Nearly every QP that converges, or is found
+infeasible, does so within a few tens of outer iterations; the cap bounds the time spent
+on those that do not. An unconverged QP goes to the diagnosis (or, with the actuator
+rows, its iterate is accepted if it meets every row to 1e-6 of the load)."""
 
 
 def _configure(qp_solver, max_iter: int = MAX_ITER) -> None:
@@ -376,10 +373,9 @@ def _configure(qp_solver, max_iter: int = MAX_ITER) -> None:
 def _init(qp_solver, H, g, A, b, C, l, u) -> None:
     """``init`` without ProxSuite's Ruiz equilibration.
 
-    On these QPs (a few wrench components in N, H = J_a J_a^T) it costs more than it
-    saves: over 25 gaits of a sweep, ``verify`` took 4.2 s instead of 5.0-5.4 s with it,
-    every check with the same verdict and its value within 1e-10 (flat-foot 0.7 m/s:
-    the distribution check 1.2e-8 instead of 6.6e-6, nearer the NLP's torques).
+    These QPs are small and already scaled (a few wrench components in N,
+    H = J_a J_a^T): equilibration costs more time than it saves, and leaves every
+    check's verdict unchanged.
     """
     has_in = C.shape[0] > 0
     qp_solver.init(H, g, A, b, C if has_in else None, l if has_in else None,
@@ -391,8 +387,8 @@ INTERIOR = "closed-form:interior"
 
 Where the minimiser under the equalities alone (:func:`_equality_optimum`) meets every
 row of C, it is the QP's optimum (the KKT conditions hold with zero inequality
-multipliers) and ProxSuite is not called: in a verification's grid 30-99 % of the
-double-support samples (flat-foot 0.5, heel-toe 0.6 and 0.9 m/s)."""
+multipliers) and ProxSuite is not called. This holds for a large share of a
+verification grid's double-support samples."""
 
 
 def _equality_optimum(H, g, A, b) -> np.ndarray:

@@ -1,14 +1,12 @@
 """Kernels compiled to machine code and kept on disk (for :mod:`bipedopt.optimize.kernels`).
 
-CasADi's virtual machine evaluates a kernel's Hessian about 8x slower than the same
-code compiled (heel-toe, 15 double-support samples: 2.2 ms against 0.25 ms), but
-compiling takes seconds (``cc -O1``: 4-6 s for a sample's Hessian). So a kernel is
-compiled once per machine, in the background, and kept in the cache directory; every
-later problem (in this process or another) with the same kernel loads it
-(``casadi.external``). Compiled code gives the virtual machine's results to the last
-bit (the same operations in the same order: no fast-math, and x86-64's default
-``cc`` does not contract into FMA), so whether a kernel is compiled yet changes how
-fast a solve is, never its result (tested).
+CasADi's virtual machine evaluates a kernel's Hessian several times slower than the same
+code compiled, but compiling one takes seconds. So a kernel is compiled once per
+machine, in the background, and kept in the cache directory; every later problem (in
+this process or another) with the same kernel loads it (``casadi.external``). Compiled
+code gives the virtual machine's results to the last bit (the same operations in the
+same order: no fast-math, and x86-64's default ``cc`` does not contract into FMA), so
+whether a kernel is compiled yet changes how fast a solve is, never its result (tested).
 
 The first process to meet a kernel writes it (serialized) to the cache, takes a lock
 file and starts one detached, niced process (``python -m
@@ -40,13 +38,11 @@ import casadi as ca
 log = logging.getLogger("bipedopt")
 
 FLAGS = ("-O1", "-shared", "-fPIC")
-"""Compiler flags. -O1: 8-10x faster than the virtual machine on a sample's Hessian
-(heel-toe double-support kernel: 4.8 s to compile, 15 samples in 0.21 ms against 2.0);
--O2 took 2.6x longer to compile (12.6 s) and ran slower (0.30 ms)."""
+"""Compiler flags. -O1: on these straight-line kernels higher levels compile several
+times longer and give no faster code."""
 MAX_INSTRUCTIONS = 400_000
 """Larger Functions stay on the virtual machine: the compile time grows faster than the
-instruction count (the heel-toe impacts' Hessian, 284 k instructions: 34 s, 2.8x
-faster); a sample's kernels have 2-32 k."""
+instruction count, and the gain of compiling shrinks; a sample's kernels have 2-32 k."""
 STALE_LOCK = 900.0
 """A lock file older than this [s] is from a compilation that died: it is retaken."""
 ATTRIBUTES = ("hess", "jac", "grad")

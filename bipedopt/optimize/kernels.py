@@ -18,14 +18,14 @@ Jacobian and the cost gradient are each kernel's, mapped over its samples
 Kernels are recognised by their expression (two samples share one when their
 Functions, with generic inputs, serialize alike), not by what the builder meant, and
 kept in a process-wide cache: a refined NLP (certification's added samples) and every
-problem of the same gait reuse them. Generating the heel-toe NLP's derivatives takes
-about 0.5 s this way instead of 1.4 s from the whole expression, and their values are
-those of CasADi's derivatives of that expression to rounding (tested).
+problem of the same gait reuse them. Differentiating each kernel once is much cheaper
+than differentiating the whole expression, and the values are those of CasADi's
+derivatives of that expression to rounding (tested).
 
 Each kernel is also compiled to machine code once per machine, in the background, and
 kept on disk (:mod:`bipedopt.optimize.compiled`): with the compiled kernels an IPOPT
-iteration of the heel-toe NLP takes ~10 ms instead of ~15, and nothing is
-differentiated at all. The compiled code computes the same bits.
+iteration evaluates machine code, and nothing is differentiated at all. The compiled
+code computes the same bits.
 """
 
 from __future__ import annotations

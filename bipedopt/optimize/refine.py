@@ -49,9 +49,9 @@ def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
 WRENCH_DIGITS = 12
 """Decimals of m g kept of the QP wrenches of a start (1e-12 m g = 4.4e-10 N; the QPs are
 solved to 1e-10 N). ProxSuite's vectorised arithmetic gives results whose last bits
-depend on where its arrays lie in memory (the built-in guess's wrenches differed by up
-to 4e-17 m g from call to call in one process), and IPOPT's path from the built-in
-guess depends on those bits (flat-foot 0.25 m/s: 272 or 851 iterations)."""
+depend on where its arrays lie in memory (differences of order 1e-17 m g), and IPOPT's
+path from a start depends on those bits: rounded, a start and so its solve are the same
+from call to call."""
 
 
 def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:

@@ -1,28 +1,48 @@
-"""Regenerate the README's figures of a saved gait: docs/img/heel_toe_0.9/*.png.
+"""Regenerate the 0.9 m/s solution files and the README's figures.
 
-Run from anywhere: ``python docs/make_figures.py [SOL.npz] [OUT_DIR]`` (defaults:
-docs/data/heel_toe_0.9.npz, the certified heel-toe gait at 0.9 m/s, and
-docs/img/heel_toe_0.9/). Writes the four figures of ``bipedopt.viz`` (stick, feet,
-torques, reactions) and ``walk.png``, a headless-Chromium screenshot of the
-self-contained meshcat page (needs ``chromium``; skipped with a message otherwise).
+Run from anywhere: ``python docs/make_figures.py [--no-solve] [--solution SOL.npz]
+[--out DIR]``. The steps:
+
+1. solve both gaits at 0.9 m/s from the built-in guess (``optimize_gait(0.9, gait)``)
+   and save them to docs/data/flat_foot_0.9.npz and docs/data/heel_toe_0.9.npz, the
+   files of the 0.9 m/s table of docs/results.md (``python docs/solution_summary.py``);
+   ``--no-solve`` keeps the saved files;
+2. draw the four figures of ``bipedopt.viz`` (stick, feet, torques, reactions) of the
+   heel-toe gait (or of ``--solution``) into docs/img/heel_toe_0.9/ (or ``--out``);
+3. take ``walk.png``, a headless-Chromium screenshot of the self-contained meshcat page
+   (needs ``chromium``; skipped with a message otherwise).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 from pathlib import Path
 
-from bipedopt import load_solution
+from bipedopt import load_solution, optimize_gait
 from bipedopt.viz import find_chromium, save_figures, screenshot, to_html
 
 HERE = Path(__file__).resolve().parent
+SPEED = 0.9  # [m/s] the speed the paper details (its Figs. 9-14)
+GAITS = ("flat-foot", "heel-toe")
+FIGURE_GAIT = "heel-toe"
 
 
-def main(argv: list[str]) -> None:
-    """Write the figures of ``argv[0]`` (a solution file) into ``argv[1]``."""
-    source = Path(argv[0]) if argv else HERE / "data" / "heel_toe_0.9.npz"
-    out = Path(argv[1]) if len(argv) > 1 else HERE / "img" / "heel_toe_0.9"
+def solution_path(gait: str) -> Path:
+    """docs/data/<gait>_0.9.npz, e.g. docs/data/heel_toe_0.9.npz."""
+    return HERE / "data" / f"{gait.replace('-', '_')}_{SPEED:g}.npz"
+
+
+def solve_and_save() -> None:
+    """Solve each gait at ``SPEED`` from the built-in guess and save it."""
+    for gait in GAITS:
+        sol = optimize_gait(SPEED, gait)
+        print(f"{sol}: saved {sol.save(solution_path(gait))}", flush=True)
+
+
+def draw_figures(source: Path, out: Path) -> None:
+    """The four ``bipedopt.viz`` figures of the solution in ``source``, into ``out``."""
     sol = load_solution(source)
     print(sol)
     for path in save_figures(sol, out, dpi=100):
@@ -35,6 +55,21 @@ def main(argv: list[str]) -> None:
         # paused at 0.95 s of animation: double support of the third step
         png = screenshot(f"{page.as_uri()}#t=0.95", out / "walk.png", width=900, height=420)
     print(f"wrote {png}")
+
+
+def main(argv: list[str]) -> None:
+    """Solve and save (unless ``--no-solve``), then draw the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-solve", action="store_true",
+                        help="draw from the saved solution files, do not solve again")
+    parser.add_argument("--solution", type=Path, default=solution_path(FIGURE_GAIT),
+                        help="the solution to draw (default: docs/data/heel_toe_0.9.npz)")
+    parser.add_argument("--out", type=Path, default=HERE / "img" / "heel_toe_0.9",
+                        help="the figures' folder (default: docs/img/heel_toe_0.9)")
+    args = parser.parse_args(argv)
+    if not args.no_solve:
+        solve_and_save()
+    draw_figures(args.solution, args.out)
 
 
 if __name__ == "__main__":

@@ -1,14 +1,12 @@
 """Kernels compiled to machine code and kept on disk (for :mod:`bipedopt.optimize.kernels`).
 
-CasADi's virtual machine evaluates a kernel's Hessian about 8x slower than the same
-code compiled (heel-toe, 15 double-support samples: 2.2 ms against 0.25 ms), but
-compiling takes seconds (``cc -O1``: 4-6 s for a sample's Hessian). So a kernel is
-compiled once per machine, in the background, and kept in the cache directory; every
-later problem (in this process or another) with the same kernel loads it
-(``casadi.external``). Compiled code gives the virtual machine's results to the last
-bit (the same operations in the same order: no fast-math, and x86-64's default
-``cc`` does not contract into FMA), so whether a kernel is compiled yet changes how
-fast a solve is, never its result (tested).
+CasADi's virtual machine evaluates a kernel's Hessian several times slower than the same
+code compiled, but compiling one takes seconds. So a kernel is compiled once per
+machine, in the background, and kept in the cache directory; every later problem (in
+this process or another) with the same kernel loads it (``casadi.external``). Compiled
+code gives the virtual machine's results to the last bit (the same operations in the
+same order: no fast-math, and x86-64's default ``cc`` does not contract into FMA), so
+whether a kernel is compiled yet changes how fast a solve is, never its result (tested).
 
 The first process to meet a kernel writes it (serialized) to the cache, takes a lock
 file and starts one detached, niced process (``python -m
@@ -40,13 +38,11 @@ import casadi as ca
 log = logging.getLogger("bipedopt")
 
 FLAGS = ("-O1", "-shared", "-fPIC")
-"""Compiler flags. -O1: 8-10x faster than the virtual machine on a sample's Hessian
-(heel-toe double-support kernel: 4.8 s to compile, 15 samples in 0.21 ms against 2.0);
--O2 took 2.6x longer to compile (12.6 s) and ran slower (0.30 ms)."""
+"""Compiler flags. -O1: on these straight-line kernels higher levels compile several
+times longer and give no faster code."""
 MAX_INSTRUCTIONS = 400_000
 """Larger Functions stay on the virtual machine: the compile time grows faster than the
-instruction count (the heel-toe impacts' Hessian, 284 k instructions: 34 s, 2.8x
-faster); a sample's kernels have 2-32 k."""
+instruction count, and the gain of compiling shrinks; a sample's kernels have 2-32 k."""
 STALE_LOCK = 900.0
 """A lock file older than this [s] is from a compilation that died: it is retaken."""
 ATTRIBUTES = ("hess", "jac", "grad")
@@ -69,8 +65,37 @@ def enabled() -> bool:
 
 
 FORMAT = 1
-"""Version of what a compiled kernel holds (:func:`bipedopt.optimize.kernels.differentiate`'s
-Functions): part of each kernel's name, so that a change makes new names."""
+"""Version of what a compiled kernel holds (:func:`differentiate`'s Functions): part of
+each kernel's name, so that a change to them makes new names."""
+
+
+def differentiate(signature: str) -> dict[str, ca.Function | None]:
+    """The derivative Functions of a kernel, built from its signature alone.
+
+    The signature (written by :mod:`bipedopt.optimize.kernels`) is ``"<nr> cost|rows
+    <primal>"``: the number of rows, whether a cost term follows them, and the kernel's
+    Function ``out(x, v)`` serialized. Built from that text only, the Functions are the
+    same in every process: the child that compiles a kernel compiles what its parent
+    evaluates on the virtual machine.
+
+    Returns:
+        ``hess``: (x, v, lam) -> triu of the Hessian of lam^T out; ``jac``: (x, v) ->
+        (rows, d rows / d x), None without rows; ``grad``: (x, v) -> (term, d term / d x),
+        None without a cost term.
+    """
+    nr, cost, text = signature.split(" ", 2)
+    nr, primal = int(nr), ca.Function.deserialize(text)
+    x, v = ca.SX.sym("x", primal.size1_in(0)), ca.SX.sym("v")
+    out = primal.call([x, v])[0]
+    lam = ca.SX.sym("lam", out.shape[0])
+    rows, term = out[:nr], out[nr:]
+    return {
+        "hess": ca.Function("kernel_hess", [x, v, lam],
+                            [ca.triu(ca.hessian(ca.dot(lam, out), x)[0])]),
+        "jac": ca.Function("kernel_jac", [x, v], [rows, ca.jacobian(rows, x)]) if nr else None,
+        "grad": ca.Function("kernel_grad", [x, v], [term, ca.jacobian(term, x)])
+        if cost == "cost" else None,
+    }
 
 
 def kernel_name(signature: str) -> str:
@@ -98,9 +123,9 @@ def _external(lib: str, function: str) -> ca.Function | None:
 def load(name: str) -> dict[str, ca.Function | None] | None:
     """The compiled derivative Functions of kernel ``name``, or None unless all are.
 
-    The Functions are :func:`bipedopt.optimize.kernels.differentiate`'s. Reads the
-    kernel's ``.done`` record (``attribute status`` lines, status ``so``,
-    ``none`` (no such Function) or ``vm`` (left to the virtual machine)).
+    The Functions are :func:`differentiate`'s. Reads the kernel's ``.done`` record
+    (``attribute status`` lines, status ``so``, ``none`` (no such Function) or ``vm``
+    (left to the virtual machine)).
     """
     if not enabled():
         return None
@@ -178,8 +203,6 @@ def compile_kernels(kernels: list[tuple[str, str]], wait: bool = False) -> list[
 
 def _compile(name: str) -> None:
     """Differentiate, generate and compile the kernel ``name`` of the cache (the child)."""
-    from bipedopt.optimize.kernels import differentiate
-
     folder = cache_dir()
     source, lock = folder / f"{name}.kernel", folder / f"{name}.lock"
     try:

@@ -14,6 +14,7 @@ import pytest
 from bipedopt import GaitSolution, load_solution, optimize_gait, verify
 from bipedopt.dynamics.distribution import distribute_batch
 from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.optimize.cache import problem_of
 from bipedopt.optimize.guess import initial_guess
 from bipedopt.optimize.refine import fill_wrenches
 from bipedopt.optimize.solve import SolveOptions, cached_problem, make_solution
@@ -82,7 +83,7 @@ def test_save_load_round_trip_is_exact(guess_solution, tmp_path):
     sol = guess_solution
     back = load_solution(sol.save(tmp_path / "sol.npz"))
     for f in dataclasses.fields(GaitSolution):
-        if f.name in ("robot", "problem", "report"):
+        if f.name in ("robot", "report", "warm", "motion", "nlp_samples"):
             continue
         a, b = getattr(sol, f.name), getattr(back, f.name)
         if isinstance(a, np.ndarray):
@@ -101,13 +102,23 @@ def test_save_load_round_trip_is_exact(guess_solution, tmp_path):
         else:
             assert a == b, f.name
     assert back.robot.total_mass == pytest.approx(44.8)
+    for name in ("d", "T_ds", "T"):
+        assert getattr(back.motion, name) == getattr(sol.motion, name)
+    for a, b in zip(sol.motion.params, back.motion.params, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert [s.key for s in back.nlp_samples] == [s.key for s in sol.nlp_samples]
+    for a, b in zip(sol.nlp_samples, back.nlp_samples, strict=True):
+        for name in a.FIELDS:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     # the reloaded solution re-evaluates to the same motion
     np.testing.assert_allclose(back.sample(300)["q"], sol.q, atol=1e-12)
 
 
 def test_save_load_keeps_the_multipliers(guess_solution, tmp_path):
-    sol = dataclasses.replace(guess_solution, lam_x=np.linspace(-1, 1, guess_solution.x.size),
-                              lam_g=np.arange(7.0))
+    from bipedopt.solution import WarmStart
+
+    sol = dataclasses.replace(guess_solution, warm=WarmStart(
+        np.linspace(-1, 1, guess_solution.x.size), np.arange(7.0)))
     back = load_solution(sol.save(tmp_path / "sol.npz"))
     np.testing.assert_array_equal(back.lam_x, sol.lam_x)
     np.testing.assert_array_equal(back.lam_g, sol.lam_g)
@@ -197,7 +208,7 @@ def solved():
 def test_heel_toe_at_0p9_is_optimal_and_certified(solved):
     assert solved.status == "optimal", solved.message
     assert solved.limit_scale <= 1.0
-    problem = solved._problem()  # the certified NLP, with any samples certification added
+    problem = problem_of(solved)[0]  # the certified NLP, with any samples certification added
     assert (solved.stats["nx"], solved.stats["ng"]) == (problem.nx, problem.ng)
     assert solved.x.size == problem.nx
     report = verify(solved, n=3000)  # an independent, finer grid than optimize_gait's
@@ -213,7 +224,7 @@ def test_reported_cost_equals_an_independent_quadrature(solved):
     so the NLP's share cannot be lower."""
     from bipedopt.optimize.evaluate import phase_motion, phase_numbers
 
-    problem = solved._problem()
+    problem = problem_of(solved)[0]
     robot = problem.robot
     d, T_ds, T, _ = phase_numbers(problem, solved.x, V)
     out = problem.functions["samples"](solved.x, [V, 1.0])
@@ -238,32 +249,31 @@ def test_grid_contact_and_torque_checks_match_the_proxsuite_qp(solved):
     the worst contact margin and torque ratio must agree.
     """
     from bipedopt.dynamics.distribution import distribute, distribution_constraints
-    from bipedopt.optimize.evaluate import phase_motion, phase_numbers
 
     n = 300
     report = verify(solved, n=n)
-    problem = solved._problem()
-    robot = problem.robot
-    _, T_ds, T, _ = phase_numbers(problem, solved.x, V)
+    motion = solved.motion
+    robot = motion.robot
     limits = (robot.torque_limit, robot.power_limit)
     contact, torque = -np.inf, -np.inf
-    for i, (lay, Ti) in enumerate(zip(problem.phases, (T_ds, T - T_ds), strict=True)):
-        grid = np.linspace(0.0, 1.0, max(20, int(round(n * Ti / T))))
-        C = distribution_constraints(robot, lay.contacts)[0]
-        for q, v, a in zip(*phase_motion(problem, solved.x, V, i, grid), strict=True):
-            dd = distribute(robot, q, v, a, lay.contacts, limits=limits)
+    for i, Ti in enumerate(motion.durations):
+        grid = np.linspace(0.0, 1.0, max(20, int(round(n * Ti / motion.T))))
+        contacts = motion.contacts(i)
+        C = distribution_constraints(robot, contacts)[0]
+        for q, v, a in zip(*motion.phase_motion(i, grid), strict=True):
+            dd = distribute(robot, q, v, a, contacts, limits=limits)
             contact = max(contact, -(C @ dd.lam).min())
             torque = max(torque, (np.abs(dd.tau) / robot.torque_limit).max() - 1.0)
-    assert report.checks["contact"].value == pytest.approx(contact, abs=1e-6)
+    worst_contact = max(report.checks[f].value for f in ("unilateral", "friction", "cop"))
+    assert worst_contact == pytest.approx(contact, abs=1e-6)
     assert report.checks["torque"].value == pytest.approx(torque, abs=1e-6)
 
 
 @pytest.mark.slow
 def test_corrupted_wrenches_fail_the_dynamics_check(solved):
-    bad = dataclasses.replace(solved, x=solved.x.copy())
-    blk = solved._problem().block("ds.wrench")
-    bad.x[blk.slice] *= 1.05
-    report = verify(bad, n=500)
+    samples = tuple(dataclasses.replace(s, wrench=1.05 * s.wrench) if s.key == "ds" else s
+                    for s in solved.nlp_samples)
+    report = verify(dataclasses.replace(solved, nlp_samples=samples), n=500)
     assert not report.checks["dynamics"].passed
     assert report.checks["closure"].passed  # the motion itself is untouched
 
@@ -273,29 +283,29 @@ def test_another_distribution_of_the_same_motion_fails_the_distribution_check(so
     """Wrenches moved along the null space of the base rows: dynamics hold, the QP differs.
 
     At every double-support sample lambda moves by the unit null vector of J_b^T (which
-    leaves eq. (11) satisfied), scaled to change the torques by ~0.05 N.m -- 50 times
-    the check's tolerance, far below any limit.
+    leaves eq. (11) satisfied) and the torques by -J_a^T of that move, scaled to change
+    them by ~0.05 N.m -- 50 times the check's tolerance, far below any limit.
     """
     from scipy.linalg import null_space
 
     from bipedopt.dynamics.contact import contact_jacobian
 
-    bad = dataclasses.replace(solved, x=solved.x.copy())
-    problem = solved._problem()
-    robot = problem.robot
-    out = problem.functions["samples"](solved.x, [solved.speed, 1.0])
-    weight = robot.total_mass * 9.81
-    for i, lay in enumerate(problem.phases):
-        if not problem.has_block(f"{lay.key}.wrench"):
+    robot = solved.robot
+    samples = []
+    for i, s in enumerate(solved.nlp_samples):
+        contacts = solved.motion.contacts(i)
+        if len(contacts) < 2:
+            samples.append(s)
             continue
-        blk = problem.block(f"{lay.key}.wrench")
-        nc = sum(c.dim for c in lay.contacts)
-        for k, q in enumerate(np.array(out[5 * i])):
-            J = contact_jacobian(robot, q, lay.contacts)
+        wrench, torque = s.wrench.copy(), s.torque.copy()
+        for k, q in enumerate(s.q):
+            J = contact_jacobian(robot, q, contacts)
             n = null_space(J[:, robot.base_v].T)[:, 0]
             step = 0.05 / np.abs(J[:, robot.actuated_v].T @ n).max()
-            bad.x[blk.start + nc * k:blk.start + nc * (k + 1)] += step * n / weight
-    report = verify(bad, n=500)
+            wrench[k] += step * n
+            torque[k] -= J[:, robot.actuated_v].T @ (step * n)
+        samples.append(dataclasses.replace(s, wrench=wrench, torque=torque))
+    report = verify(dataclasses.replace(solved, nlp_samples=tuple(samples)), n=500)
     assert report.checks["dynamics"].passed  # the NLP's torques follow its wrenches
     assert not report.checks["distribution"].passed
     assert 0.02 < report.checks["distribution"].value < 0.1
@@ -303,15 +313,15 @@ def test_another_distribution_of_the_same_motion_fails_the_distribution_check(so
 
 @pytest.mark.slow
 def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
-    bad = dataclasses.replace(solved, x=solved.x.copy())
-    problem = solved._problem()
-    blk = problem.block("ss.knots")
-    labels = blk.labels
+    motion = solved.motion
+    ss = [p.key for p in motion.gait.phases].index("ss")
+    names = motion.gait.phases[ss].configuration.independent()
+    params = motion.params[ss].copy()
     for name in ("q3", "q4"):  # straighten the swing leg at the mid-swing knots
-        for k, label in enumerate(labels):
-            if label.startswith(f"{name}["):
-                bad.x[blk.start + k] = 0.0
-    report = verify(bad, n=500)
+        params[names.index(name), 1:motion.knots.ss - 1] = 0.0
+    bad = dataclasses.replace(motion, params=tuple(params if i == ss else p
+                                                   for i, p in enumerate(motion.params)))
+    report = verify(dataclasses.replace(solved, motion=bad), n=500)
     assert not report.checks["clearance"].passed
     assert report.checks["closure"].passed
 
@@ -410,7 +420,7 @@ def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
     past = optimize_gait(0.97, "heel-toe", initial_guess=scale_first)
     assert past.status == "infeasible" and past.limit_scale > 1.0
     assert [s["stage"] for s in past.stats["stages"]] == ["limit scale warm"]
-    problem = past._problem()
+    problem = problem_of(past)[0]
     g = np.array(problem.functions["g"](past.x, [0.97, past.limit_scale])).ravel()
     assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
     g1 = np.array(problem.functions["g"](past.x, [0.97, 1.0])).ravel()
@@ -431,7 +441,7 @@ def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
     for sol in (scale_first, default):
         assert sol.status == "infeasible" and sol.limit_scale > 1.0
-        problem = sol._problem()
+        problem = problem_of(sol)[0]
         g = np.array(problem.functions["g"](sol.x, [v, sol.limit_scale])).ravel()
         assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
         g1 = np.array(problem.functions["g"](sol.x, [v, 1.0])).ravel()
@@ -442,16 +452,14 @@ def test_grid_tolerances_of_unmargined_rows_are_the_nlps_constraint_tolerance():
     """Rows the NLP imposes without a margin (the URDF joint-angle limits, in rad) cannot
     be certified tighter than IPOPT meets them; margined ones (torque, velocity, power:
     1 % kept free) are checked against the printed limits at that same relative level."""
-    import importlib
-
+    from bipedopt.constraints import family
+    from bipedopt.constraints.distribution import ROW_TOLERANCE
     from bipedopt.optimize.problem import ProblemOptions
     from bipedopt.optimize.solve import DEFAULT_IPOPT
 
-    verify_module = importlib.import_module("bipedopt.verify")  # (bipedopt.verify: the function)
-
-    assert verify_module.ROW_TOLERANCE == DEFAULT_IPOPT["ipopt.constr_viol_tol"]
-    assert verify_module.POSITION_TOLERANCE >= DEFAULT_IPOPT["ipopt.constr_viol_tol"]
-    assert ProblemOptions().limit_margin > 100 * verify_module.ROW_TOLERANCE
+    assert ROW_TOLERANCE == DEFAULT_IPOPT["ipopt.constr_viol_tol"]
+    assert family("position").tolerance >= DEFAULT_IPOPT["ipopt.constr_viol_tol"]
+    assert ProblemOptions().limit_margin > 100 * ROW_TOLERANCE
 
 
 @pytest.mark.slow
@@ -466,7 +474,7 @@ def test_a_failed_certification_re_solve_is_told_infeasible_by_its_limit_scale()
     assert sol.status == "infeasible", sol.message
     assert 1.0 < sol.limit_scale < 1.02
     assert "with the samples certification added" in sol.message
-    refined = sol._problem()
+    refined = problem_of(sol)[0]
     assert refined.options.extra_samples  # λ* and the gait are those of the refined NLP
     assert sol.companion[0] is refined and sol.companion[1].scale == sol.limit_scale
     assert "torque" in sol.violated  # at the printed limits
@@ -492,8 +500,8 @@ def test_a_sweeps_warm_solve_on_the_lifted_dynamics_finds_the_same_optimum(solve
 
     base = optimize_gait(0.89, "heel-toe", initial_guess=solved)
     lifted = solve_gait(0.89, "heel-toe", initial_guess=solved)
-    assert not base.problem_options["lift_dynamics"]
-    assert lifted.problem_options["lift_dynamics"]
+    assert not base.problem_options.lift_dynamics
+    assert lifted.problem_options.lift_dynamics
     assert base.status == lifted.status == "optimal", lifted.message
     assert verify(lifted).passed
     # both converge to IPOPT's tolerance, 1e-8 on the scaled KKT conditions (measured:

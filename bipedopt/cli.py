@@ -73,9 +73,14 @@ def _solution_summary(sol) -> str:
         lines.append(f"  {name:<12} {np.abs(sol.tau[:, k]).max():8.2f} / "
                      f"{robot.torque_limit[k]:.1f}")
     if sol.margins:
-        lines.append("smallest constraint margin per family (> 0 satisfied):")
-        for family, (margin, where) in sol.margins.items():
-            lines.append(f"  {family:<12} {margin:+.3e}  at {where}")
+        from bipedopt.constraints import NAMES, family, ordered
+
+        lines.append("smallest margin of the NLP's rows per constraint family (>= 0 satisfied; "
+                     "equalities: minus the largest residual):")
+        for name in ordered(sol.margins):
+            margin, where = sol.margins[name]
+            eq = family(name).equation if name in NAMES else "transcription tie"
+            lines.append(f"  {name:<12} {margin:+.3e}  at {where}  [{eq}]")
     if sol.violated:
         lines.append("violated under the printed limits: " + ", ".join(sol.violated))
     for imp in sol.impulses:

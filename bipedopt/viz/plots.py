@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 from matplotlib.figure import Figure
 
+from bipedopt.constraints import family
 from bipedopt.exceptions import ParameterError
 from bipedopt.robot.biped import PAPER_COORDINATES, SIDES
 from bipedopt.viz.trajectory import robot_of
@@ -157,6 +158,8 @@ def plot_torques(solution, fig: Figure | None = None) -> Figure:
         gid ``limit``).
     """
     robot = robot_of(solution)
+    torque = family("torque")
+    limits = torque.limits(robot)
     fig = fig or Figure(figsize=(7.0, 7.0), layout="constrained")
     axes = fig.subplots(len(ROLES), 1, sharex=True)
     names = list(robot.actuated_joint_names)
@@ -168,11 +171,11 @@ def plot_torques(solution, fig: Figure | None = None) -> Figure:
             joint = getattr(robot.spec.leg(side), role)
             k = names.index(joint)
             ax.plot(solution.t, tau[:, k], color=COLOURS[side], label=f"{joint}", gid=joint)
-            limit = max(limit, float(robot.torque_limit[k]))
+            limit = max(limit, float(limits[k]))
             peak = max(peak, float(np.abs(tau[:, k]).max(initial=0.0)))
         for sign in (1, -1):
             ax.axhline(sign * limit, color="k", ls="--", lw=0.9, gid="limit",
-                       label="Table IV limit" if sign == 1 else None)
+                       label=f"{torque.equation} limit" if sign == 1 else None)
         ax.set_ylabel(f"{role} torque [N.m]")
         span = 1.15 * max(limit, peak)
         ax.set_ylim(-span, span)
@@ -234,7 +237,7 @@ def plot_reactions(solution, fig: Figure | None = None) -> Figure:
         axes[2].plot(t, ratio, gid=f"friction-{side}", **style)
         axes[3].plot(t, cop[side], gid=f"cop-{side}", **style)
     axes[2].axhline(robot.friction, color="k", ls="--", lw=0.9, gid="mu",
-                    label=f"mu = {robot.friction:g}")
+                    label=f"mu = {robot.friction:g} ({family('friction').equation})")
     axes[3].axhline(-robot.foot.heel, color="k", ls="--", lw=0.9, gid="heel", label="heel")
     axes[3].axhline(robot.foot.toe, color="k", ls=":", lw=0.9, gid="toe", label="toe")
     labels = ("normal force f_z [N]", "tangential force f_x [N]", "|f_x| / f_z [-]",

@@ -125,17 +125,16 @@ class ProblemOptions:
         lifted: lift each sample's spline values and each phase's boundary state into
             variables tied by equality rows (families ``"spline"``, ``"continuity"``),
             and the closed-chain legs' angles of the double-support samples, tied by the
-            holonomic closure (family ``"closure"``): same optimum, a sparse and much
-            cheaper exact Hessian (heel-toe: 1.2 M SX instructions; 2.1 M with the
-            closed form of the closed chain).
+            holonomic closure (family ``"closure"``): the same optimum, and since each
+            sample's nonlinear rows then depend on a few variables only, a sparse exact
+            Hessian far cheaper to evaluate than that of the nested closed forms.
         lift_dynamics: with ``lifted``, also lift each sample's joint torques (family
             ``"actuation"``), the single-support wrench (``"dynamics"``, eq. (28)) and the
-            impacts' velocities and impulses (``"impact"``): the exact Hessian is another
-            ~3x cheaper (0.4 M), but IPOPT took ~50 % more iterations from the built-in guess
-            (and found another local optimum at 0.7 m/s, heel-toe), so it is off by
-            default. From a neighbour's optimum it converges as well, each iteration
-            cheaper: sweeps solve their warm starts with it
-            (:func:`bipedopt.optimize.sweep.solve_gait`).
+            impacts' velocities and impulses (``"impact"``): the exact Hessian is cheaper
+            still, but from the built-in guess IPOPT needs more iterations and may reach
+            another local optimum, so it is off by default. From a neighbour's optimum it
+            converges as well, each iteration cheaper: sweeps solve their warm starts with
+            it (:func:`bipedopt.optimize.sweep.solve_gait`).
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -335,7 +334,7 @@ _SYMBOLIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _symbolic_model(robot) -> SymbolicModel:
-    """The robot's :class:`SymbolicModel`, transcribed once per robot (0.08 s).
+    """The robot's :class:`SymbolicModel`, transcribed once per robot.
 
     The problems of one robot share it (a sweep builds one per set of added samples).
     """

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -38,9 +38,11 @@ from bipedopt.gait.catalog import (
     SIDES,
     Configuration,
     Gait,
+    Phase,
+    Transition,
     get_gait,
 )
-from bipedopt.gait.parametrization import REACH_LIMIT, ChainKinematics
+from bipedopt.gait.parametrization import REACH_LIMIT, ChainKinematics, PhaseKinematics
 from bipedopt.gait.splines import basis, lobatto
 
 DISTRIBUTIONS = ("qp", "paper")
@@ -509,6 +511,548 @@ def _impulse_rows(b: _Builder, contacts, imp, label: str) -> None:
     b.add("impulse", label, ca.DM(C[keep]) @ imp)
 
 
+# -- per-phase models: chosen once per phase, applied at every sample ---------------------
+
+
+def _sample_block(names, m: int) -> tuple[list[str], np.ndarray]:
+    """Labels and bounds of ``(value, rate, acceleration)`` of ``names`` at ``m`` samples."""
+    n = len(names)
+    labels = [f"{w}{nm}[{k}]" for k in range(m) for w in ("", "d", "dd") for nm in names]
+    return labels, np.tile(np.r_[np.full(n, 3.0), np.full(n, 60.0), np.full(n, 5000.0)], m)
+
+
+@dataclass
+class _SplineParameters:
+    """A phase's clamped cubic splines: boundary states, inner knots and duration."""
+
+    start: ca.SX
+    start_velocity: ca.SX
+    inner: ca.SX
+    end: ca.SX
+    end_velocity: ca.SX
+    duration: ca.SX
+
+    def matrix(self) -> ca.SX:
+        """Rows = coordinates, columns = ``[knots..., T slope(0), T slope(1)]``."""
+        T = self.duration
+        return ca.horzcat(self.start, self.inner, self.end, T * self.start_velocity,
+                          T * self.end_velocity)
+
+
+class _DirectSamples:
+    """A phase's spline values at its samples, as expressions of the spline parameters."""
+
+    def __init__(self, params: ca.SX, spline_basis, duration):
+        self.params, self.basis, self.duration = params, spline_basis, duration
+
+    def values(self, k: int) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(theta, dtheta, ddtheta)`` at sample ``k`` (time derivatives)."""
+        E0, E1, E2 = self.basis
+        Pm, Ti = self.params, self.duration
+        return Pm @ ca.DM(E0[k]), Pm @ ca.DM(E1[k]) / Ti, Pm @ ca.DM(E2[k]) / Ti**2
+
+
+class _LiftedSamples:
+    """A phase's spline values at its samples as variables (block ``<key>.samples``).
+
+    Each sample's values are tied to the (lifted) spline parameters by a ``"spline"``
+    row group, multiplied through by the powers of the duration so that it is bilinear.
+    """
+
+    def __init__(self, b: _Builder, key: str, names, exact: _DirectSamples, params: ca.SX):
+        self.n = len(names)
+        m = len(exact.basis[0])
+        labels, bound = _sample_block(names, m)
+        self.Z = b.lift(f"{key}.samples", labels,
+                        ca.vertcat(*(ca.vertcat(*exact.values(k)) for k in range(m))), bound,
+                        tie=False)
+        (E0, E1, E2), Ti = exact.basis, exact.duration
+        for k in range(m):
+            th, dth, ddth = self.values(k)
+            b.add("spline", f"{key}[{k}]", ca.vertcat(
+                th - params @ ca.DM(E0[k]), Ti * dth - params @ ca.DM(E1[k]),
+                Ti**2 * ddth - params @ ca.DM(E2[k])), 0.0, 0.0)
+
+    def values(self, k: int) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``(theta, dtheta, ddtheta)`` at sample ``k``: slices of the lifted block."""
+        n = self.n
+        zk = self.Z[3 * n * k:3 * n * (k + 1)]
+        return zk[:n], zk[n:2 * n], zk[2 * n:]
+
+
+class _OpenChain:
+    """Every coordinate in closed form of the independent ones.
+
+    An open chain, or a closed one through the 2-link IK of
+    :mod:`bipedopt.gait.parametrization` (``options.lifted`` off).
+    """
+
+    closed_legs: tuple[str, ...] = ()
+    end_state = None  # the phase's end state comes from the spline's end
+
+    def __init__(self, kin: PhaseKinematics, d):
+        self.kin, self.d = kin, d
+
+    def motion(self, k: int, label: str, th, dth, ddth, tau: float):
+        """Model ``(q, v, a)`` at sample ``k``."""
+        return self.kin.motion(th, dth, ddth, self.d)
+
+
+class _LiftedClosedChain:
+    """The closed-chain legs' angles of every sample as variables (``<key>.dependent``).
+
+    They are tied by the holonomic closure at position, velocity and acceleration
+    level (``"closure"`` rows): the differentiated closed form (4th derivatives of
+    acos/atan2 compositions in the Hessian) is replaced by a few trigonometric rows.
+    """
+
+    def __init__(self, b: _Builder, key: str, kin: PhaseKinematics, samples, m: int, d,
+                 closed_legs: tuple[str, ...]):
+        self.b, self.kin, self.d, self.closed_legs = b, kin, d, closed_legs
+        self.n = len(kin.dependent)
+        labels, bound = _sample_block(kin.dependent, m)
+        self.phi = b.lift(f"{key}.dependent", labels, ca.vertcat(*(
+            ca.vertcat(*kin.dependent_motion(*samples.values(k), d)) for k in range(m))),
+            bound, tie=False)
+        self.end_state = None  # (q, v) at the first sample at tau = 1
+
+    def motion(self, k: int, label: str, th, dth, ddth, tau: float):
+        """Model ``(q, v, a)`` at sample ``k``, and its closure rows."""
+        n = self.n
+        phi = self.phi[3 * n * k:3 * n * (k + 1)]
+        q, v, a, closure = self.kin.closed_motion(th, dth, ddth, phi[:n], phi[n:2 * n],
+                                                  phi[2 * n:], self.d)
+        self.b.add("closure", label, closure, 0.0, 0.0)
+        if tau == 1.0 and self.end_state is None:
+            self.end_state = (q, v)  # = the closed form at (th1, end_vel)
+        return q, v, a
+
+
+class _WrenchModel:
+    """How a phase obtains the contact wrench of each sample (chosen once per phase).
+
+    :meth:`wrench` maps the terms ``(H, g, A, b)`` of the base equations
+    (:func:`~bipedopt.dynamics.distribution.distribution_terms`) to the wrench and
+    adds the model's rows; :meth:`finish` registers lifted definitions after the last
+    sample.
+    """
+
+    def wrench(self, k: int, label: str, terms) -> ca.SX:
+        """The wrench of sample ``k``."""
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        """Register what the model lifted (nothing by default)."""
+
+
+class _UniqueWrench(_WrenchModel):
+    """Single support: the unique wrench solved from the base equations, eq. (28)."""
+
+    def wrench(self, k: int, label: str, terms) -> ca.SX:
+        """``A^-1 b``."""
+        _, _, Aeq, beq = terms
+        return ca.solve(Aeq, beq)
+
+
+class _PaperWrench(_WrenchModel):
+    """Double support, ``distribution="paper"``: the closed form of the distribution.
+
+    ``min Gamma^T Gamma`` subject to the base equations, eqs. (19), (26), solved
+    through its KKT system inside the NLP.
+    """
+
+    def wrench(self, k: int, label: str, terms) -> ca.SX:
+        """The primal part of the KKT solution."""
+        H, g_, Aeq, beq = terms
+        m = Aeq.shape[0]
+        K = ca.blockcat([[H, Aeq.T], [Aeq, ca.SX.zeros(m, m)]])
+        return ca.solve(K, ca.vertcat(-g_, beq))[:H.shape[0]]
+
+
+class _WrenchVariables(_WrenchModel):
+    """Wrenches as variables in units of m g, tied by the base equations (``"dynamics"``).
+
+    Double support (``distribution="qp"``, block ``<key>.wrench``): eq. (11); at the
+    optimum each sample's wrench solves the distribution QP.
+    """
+
+    suffix = ".wrench"
+
+    def __init__(self, b: _Builder, layout: PhaseLayout, weight: float):
+        self.b, self.weight = b, weight
+        contacts = layout.contacts
+        self.nc = sum(c.dim for c in contacts)
+        self.name = f"{layout.key}{self.suffix}"
+        self.lam = b.var(self.name, [f"{c}.{comp}[{k}]" for k in range(len(layout.quadrature_tau))
+                                     for c in contacts for comp in c.components], -5.0, 5.0)
+
+    def wrench(self, k: int, label: str, terms) -> ca.SX:
+        """The variables of sample ``k`` [N, N.m] and their base-equation rows."""
+        _, _, Aeq, beq = terms
+        lam = self.weight * self.lam[k * self.nc:(k + 1) * self.nc]
+        self.b.add("dynamics", label, (Aeq @ lam - beq) / self.weight, 0.0, 0.0)
+        return lam
+
+
+class _LiftedReaction(_WrenchVariables):
+    """Single support with ``lift_dynamics``: the unique wrench (eq. (28)) as variables.
+
+    Block ``<key>.reaction``, tied by the base equations: no symbolic solve inside
+    every row and the cost.
+    """
+
+    suffix = ".reaction"
+
+    def __init__(self, b: _Builder, layout: PhaseLayout, weight: float):
+        super().__init__(b, layout, weight)
+        self.definitions = []
+
+    def wrench(self, k: int, label: str, terms) -> ca.SX:
+        """The variables of sample ``k``; their definition is eq. (28)."""
+        lam = super().wrench(k, label, terms)
+        _, _, Aeq, beq = terms
+        self.definitions.append(ca.solve(Aeq, beq) / self.weight)
+        return lam
+
+    def finish(self) -> None:
+        """Register the block's definitions."""
+        self.b.lifted.append((self.b.block(self.name), ca.vertcat(*self.definitions)))
+
+
+class _Torques:
+    """Joint torques as expressions of the motion and the wrench, eq. (12)."""
+
+    def torque(self, k: int, label: str, tau) -> ca.SX:
+        """The torques of sample ``k`` [N.m]."""
+        return tau
+
+    def finish(self) -> None:
+        """Nothing is lifted."""
+
+
+class _LiftedTorques(_Torques):
+    """Joint torques as variables in units of their Table IV limits (``<key>.torque``).
+
+    Tied by ``"actuation"`` rows: the cost and the torque rows become quadratic and
+    linear in them.
+    """
+
+    def __init__(self, b: _Builder, layout: PhaseLayout, robot):
+        self.b, self.unit = b, ca.DM(robot.torque_limit)
+        self.name = f"{layout.key}.torque"
+        self.tau = b.var(self.name, [f"tau_{robot.model.names[int(j)]}[{k}]"
+                                     for k in range(len(layout.quadrature_tau))
+                                     for j in robot.actuated_joint_ids], -100.0, 100.0)
+        self.na = len(robot.actuated_v)
+        self.definitions = []
+
+    def torque(self, k: int, label: str, tau) -> ca.SX:
+        """The variables of sample ``k`` [N.m] and their rows."""
+        na = self.na
+        self.definitions.append(tau / self.unit)
+        self.b.add("actuation", label, tau / self.unit - self.tau[k * na:(k + 1) * na], 0.0, 0.0)
+        return self.unit * self.tau[k * na:(k + 1) * na]
+
+    def finish(self) -> None:
+        """Register the block's definitions."""
+        self.b.lifted.append((self.b.block(self.name), ca.vertcat(*self.definitions)))
+
+
+@dataclass
+class _Phase:
+    """What the samples and the closing transition of one phase share (internal)."""
+
+    phase: Phase
+    transition: Transition
+    layout: PhaseLayout
+    kin: PhaseKinematics
+    duration: ca.SX
+    end: tuple[ca.SX, ca.SX]  # spline end position and velocity
+    samples: _DirectSamples | _LiftedSamples
+    jacobian: ca.Function
+    cone: np.ndarray  # C of eqs. (29), (31): rows C lam >= 0
+    chain: _OpenChain | _LiftedClosedChain
+    wrench: _WrenchModel
+    torques: _Torques
+    on_ground: set  # points on the ground throughout
+    before: set  # ... and at its start
+    after: set  # ... and at its end
+    record: dict  # per-sample q, v, a, tau, lam for the "samples" Function
+
+
+# -- the stages of build_problem ----------------------------------------------------------
+
+
+class _Transcription:
+    """The stages that write one gait's NLP into a :class:`_Builder` (internal).
+
+    :func:`build_problem` calls them in order: :meth:`motion_variables`,
+    :meth:`landing`, :meth:`timing`, :meth:`phase` for each phase (each
+    :meth:`sample`, then the :meth:`transition` that ends it) and :meth:`problem`.
+    Each stage appends its variable blocks and rows, so the order of the calls is the
+    order of x and g.
+    """
+
+    def __init__(self, robot, gait: Gait, knots: Knots, options: ProblemOptions):
+        self.robot, self.gait, self.knots, self.options = robot, gait, knots, options
+        self.b = _Builder(robot, gait, knots, options)
+        self.kin = self.b.kin
+        self.weight = robot.total_mass * 9.81  # [N], scale of the wrench variables
+        self.act = [int(j) for j in robot.actuated_v]
+        self.cost = 0
+        self.phase_params: list[ca.SX] = []
+        self.records: list[dict] = []
+
+    # -- motion variables (Tables II and III) ----------------------------------------
+    def motion_variables(self) -> None:
+        """d, T_DS, the landing configuration, then each phase's spline variables."""
+        b, options = self.b, self.options
+        self.d = b.var("d", ["d"], 0.05, 1.5)
+        self.T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, 2.0)
+        names = self.gait.landing.at.independent()
+        self.land = b.var("landing.q", [f"{n}(T)" for n in names],
+                          [-0.5 if n == "x" else (0.3 if n == "y" else -1.5) for n in names],
+                          [1.5 if n == "x" else (1.2 if n == "y" else 1.5) for n in names])
+        self.layouts = [self._layout(phase) for phase in self.gait.phases]
+        self.phase_vars = [self._phase_variables(phase, lay)
+                           for phase, lay in zip(self.gait.phases, self.layouts, strict=True)]
+        self.n_motion = sum(blk.size for blk in b.blocks)
+
+    def _layout(self, phase: Phase) -> PhaseLayout:
+        """The phase's samples: the Lobatto nodes, then its extra samples (weight 0)."""
+        options, n = self.options, self.knots[phase.key]
+        quad = lobatto(n, options.ds_nodes_per_interval if phase.key == "ds"
+                       else options.nodes_per_interval)
+        # in the given order: samples added later get later indices (stable labels)
+        extra = list(dict.fromkeys(t for key, t in options.extra_samples if key == phase.key))
+        return PhaseLayout(phase.name, phase.key, phase.configuration,
+                           phase.configuration.independent(), n, np.r_[quad.tau, extra],
+                           np.r_[quad.weights, np.zeros(len(extra))],
+                           contact_set(phase.configuration.contacts()))
+
+    def _phase_variables(self, phase: Phase, lay: PhaseLayout) -> tuple:
+        """End velocities, free end positions and inner knots of ``phase``.
+
+        The last phase has no end positions: they follow from the landing configuration.
+        """
+        b, key, names, n = self.b, lay.key, lay.independent, lay.n_knots
+        end_vel = b.var(f"{key}.end_velocity", [f"d{nm}({key} end)" for nm in names], -30.0, 30.0)
+        if phase is self.gait.phases[-1]:
+            end_pos = None
+        else:
+            free = [nm for nm in names if nm not in phase.end]
+            end_pos = b.var(f"{key}.end", [f"{nm}({key} end)" for nm in free], -1.5, 1.5)
+        inner = b.var(f"{key}.knots", [f"{nm}[{k}]" for k in range(1, n - 1) for nm in names],
+                      -1.5, 1.5) if n > 2 else ca.SX(0, 1)
+        return end_pos, end_vel, inner
+
+    # -- landing ---------------------------------------------------------------------
+    def landing(self) -> None:
+        """State at t = T, the landing impact (eq. (4) or (5)), then the leg swap (eq. (7)).
+
+        Sets the start state of the first phase and the points on the ground at t = 0.
+        """
+        b, d, transition = self.b, self.d, self.gait.landing
+        P, Pinv, A = self.robot.paper_to_model, self.robot.model_to_paper, _swap_matrix()
+        land_kin = self.kin.phase(transition.at)
+        q_land_p = land_kin.configuration(self.land, d)
+        _reach_rows(b, land_kin, self.land, d, "landing")
+        last = self.layouts[-1]
+        self.theta_T = ca.vertcat(*(q_land_p[PAPER_ORDER.index(nm)] for nm in last.independent))
+        _, v_T_pin, _ = self.kin.phase(last.configuration).motion(
+            self.theta_T, self.phase_vars[-1][1], ca.SX.zeros(len(last.independent)), d)
+        q_T_pin = ca.DM(P) @ q_land_p
+        contacts = contact_set(transition.impact)
+        _touchdown_rows(b, transition, self.gait.phases[-1], q_T_pin, v_T_pin, "landing")
+        v_plus, imp = b.impact_map(contacts, q_T_pin, v_T_pin, "landing.impact")
+        _impulse_rows(b, contacts, imp, "landing impulse")
+        _takeoff_rows(b, transition, q_T_pin, v_plus, "landing")
+        shift = ca.DM.zeros(9)
+        shift[PAPER_ORDER.index("x")] = 1.0
+        self.q_start_p = ca.DM(A) @ q_land_p - d * shift
+        self.v_start_p = ca.DM(A) @ (ca.DM(Pinv) @ v_plus)
+        self.before = _points_in_contact(_swapped(transition.at))  # on the ground at t = 0
+
+    def timing(self) -> None:
+        """Phase durations from T_DS and the step duration T = d / v (eq. (9))."""
+        self.T_total = self.d / self.b.v
+        self.durations = self.gait.durations(self.T_ds, self.T_total)
+        for phase, Ti in zip(self.gait.phases, self.durations, strict=True):
+            if phase.key == "ss":
+                self.b.add("duration", "T_ss", Ti - self.options.min_ss_duration)
+
+    # -- phases ----------------------------------------------------------------------
+    def phase(self, i: int) -> None:
+        """Phase ``i``: its models, each sample, then the transition that ends it."""
+        ph = self._phase_models(i)
+        for k in range(len(ph.layout.quadrature_tau)):
+            self.sample(ph, k)
+        ph.wrench.finish()
+        ph.torques.finish()
+        if i < len(self.gait.phases) - 1:  # the landing is handled by landing()
+            self.transition(ph)
+
+    def _spline(self, i: int) -> tuple[_DirectSamples | _LiftedSamples, ca.SX, ca.SX]:
+        """Phase ``i``'s splines from the current start state; its samples and end position."""
+        phase, lay, Ti = self.gait.phases[i], self.layouts[i], self.durations[i]
+        names, n, key = lay.independent, lay.n_knots, lay.key
+        idx = [PAPER_ORDER.index(nm) for nm in names]
+        end_pos, end_vel, inner = self.phase_vars[i]
+        if end_pos is None:
+            th1 = self.theta_T
+        else:
+            free = iter(ca.vertsplit(end_pos))
+            th1 = ca.vertcat(*(ca.SX(phase.end[nm]) if nm in phase.end else next(free)
+                               for nm in names))
+        spline = _SplineParameters(
+            ca.vertcat(*(self.q_start_p[k] for k in idx)),
+            ca.vertcat(*(self.v_start_p[k] for k in idx)),
+            ca.reshape(inner, len(names), n - 2) if n > 2 else ca.SX(len(names), 0),
+            th1, end_vel, Ti)
+        exact = _DirectSamples(spline.matrix(), basis(n, lay.quadrature_tau), Ti)
+        if not self.options.lifted:
+            self.phase_params.append(exact.params)
+            return exact, th1, end_vel
+        # Lift the phase's boundary states and every sample's (theta, dtheta, ddtheta)
+        # into variables tied by equalities: each sample's nonlinear rows then depend
+        # on a few variables only, and the exact Hessian stays small and sparse.
+        params = self._lift_boundary(key, names, spline, end_pos is None).matrix()
+        self.phase_params.append(params)
+        return _LiftedSamples(self.b, key, names, exact, params), th1, end_vel
+
+    def _lift_boundary(self, key: str, names, spline: _SplineParameters,
+                       lift_end: bool) -> _SplineParameters:
+        """The spline with its start state (and with ``lift_end`` its end) lifted."""
+        b = self.b
+        return replace(
+            spline,
+            start=b.lift(f"{key}.start", [f"{nm}({key} start)" for nm in names],
+                         spline.start, 3.0),
+            start_velocity=b.lift(f"{key}.start_velocity",
+                                  [f"d{nm}({key} start)" for nm in names],
+                                  spline.start_velocity, 60.0),
+            end=b.lift(f"{key}.end_lifted", [f"{nm}({key} end)" for nm in names], spline.end,
+                       3.0) if lift_end else spline.end)
+
+    def _phase_models(self, i: int) -> _Phase:
+        """Phase ``i``'s splines and its chain, wrench and torque models."""
+        phase, lay, transition = self.gait.phases[i], self.layouts[i], self.gait.transitions[i]
+        kin = self.kin.phase(phase.configuration)
+        samples, th1, end_vel = self._spline(i)
+        jacobian = self.b.jacobian(lay.contacts)
+        # blocks after the spline's: wrench (if variables), closed-chain angles, torques
+        wrench = self._wrench_model(lay)
+        cone, _, _ = distribution_constraints(self.robot, lay.contacts)
+        record = {"q": [], "v": [], "a": [], "tau": [], "lam": []}
+        self.records.append(record)
+        if self.options.lifted and kin.closed_motion is not None:
+            chain = _LiftedClosedChain(self.b, lay.key, kin, samples, len(lay.quadrature_tau),
+                                       self.d, tuple(self.kin.closed_legs(phase.configuration)))
+        else:
+            chain = _OpenChain(kin, self.d)
+        lift_torques = self.options.lifted and self.options.lift_dynamics
+        torques = _LiftedTorques(self.b, lay, self.robot) if lift_torques else _Torques()
+        return _Phase(phase, transition, lay, kin, self.durations[i], (th1, end_vel), samples,
+                      jacobian, cone, chain, wrench, torques,
+                      on_ground=_points_in_contact(phase.configuration.support),
+                      before=self.before, after=_points_after(transition), record=record)
+
+    def _wrench_model(self, lay: PhaseLayout) -> _WrenchModel:
+        """Eq. (28) in single support; eq. (11) or eqs. (19)/(26) in double support."""
+        options = self.options
+        if len(lay.contacts) <= 1:
+            if options.lifted and options.lift_dynamics:
+                return _LiftedReaction(self.b, lay, self.weight)
+            return _UniqueWrench()
+        if options.distribution == "qp":
+            return _WrenchVariables(self.b, lay, self.weight)
+        return _PaperWrench()
+
+    def sample(self, ph: _Phase, k: int) -> None:
+        """Sample ``k``: motion, wrench, torques (eq. (12)), cost term (8) and rows."""
+        b, lay, d = self.b, ph.layout, self.d
+        tau_k, label = lay.quadrature_tau[k], f"{lay.key}[{k}]"
+        th, dth, ddth = ph.samples.values(k)
+        q, v, a = ph.chain.motion(k, label, th, dth, ddth, tau_k)
+        h = b.sym.rnea(q, v, a)
+        J = ph.jacobian(q)
+        lam = ph.wrench.wrench(k, label, distribution_terms(self.robot, J, h))
+        tau = ph.torques.torque(k, label, h[self.act] - J[:, self.act].T @ lam)  # eq. (12)
+        self.cost += ph.duration * lay.quadrature_w[k] * ca.sumsqr(tau)
+        b.cost_terms[label] = (lay.quadrature_w[k], ph.duration * ca.sumsqr(tau) / d)
+        for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
+            ph.record[name].append(value.T)
+        _contact_rows(b, lay.contacts, ph.cone, lam, label)
+        b.limits(q, v, tau, label, ph.chain.closed_legs)
+        _reach_rows(b, ph.kin, th, d, label)
+        ground = ph.on_ground | (ph.before if tau_k == 0.0 else set()) | \
+            (ph.after if tau_k == 1.0 else set())
+        _clearance_rows(b, q, tau_k, ground, label)
+
+    def transition(self, ph: _Phase) -> None:
+        """The impact (eqs. (3)-(6)) and take-off ending ``ph``: the next start state."""
+        b, key, transition = self.b, ph.layout.key, ph.transition
+        P, Pinv = self.robot.paper_to_model, self.robot.model_to_paper
+        if ph.chain.end_state is not None:  # the last sample is the phase end (spline rows)
+            q_end, v_end = ph.chain.end_state
+            q_end_p = ca.DM(Pinv) @ q_end
+        else:
+            th1, end_vel = ph.end
+            q_end_p = ph.kin.configuration(th1, self.d)
+            _, v_end, _ = ph.kin.motion(th1, end_vel, ca.SX.zeros(len(ph.layout.independent)),
+                                        self.d)
+        if transition.impact is not None:
+            contacts = contact_set(transition.impact)
+            _touchdown_rows(b, transition, ph.phase, ca.DM(P) @ q_end_p, v_end, f"{key} end")
+            v_end, imp = b.impact_map(contacts, ca.DM(P) @ q_end_p, v_end, f"{key}.impact")
+            _impulse_rows(b, contacts, imp, f"{key} end impulse")
+        _takeoff_rows(b, transition, ca.DM(P) @ q_end_p, v_end, f"{key} end")
+        self.q_start_p, self.v_start_p = q_end_p, ca.DM(Pinv) @ v_end
+        self.before = ph.on_ground | ph.after
+
+    # -- functions -------------------------------------------------------------------
+    def problem(self) -> GaitProblem:
+        """The :class:`GaitProblem` of everything written so far."""
+        b = self.b
+        cost = self.cost / self.d  # criterion (8)
+        x, p, g = ca.vertcat(*b.xs), ca.vertcat(b.v, b.scale), ca.vertcat(*b.g)
+        return GaitProblem(
+            robot=self.robot, gait=self.gait, knots=self.knots, options=self.options,
+            blocks=b.blocks, n_motion=self.n_motion, nx=x.shape[0], rows=b.rows,
+            lbx=np.array(b.lbx), ubx=np.array(b.ubx), phases=self.layouts,
+            nlp={"x": x, "p": p, "f": cost, "g": g}, functions=self.functions(x, p, cost, g),
+            build_seconds=0.0, kinematics=self.kin, cost_terms=b.cost_terms)
+
+    def functions(self, x, p, cost, g) -> dict[str, ca.Function]:
+        """``cost``, ``g``, ``phase_params``, ``samples`` and, if any, ``lift`` of (x, p)."""
+        params_out = [self.d, self.T_ds, self.T_total] + self.phase_params
+        functions = {
+            "cost": ca.Function("cost", [x, p], [cost], ["x", "p"], ["cost"]),
+            "g": ca.Function("g", [x, p], [g], ["x", "p"], ["g"]),
+            "phase_params": ca.Function("phase_params", [x, p], params_out),
+            "samples": ca.Function("samples", [x, p], [ca.vertcat(*rec[k]) for rec in self.records
+                                                       for k in ("q", "v", "a", "tau", "lam")]),
+        }
+        if self.b.lifted:
+            functions["lift"] = ca.Function("lift", [x, p], [self.lifted_values(x)])
+        return functions
+
+    def lifted_values(self, x) -> ca.SX:
+        """The lifted blocks as functions of the other variables.
+
+        A definition may use earlier lifted blocks: substitute the definitions in order.
+        """
+        lifted = self.b.lifted
+        # GaitProblem.complete fills the lifted blocks in their order in x
+        assert [blk.name for blk, _ in lifted] == [blk.name for blk in self.b.blocks
+                                                   if blk.name.endswith(LIFTED_BLOCKS)]
+        syms = [x[blk.slice] for blk, _ in lifted]
+        values = []
+        for j, (_, expr) in enumerate(lifted):
+            values.append(ca.substitute([expr], syms[:j], values)[0] if j else expr)
+        return ca.vertcat(*values)
+
+
 def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOptions | None = None,
                   distribution: str | None = None) -> GaitProblem:
     """Build the NLP of ``gait`` for ``robot``.
@@ -533,287 +1077,13 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
     options = options or ProblemOptions()
     if distribution is not None:
         options = ProblemOptions(**{**options.__dict__, "distribution": distribution})
-    b = _Builder(robot, gait, knots, options)
-    kin = b.kin
-    P, Pinv, A = robot.paper_to_model, robot.model_to_paper, _swap_matrix()
-    weight = robot.total_mass * 9.81  # [N], scale of the wrench variables
-
-    # -- motion variables (Tables II and III) -------------------------------------------
-    d = b.var("d", ["d"], 0.05, 1.5)
-    T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, 2.0)
-    landing = gait.landing.at
-    land_names = landing.independent()
-    land = b.var("landing.q", [f"{n}(T)" for n in land_names],
-                 [-0.5 if n == "x" else (0.3 if n == "y" else -1.5) for n in land_names],
-                 [1.5 if n == "x" else (1.2 if n == "y" else 1.5) for n in land_names])
-    layouts: list[PhaseLayout] = []
-    phase_vars = []
-    for phase in gait.phases:
-        names = phase.configuration.independent()
-        n = knots[phase.key]
-        quad = lobatto(n, options.ds_nodes_per_interval if phase.key == "ds"
-                       else options.nodes_per_interval)
-        # in the given order: samples added later get later indices (stable labels)
-        extra = list(dict.fromkeys(t for key, t in options.extra_samples if key == phase.key))
-        layouts.append(PhaseLayout(phase.name, phase.key, phase.configuration, names, n,
-                                   np.r_[quad.tau, extra],
-                                   np.r_[quad.weights, np.zeros(len(extra))],
-                                   contact_set(phase.configuration.contacts())))
-        key = phase.key
-        end_vel = b.var(f"{key}.end_velocity", [f"d{nm}({key} end)" for nm in names], -30.0, 30.0)
-        if phase is gait.phases[-1]:
-            end_pos = None  # from the landing configuration
-        else:
-            free = [nm for nm in names if nm not in phase.end]
-            end_pos = b.var(f"{key}.end", [f"{nm}({key} end)" for nm in free], -1.5, 1.5)
-        inner = b.var(f"{key}.knots", [f"{nm}[{k}]" for k in range(1, n - 1) for nm in names],
-                      -1.5, 1.5) if n > 2 else ca.SX(0, 1)
-        phase_vars.append((end_pos, end_vel, inner))
-    n_motion = sum(blk.size for blk in b.blocks)
-
-    # -- landing state at t = T (end of the last phase) ---------------------------------
-    land_kin = kin.phase(landing)
-    q_land_p = land_kin.configuration(land, d)
-    b.add("reach", "landing", REACH_LIMIT - land_kin.reach(land, d))
-    last = layouts[-1]
-    last_kin = kin.phase(last.configuration)
-    theta_T = ca.vertcat(*(q_land_p[PAPER_ORDER.index(nm)] for nm in last.independent))
-    dtheta_T = phase_vars[-1][1]
-    _, v_T_pin, _ = last_kin.motion(theta_T, dtheta_T, ca.SX.zeros(len(last.independent)), d)
-    q_T_pin = ca.DM(P) @ q_land_p
-
-    # landing impact (eq. (4) or (5)) then leg swap (eq. (7))
-    land_contacts = contact_set(gait.landing.impact)
-    _touchdown_rows(b, gait.landing, gait.phases[-1], q_T_pin, v_T_pin, "landing")
-    v_plus, imp = b.impact_map(land_contacts, q_T_pin, v_T_pin, "landing.impact")
-    _impulse_rows(b, land_contacts, imp, "landing impulse")
-    for side, point in gait.landing.takeoff:
-        b.add("takeoff", f"landing {side} {point}",
-              b.point_velocity(side, point, q_T_pin, v_plus)[2])
-    shift = ca.DM.zeros(9)
-    shift[PAPER_ORDER.index("x")] = 1.0
-    q0_p = ca.DM(A) @ q_land_p - d * shift
-    v0_p = ca.DM(A) @ (ca.DM(Pinv) @ v_plus)
-
-    # -- phases ----------------------------------------------------------------------
-    T_total = d / b.v
-    durations = gait.durations(T_ds, T_total)
-    for phase, Ti in zip(gait.phases, durations, strict=True):
-        if phase.key == "ss":
-            b.add("duration", "T_ss", Ti - options.min_ss_duration)
-    cost = 0
-    q_start_p, v_start_p = q0_p, v0_p
-    before = _points_in_contact(_swapped(landing))  # points on the ground at t = 0
-    phase_params = []
-    ds_wrenches = []
-    samples: list[dict] = []
-    for i, (phase, lay) in enumerate(zip(gait.phases, layouts, strict=True)):
-        pk = kin.phase(phase.configuration)
-        names, n, Ti = lay.independent, lay.n_knots, durations[i]
-        idx = [PAPER_ORDER.index(nm) for nm in names]
-        th0 = ca.vertcat(*(q_start_p[k] for k in idx))
-        dth0 = ca.vertcat(*(v_start_p[k] for k in idx))
-        end_pos, end_vel, inner = phase_vars[i]
-        if end_pos is None:
-            th1 = theta_T
-        else:
-            free = iter(ca.vertsplit(end_pos))
-            th1 = ca.vertcat(*(ca.SX(phase.end[nm]) if nm in phase.end else next(free)
-                               for nm in names))
-        inner_m = ca.reshape(inner, len(names), n - 2) if n > 2 else ca.SX(len(names), 0)
-        # spline parameter matrix: rows = coordinates, columns = [knots..., T*slope0, T*slope1]
-        Pm_expr = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
-        E0, E1, E2 = basis(n, lay.quadrature_tau)
-        key = lay.key
-        if options.lifted:
-            # Lift the phase's boundary states and every sample's (theta, dtheta, ddtheta)
-            # into variables tied by equalities: each sample's nonlinear rows then depend
-            # on a few variables only, and the exact Hessian stays small and sparse.
-            th0 = b.lift(f"{key}.start", [f"{nm}({key} start)" for nm in names], th0, 3.0)
-            dth0 = b.lift(f"{key}.start_velocity", [f"d{nm}({key} start)" for nm in names],
-                          dth0, 60.0)
-            if end_pos is None:
-                th1 = b.lift(f"{key}.end_lifted", [f"{nm}({key} end)" for nm in names], th1,
-                             3.0)
-            Pm = ca.horzcat(th0, inner_m, th1, Ti * dth0, Ti * end_vel)
-            m_s = len(lay.quadrature_tau)
-            nn = len(names)
-            Z_expr = ca.vertcat(*(ca.vertcat(Pm_expr @ ca.DM(E0[k]), Pm_expr @ ca.DM(E1[k]) / Ti,
-                                             Pm_expr @ ca.DM(E2[k]) / Ti**2)
-                                  for k in range(m_s)))
-            Z = b.lift(f"{key}.samples", [f"{w}{nm}[{k}]" for k in range(m_s)
-                                          for w in ("", "d", "dd") for nm in names],
-                       Z_expr, np.tile(np.r_[np.full(nn, 3.0), np.full(nn, 60.0),
-                                             np.full(nn, 5000.0)], m_s), tie=False)
-            for k in range(m_s):
-                zk = Z[3 * nn * k:3 * nn * (k + 1)]
-                b.add("spline", f"{key}[{k}]", ca.vertcat(
-                    zk[:nn] - Pm @ ca.DM(E0[k]), Ti * zk[nn:2 * nn] - Pm @ ca.DM(E1[k]),
-                    Ti**2 * zk[2 * nn:] - Pm @ ca.DM(E2[k])), 0.0, 0.0)
-        else:
-            Pm = Pm_expr
-        phase_params.append(Pm)
-        transition = gait.transitions[i]
-        after = (_points_in_contact(transition.at.support) if transition.at is not None else set())
-        if transition.impact is not None:
-            after |= _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
-        on_ground = _points_in_contact(phase.configuration.support)
-        contacts = lay.contacts
-        Jf = b.jacobian(contacts)
-        double = len(contacts) > 1
-        if double and options.distribution == "qp":
-            nc = sum(c.dim for c in contacts)
-            lam_all = b.var(f"{lay.key}.wrench",
-                            [f"{c}.{comp}[{k}]" for k in range(len(lay.quadrature_tau))
-                             for c in contacts for comp in c.components], -5.0, 5.0)
-            ds_wrenches.append(lam_all)
-        C, _, _ = distribution_constraints(robot, contacts)
-        rec = {"q": [], "v": [], "a": [], "tau": [], "lam": []}
-        samples.append(rec)
-        m_s = len(lay.quadrature_tau)
-        closed = options.lifted and pk.closed_motion is not None
-        if closed:
-            # Lift the closed-chain legs' angles (the IK outputs) of every sample, tied by
-            # the holonomic closure at position, velocity and acceleration level: the
-            # differentiated closed form (4th derivatives of acos/atan2 compositions in
-            # the Hessian) is replaced by a few trigonometric rows.
-            nd = len(pk.dependent)
-            Phi = b.lift(f"{key}.dependent", [f"{w}{nm}[{k}]" for k in range(m_s)
-                                              for w in ("", "d", "dd") for nm in pk.dependent],
-                         ca.vertcat(*(ca.vertcat(*pk.dependent_motion(
-                             Z[3 * nn * k:3 * nn * k + nn], Z[3 * nn * k + nn:3 * nn * k + 2 * nn],
-                             Z[3 * nn * k + 2 * nn:3 * nn * (k + 1)], d)) for k in range(m_s))),
-                         np.tile(np.r_[np.full(nd, 3.0), np.full(nd, 60.0), np.full(nd, 5000.0)],
-                                 m_s), tie=False)
-        lift_tau = options.lifted and options.lift_dynamics
-        reaction = lift_tau and not double
-        if reaction:
-            # single support: the unique wrench (eq. (28)) as variables tied by the base
-            # equations, instead of a symbolic solve inside every row and the cost
-            nc = sum(c.dim for c in contacts)
-            lam_all = b.var(f"{key}.reaction", [f"{c}.{comp}[{k}]" for k in range(m_s)
-                                                for c in contacts for comp in c.components],
-                            -5.0, 5.0)
-            reaction_defs = []
-        act = [int(j) for j in robot.actuated_v]
-        if lift_tau:
-            # the joint torques (eq. (12)) as variables in units of their Table IV limits:
-            # the cost and the torque rows become quadratic and linear in them
-            tau_unit = ca.DM(robot.torque_limit)
-            tau_all = b.var(f"{key}.torque", [f"tau_{robot.model.names[int(j)]}[{k}]"
-                                              for k in range(m_s)
-                                              for j in robot.actuated_joint_ids], -100.0, 100.0)
-            torque_defs = []
-        for k, tau_k in enumerate(lay.quadrature_tau):
-            label = f"{lay.key}[{k}]"
-            if options.lifted:
-                zk = Z[3 * nn * k:3 * nn * (k + 1)]
-                th, dth, ddth = zk[:nn], zk[nn:2 * nn], zk[2 * nn:]
-            else:
-                th = Pm @ ca.DM(E0[k])
-                dth = Pm @ ca.DM(E1[k]) / Ti
-                ddth = Pm @ ca.DM(E2[k]) / Ti**2
-            if closed:
-                pk_ = Phi[3 * nd * k:3 * nd * (k + 1)]
-                q, v, a, closure = pk.closed_motion(th, dth, ddth, pk_[:nd], pk_[nd:2 * nd],
-                                                    pk_[2 * nd:], d)
-                b.add("closure", label, closure, 0.0, 0.0)
-                if tau_k == 1.0 and "end_state" not in rec:
-                    rec["end_state"] = (q, v)  # = the closed form at (th1, end_vel)
-            else:
-                q, v, a = pk.motion(th, dth, ddth, d)
-            h = b.sym.rnea(q, v, a)
-            J = Jf(q)
-            H, g_, Aeq, beq = distribution_terms(robot, J, h)
-            if reaction:
-                lam = weight * lam_all[k * nc:(k + 1) * nc]
-                reaction_defs.append(ca.solve(Aeq, beq) / weight)
-                b.add("dynamics", label, (Aeq @ lam - beq) / weight, 0.0, 0.0)  # eq. (28)
-            elif not double:
-                lam = ca.solve(Aeq, beq)  # single support: unique wrench, eq. (28)
-            elif options.distribution == "qp":
-                lam = weight * lam_all[k * nc:(k + 1) * nc]  # variables in units of m g
-                b.add("dynamics", label, (Aeq @ lam - beq) / weight, 0.0, 0.0)  # eq. (11)
-            else:  # closed form of min Gamma^T Gamma s.t. base equations (eqs. (19), (26))
-                m = Aeq.shape[0]
-                K = ca.blockcat([[H, Aeq.T], [Aeq, ca.SX.zeros(m, m)]])
-                lam = ca.solve(K, ca.vertcat(-g_, beq))[:H.shape[0]]
-            tau = h[act] - J[:, act].T @ lam  # eq. (12)
-            if lift_tau:
-                na = len(act)
-                torque_defs.append(tau / tau_unit)
-                b.add("actuation", label, tau / tau_unit - tau_all[k * na:(k + 1) * na], 0.0, 0.0)
-                tau = tau_unit * tau_all[k * na:(k + 1) * na]
-            cost += Ti * lay.quadrature_w[k] * ca.sumsqr(tau)
-            b.cost_terms[label] = (lay.quadrature_w[k], Ti * ca.sumsqr(tau) / d)
-            for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
-                rec[name].append(value.T)
-            _contact_rows(b, contacts, C, lam, label)
-            b.limits(q, v, tau, label, tuple(kin.closed_legs(phase.configuration))
-                     if closed else ())
-            b.add("reach", label, REACH_LIMIT - pk.reach(th, d))
-            excluded = on_ground | (before if tau_k == 0.0 else set()) | \
-                (after if tau_k == 1.0 else set())
-            for side in SIDES:
-                for point in ("heel", "toe"):
-                    if (side, point) not in excluded:
-                        b.add("clearance", f"{label} {side} {point}",
-                              b.point_height(side, point, q),
-                              options.clearance_margin * 4 * tau_k * (1 - tau_k))
-        if reaction:
-            b.lifted.append((b.block(f"{key}.reaction"), ca.vertcat(*reaction_defs)))
-        if lift_tau:
-            b.lifted.append((b.block(f"{key}.torque"), ca.vertcat(*torque_defs)))
-        # transition at the end of this phase (the landing is handled above)
-        if i < len(gait.phases) - 1:
-            if "end_state" in rec:  # the last sample is the phase end (spline rows)
-                q_end, v_end = rec.pop("end_state")
-                q_end_p = ca.DM(Pinv) @ q_end
-            else:
-                q_end_p = pk.configuration(th1, d)
-                _, v_end, _ = pk.motion(th1, end_vel, ca.SX.zeros(len(names)), d)
-            if transition.impact is not None:
-                ic = contact_set(transition.impact)
-                _touchdown_rows(b, transition, phase, ca.DM(P) @ q_end_p, v_end,
-                                f"{lay.key} end")
-                v_end, imp_i = b.impact_map(ic, ca.DM(P) @ q_end_p, v_end, f"{lay.key}.impact")
-                _impulse_rows(b, ic, imp_i, f"{lay.key} end impulse")
-            for side, point in transition.takeoff:
-                b.add("takeoff", f"{lay.key} end {side} {point}",
-                      b.point_velocity(side, point, ca.DM(P) @ q_end_p, v_end)[2])
-            q_start_p, v_start_p = q_end_p, ca.DM(Pinv) @ v_end
-            before = on_ground | after
-    cost = cost / d  # criterion (8)
-
-    x = ca.vertcat(*b.xs)
-    p = ca.vertcat(b.v, b.scale)
-    g = ca.vertcat(*b.g)
-    params_out = [d, T_ds, T_total] + phase_params
-    functions = {
-        "cost": ca.Function("cost", [x, p], [cost], ["x", "p"], ["cost"]),
-        "g": ca.Function("g", [x, p], [g], ["x", "p"], ["g"]),
-        "phase_params": ca.Function("phase_params", [x, p], params_out),
-        "samples": ca.Function("samples", [x, p], [ca.vertcat(*rec[k]) for rec in samples
-                                                   for k in ("q", "v", "a", "tau", "lam")]),
-    }
-    # lifted blocks as functions of the others: substitute the definitions in order
-    defs = [expr for _, expr in b.lifted]
-    syms = [x[blk.slice] for blk, _ in b.lifted]
-    if defs:
-        values = []
-        for j, expr in enumerate(defs):
-            if j:
-                expr = ca.substitute([expr], syms[:j], values)[0]
-            values.append(expr)
-        functions["lift"] = ca.Function("lift", [x, p], [ca.vertcat(*values)])
-    # GaitProblem.complete fills the lifted blocks in their order in x
-    assert [blk.name for blk, _ in b.lifted] == [blk.name for blk in b.blocks
-                                                 if blk.name.endswith(LIFTED_BLOCKS)]
-    problem = GaitProblem(
-        robot=robot, gait=gait, knots=knots, options=options, blocks=b.blocks,
-        n_motion=n_motion, nx=x.shape[0], rows=b.rows, lbx=np.array(b.lbx),
-        ubx=np.array(b.ubx), phases=layouts, nlp={"x": x, "p": p, "f": cost, "g": g},
-        functions=functions, build_seconds=0.0, kinematics=kin, cost_terms=b.cost_terms)
+    nlp = _Transcription(robot, gait, knots, options)
+    nlp.motion_variables()  # Tables II and III
+    nlp.landing()  # state at t = T, landing impact and leg swap: the state at t = 0
+    nlp.timing()
+    for i in range(len(gait.phases)):
+        nlp.phase(i)  # its samples, then the transition to the next phase
+    problem = nlp.problem()
     problem.build_seconds = time.perf_counter() - t_start
     return problem
 
@@ -852,6 +1122,42 @@ def _contact_rows(b: _Builder, contacts, C: np.ndarray, lam, label: str) -> None
         sel = [i for i, f in enumerate(families) if f == family]
         if sel:
             b.add(family, label, rows[sel])
+
+
+def _points_after(transition: Transition) -> set[tuple[str, str]]:
+    """Points on the ground just after ``transition``: its configuration and impact."""
+    after = (_points_in_contact(transition.at.support) if transition.at is not None else set())
+    if transition.impact is not None:
+        after |= _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
+    return after
+
+
+def _takeoff_rows(b: _Builder, transition, q, v, label: str) -> None:
+    """The points that leave the ground at ``transition`` move up (or not at all) after it."""
+    for side, point in transition.takeoff:
+        b.add("takeoff", f"{label} {side} {point}", b.point_velocity(side, point, q, v)[2])
+
+
+def _reach_rows(b: _Builder, kin: PhaseKinematics, theta, d, label: str) -> None:
+    """Each closed-chain leg's hip-ankle distance below REACH_LIMIT of its length.
+
+    The 2-link IK of :mod:`bipedopt.gait.parametrization` is defined (and its
+    derivatives bounded) only there.
+    """
+    b.add("reach", label, REACH_LIMIT - kin.reach(theta, d))
+
+
+def _clearance_rows(b: _Builder, q, tau: float, ground: set, label: str) -> None:
+    """Eq. (32): heel and toe points not on the ``ground`` stay above it.
+
+    With a margin tapered as 4 tau (1 - tau) to zero at the phase ends, where the
+    foot touches down or lifts off.
+    """
+    for side in SIDES:
+        for point in ("heel", "toe"):
+            if (side, point) not in ground:
+                b.add("clearance", f"{label} {side} {point}", b.point_height(side, point, q),
+                      b.options.clearance_margin * 4 * tau * (1 - tau))
 
 
 __all__ = ["build_problem", "GaitProblem", "Knots", "ProblemOptions", "FAMILIES",

@@ -483,9 +483,10 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
     """--jobs 2 with two gaits shares one process pool between the gaits (threads submit
     their chains to it); the points equal a sequential sweep's."""
     from bipedopt.cli import main
-    from bipedopt.optimize import sweep
+    from bipedopt.optimize.sweep import continuation
 
-    monkeypatch.setattr(sweep, "_default_solver", lambda: fake_solver)  # forked workers see it
+    # (where sweep_speeds looks it up; forked workers see it)
+    monkeypatch.setattr(continuation, "_default_solver", lambda: fake_solver)
     args = ["sweep", "--gait", "heel-toe", "flat-foot", "--from", "0.2", "--to", "0.9",
             "--step", "0.05", "--quiet"]
     assert main([*args, "--jobs", "2", "--out", str(tmp_path / "pool.csv")]) == 0

@@ -1,0 +1,752 @@
+"""The sweep's strategy: continuation chains, restarts, polish and bisection of range ends.
+
+:func:`sweep_speeds` cuts the speed list into chains (:func:`_run_chain`: the middle
+speed cold, then warm up and down from it, restarting a speed that fails from its
+neighbour), optionally polishes across the chains' boundaries (:func:`_run_polish`) and
+bisects every boundary between a feasible and an infeasible speed
+(:func:`_run_bisection`). Each of these is a work unit, a module-level function that a
+process pool pickles by reference; the units depend on the speed list only, so the
+result is the same on any executor.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import tempfile
+import time
+from concurrent.futures import Executor, ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from bipedopt.exceptions import ParameterError
+from bipedopt.gait.catalog import get_gait
+from bipedopt.optimize.solve import SolveOptions
+from bipedopt.optimize.sweep.executor import _local_pool, _run_units
+from bipedopt.optimize.sweep.result import (
+    SweepPoint,
+    SweepResult,
+    _binding,
+    _knots_dict,
+    _unique,
+)
+from bipedopt.optimize.sweep.store import _Store
+
+# -- one speed ------------------------------------------------------------------------------
+
+
+def _solve_point(gait, speed, guess, knots, robot, source, solver, options=None):
+    """Solve one speed from ``guess`` (None: the built-in guess); ``(point, sol)``."""
+    t = time.perf_counter()
+    kw = {} if options is None else {"options": options}
+    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess, **kw)
+    point = SweepPoint(speed=float(speed), status=sol.status, cost=float(sol.cost),
+                       step_length=float(sol.step_length), ds_duration=float(sol.ds_duration),
+                       limit_scale=float(sol.limit_scale), binding=_binding(sol), source=source,
+                       seconds=time.perf_counter() - t, iterations=int(sol.stats["iterations"]))
+    return point, sol
+
+
+RESTART_SCALE = 1.1
+"""A warm-started speed found infeasible with λ* <= this (or failed) is restarted from
+the built-in guess before it is declared infeasible; beyond it (λ* well above 1, deep
+in an infeasible range) the continuation's answer stands."""
+
+
+RESTART_TRIED = " (restart tried)"
+"""Appended to the source of a record whose cold restart found nothing better."""
+RETRY_TRIED = " (retry tried)"
+"""Appended to the source of a record whose retry from the walk's last optimal gait (and
+no cold restart) found nothing better."""
+
+
+def _wants_restart(point: SweepPoint) -> bool:
+    """A warm result that is not optimal and not deep in an infeasible range."""
+    near = point.status == "failed" or not point.limit_scale > RESTART_SCALE
+    return point.status != "optimal" and near
+
+
+RESTART_GAIN = 0.03
+"""After a failed cold restart, a walk restarts cold again only at a speed whose warm λ*
+is lower by more than this (about the spread of λ* between solves of one speed from
+different starts)."""
+
+
+@dataclass
+class _Walk:
+    """State of one continuation direction of a chain, for its restarts.
+
+    ``optimal``: the walk's last optimal solution (a second warm start when the
+    neighbour's fails); ``failed_below``: the smallest λ* of an infeasible speed since
+    then whose cold restart found nothing -- an infeasible speed whose λ* is not lower
+    by :data:`RESTART_GAIN` is not restarted cold (a failed one always is). Near a range
+    end λ* changes little from one speed to the next, whether it rises away from the end
+    or falls toward it, so a speed no closer to feasible than one whose cold restart
+    found nothing is not worth a cold solve (the cost of several warm ones). Rebuilt
+    from the stored records on resumption.
+    """
+
+    optimal: object = None
+    failed_below: float = math.inf
+
+    def cold_allowed(self, point: SweepPoint) -> bool:
+        """Whether ``point``, a warm result that wants a restart, may be restarted cold."""
+        # a failed solve's λ* says nothing about how far from feasible the speed is
+        # (λ* <= 1 there means feasible): a failed speed is always restarted
+        return point.status == "failed" or not point.limit_scale >= \
+            self.failed_below - RESTART_GAIN
+
+    def update(self, point: SweepPoint, sol) -> None:
+        """Take the walk's next record (and its solution)."""
+        if point.status == "optimal":
+            self.optimal, self.failed_below = sol, math.inf
+        elif point.status == "infeasible" and point.source.endswith(RESTART_TRIED):
+            self.failed_below = min(self.failed_below, point.limit_scale)
+
+
+COLD_RESTARTS = {"walk": ("scale",), "bisect": ("cost", "scale")}
+"""The cold restarts from the built-in guess, in order: ``"scale"`` solves λ* first
+(the cost only if λ* <= 1), ``"cost"`` the cost at the printed limits. Neither finds
+every feasible speed the other does, and at infeasible speeds they cost about the same.
+A walk's restart asks whether a speed its warm attempt found infeasible is feasible from
+another start -- λ* answers that; a bisection places a range end and tries both."""
+
+
+def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store, walk=None):
+    """Solve warm from ``guess``; if that is not optimal, try again before giving up.
+
+    Unless the warm result is deep in an infeasible range (λ* > :data:`RESTART_SCALE`)
+    or the first solve was already cold: first warm from the walk's last optimal gait
+    (``walk``, a :class:`_Walk`; λ* first, see :class:`SolveOptions`), then cold from
+    the built-in guess (in a walk, only below a failed restart's λ*): in a walk λ*
+    first; in a bisection, which places a range end, the cost first and, if that finds
+    nothing, λ* first (:data:`COLD_RESTARTS`). The record's seconds and iterations
+    count every attempt; it is appended to ``store``. Returns ``(point, sol)``.
+    """
+    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+    if guess is not None and _wants_restart(point):
+        tries = _restart_tries(point, guess, walk)
+        point, sol = _try_again(gait, speed, point, sol, tries, knots, robot, solver)
+    store.append(point, sol)
+    return point, sol
+
+
+def _restart_tries(point: SweepPoint, guess, walk: _Walk | None) -> list[tuple]:
+    """The attempts after the warm ``point``, in order: ``(source, start, options)``."""
+    tries = []
+    if walk is not None and walk.optimal is not None and walk.optimal is not guess:
+        tries.append(("retry", walk.optimal, SolveOptions(scale_first=True)))
+    if walk is None or walk.cold_allowed(point):
+        # never optimize_gait's fallback homotopy (the costliest path of a solve); the
+        # cost-first restart falls back to λ* only when the warm attempt did not give it
+        restarts = {"cost": SolveOptions(homotopy=(),
+                                         fallback=not math.isfinite(point.limit_scale)),
+                    "scale": SolveOptions(homotopy=(), scale_first=True)}
+        tries += [("restart", None, restarts[kind])
+                  for kind in COLD_RESTARTS["walk" if walk is not None else "bisect"]]
+    return tries
+
+
+def _try_again(gait, speed, point, sol, tries, knots, robot, solver):
+    """Run ``tries`` after the warm ``(point, sol)`` until one is optimal.
+
+    A try replaces the record if it is optimal, or infeasible where the warm solve
+    failed. The kept record says when the tries found nothing better
+    (:data:`RESTART_TRIED`, :data:`RETRY_TRIED`) and counts every attempt's effort.
+    """
+    first, attempts = point, [point]
+    for src, start, options in tries:
+        p2, s2 = _solve_point(gait, speed, start, knots, robot, src, solver, options)
+        attempts.append(p2)
+        if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
+            point, sol = p2, s2
+        if point.status == "optimal":
+            break
+    if point is first and tries:
+        point.source += RESTART_TRIED if tries[-1][0] == "restart" else RETRY_TRIED
+    point.seconds = sum(p.seconds for p in attempts)
+    point.iterations = sum(p.iterations for p in attempts)
+    return point, sol
+
+
+# -- chains ---------------------------------------------------------------------------------
+
+_CONTINUE = ("optimal", "infeasible")
+"""Statuses whose solution warm-starts the next speed of a chain (an infeasible one
+carries its gait at λ*, from which the next λ* is found quickly)."""
+
+
+SEED_RETRY = "seed retry"
+"""Source of the records of a failed chain seed solved again, warm from the first
+speeds its walks solved."""
+
+
+def _run_chain(gait, speeds, knots, robot, out, solver):
+    """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it.
+
+    A seed whose cold solve failed is solved again at the end, warm from the optimal
+    first speeds of its walks: a cold solve can fail where its neighbours' warm solves
+    succeed.
+    """
+    chain = _Chain(gait, knots, robot, out, solver)
+    mid = len(speeds) // 2
+    points, _, seed_sol = chain.walk([speeds[mid]], "seed", None)
+    neighbours = []  # the optimal solutions of each walk's first speed
+    for source, run in (("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])):
+        walked, sols, _ = chain.walk(run, source, seed_sol)
+        points += walked
+        if walked and walked[0].status == "optimal" and sols[0] is not None:
+            neighbours.append(sols[0])
+    if points[0].status == "failed":
+        points += chain.retry_seed(float(speeds[mid]), neighbours)
+    return points
+
+
+class _Chain:
+    """The solves of one chain: its store, the records already there, the solver's inputs."""
+
+    def __init__(self, gait, knots, robot, out, solver):
+        self.gait, self.knots, self.robot, self.solver = gait, knots, robot, solver
+        self.store = _Store(out, gait)
+        self.done = self.store.done()
+
+    def walk(self, run, source: str, start) -> tuple[list[SweepPoint], list, object]:
+        """Solve the speeds ``run`` in order, the first warm from ``start``.
+
+        Returns the records, their solutions (None where none continues) and the solution
+        the walk ends on (its last that continues, see :data:`_CONTINUE`).
+        """
+        state = _Walk(optimal=start if getattr(start, "status", "") == "optimal" else None)
+        last, points, sols = start, [], []
+        for v in run:
+            point, sol, last = self.step(float(v), last, source, state)
+            points.append(point)
+            sols.append(sol)
+        return points, sols, last
+
+    def step(self, v: float, last, source: str, walk: _Walk) -> tuple:
+        """One speed of a walk: its stored record if there is one, else solved from ``last``.
+
+        Returns ``(point, sol, last)``, ``last`` the solution the next speed starts from.
+        """
+        if round(v, 9) in self.done:
+            point = self.done[round(v, 9)]
+            sol = self.store.load_solution(v) if point.status in _CONTINUE else None
+            if sol is not None:
+                last = sol
+        else:
+            point, sol = _solve_with_restarts(self.gait, v, last, self.knots, self.robot,
+                                              source, self.solver, self.store, walk)
+            if point.status in _CONTINUE:
+                last = sol
+        walk.update(point, sol)
+        return point, sol, last
+
+    def retry_seed(self, v_seed: float, neighbours: list) -> list[SweepPoint]:
+        """The failed seed solved warm from each of ``neighbours`` until one is optimal.
+
+        The kept record (the optimal one, else the last try's) counts every try; none
+        when the seed was retried before (resumption).
+        """
+        if round(v_seed, 9) in self.store.sources(SEED_RETRY):
+            return []
+        seconds, iterations = 0.0, 0
+        for start in neighbours:
+            point, sol = _solve_point(self.gait, v_seed, start, self.knots, self.robot,
+                                      SEED_RETRY, self.solver)
+            seconds, iterations = seconds + point.seconds, iterations + point.iterations
+            if point.status == "optimal" or start is neighbours[-1]:
+                point.seconds, point.iterations = seconds, iterations
+                self.store.append(point, sol)  # (a failed last try too: not redone on resuming)
+                return [point]
+        return []
+
+
+# -- polish ---------------------------------------------------------------------------------
+
+NO_GAIN, PASSED, BACK, BACK_NO_GAIN = (" (no gain)", " (failed, passed)", " (back)",
+                                       " (back, no gain)")
+"""Suffixes of polish records: not cheaper (the walk ends there); failed (not certified)
+and passed: the next speed is solved warm from that failed gait, and if it is cheaper the
+failed speed is solved again from it (:data:`BACK` if that is cheaper, else
+:data:`BACK_NO_GAIN`). A certification failure can be local to one speed: passing it
+lets the walk reach the cheaper branch beyond it instead of leaving the speeds after it
+on the costlier one."""
+
+
+def _cheaper(point: SweepPoint, cost: float) -> bool:
+    """Optimal and cheaper than ``cost`` by more than 1e-6 relative (NaN: any optimum)."""
+    return point.status == "optimal" and not point.cost >= cost - 1e-6 * abs(cost)
+
+
+def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):
+    """Work unit: continue from ``start`` into the neighbouring chain while it pays.
+
+    From the chain-phase solution at ``start``, solve ``speeds`` (walking away from
+    ``start``) warm, one after the other, while that finds cheaper optimal gaits than
+    the previous round did (``costs``: its cost per speed, NaN if not optimal). One
+    failed speed is passed (see :data:`PASSED`); a second failure in a row, an
+    infeasible or a costlier result ends the walk. Rows are marked ``"polish<round>
+    <start>"`` (cheaper), ``"... (no gain)"`` or as :data:`PASSED` says; solutions are
+    saved under a name of their own (``.polish<round>-<start>``), so that the units of a
+    round never read each other's results (the same result on any executor); between
+    rounds :func:`_adopt_polish` makes the best ones the speeds' solutions.
+    """
+    walk = _PolishWalk(gait, start, knots, robot, out, solver, round_)
+    for v, cost in zip(speeds, costs, strict=True):
+        if walk.last is None or not walk.step(float(v), cost):
+            break
+    return walk.points
+
+
+class _PolishWalk:
+    """State of one polish unit: the gait it walks on and a failed speed it passed."""
+
+    def __init__(self, gait, start, knots, robot, out, solver, round_):
+        self.gait, self.knots, self.robot, self.solver = gait, knots, robot, solver
+        self.store = _Store(out, gait)
+        self.source, self.tag = f"polish{round_} {start:.6f}", f".polish{round_}-{start:.6f}"
+        self.done = self.store.sources(self.source)  # this unit's records (resumption)
+        self.last = self.store.load_solution(start)
+        self.points: list[SweepPoint] = []
+        self.passed = None  # (speed, cost) of a passed failure, solved again from the next gain
+
+    def step(self, v: float, cost: float) -> bool:
+        """Take speed ``v`` (the previous round's ``cost`` there); False ends the walk."""
+        if round(v, 9) in self.done:
+            gained = self._resume(v, cost, self.done[round(v, 9)][len(self.source):])
+        else:
+            gained = self._solve(v, cost)
+        if gained is None:
+            return False
+        if gained and self.passed is not None:
+            self._solve_passed_again()
+        return True
+
+    def _resume(self, v: float, cost: float, kind: str) -> bool | None:
+        """This unit solved ``v`` before (``kind``: its last record's suffix): a gain?
+
+        None: that record ended the walk.
+        """
+        if kind not in ("", PASSED, BACK, BACK_NO_GAIN):
+            return None
+        self.last = self.store.load_solution(v, self.tag)
+        if kind == PASSED:
+            self.passed = (v, cost)
+        elif kind in (BACK, BACK_NO_GAIN):
+            self.passed = None
+        return kind == ""
+
+    def _solve(self, v: float, cost: float) -> bool | None:
+        """Solve ``v`` warm from the walk's gait: a gain? None: the walk ends here."""
+        point, sol = _solve_point(self.gait, v, self.last, self.knots, self.robot,
+                                  self.source, self.solver)
+        gained = _cheaper(point, cost)
+        if not gained:
+            if point.status != "failed" or self.passed is not None:
+                point.source = self.source + NO_GAIN
+                self._record(point, None)
+                return None
+            point.source += PASSED
+            self.passed = (v, cost)
+        self._record(point, sol)
+        self.last = sol
+        return gained
+
+    def _solve_passed_again(self) -> None:
+        """Solve the passed failed speed again, warm from the gain beyond it."""
+        v, cost = self.passed
+        back, sol = _solve_point(self.gait, v, self.last, self.knots, self.robot,
+                                 self.source, self.solver)
+        ok = _cheaper(back, cost)
+        back.source += BACK if ok else BACK_NO_GAIN
+        self._record(back, sol if ok else None)
+        self.passed = None
+
+    def _record(self, point: SweepPoint, sol) -> None:
+        self.store.append(point, sol, self.tag)
+        self.points.append(point)
+
+
+def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
+    """Where a polish unit found a speed's best gait, make it that speed's solution file."""
+    for p in points:
+        if p.source.startswith("polish") and p.status == "optimal" \
+                and not p.source.endswith((NO_GAIN, BACK_NO_GAIN)):
+            which, start = p.source.split()[:2]
+            src = store.solution_path(p.speed, f".{which}-{start}")
+            if src is not None and src.exists():
+                shutil.copyfile(src, store.solution_path(p.speed))
+
+
+POLISH_ROUNDS = 5
+"""Polish rounds at most (a round crosses each chain boundary once each way; the first
+also walks both ways from each restart's gait)."""
+
+
+def _polish_units(g, points, chains, knots, robot, out, solver, round_):
+    """The polish walks of a round (:func:`_polish_walks`), as work units.
+
+    A walk starts where ``points`` hold a gait that continues (:data:`_CONTINUE`); each
+    (start, first speed) once.
+    """
+    by_speed = {round(p.speed, 9): p for p in points}
+    units, seen = [], set()
+    for start, run in _polish_walks(points, chains, round_):
+        p = by_speed.get(round(float(start), 9))
+        key = (round(float(start), 9), round(float(run[0]), 9) if run else None)
+        if run and p is not None and p.status in _CONTINUE and key not in seen:
+            seen.add(key)
+            units.append((_run_polish, (g, float(start), [float(v) for v in run],
+                                        [_optimal_cost(by_speed, v) for v in run], knots,
+                                        robot, out, solver, round_)))
+    return units
+
+
+def _polish_walks(points, chains, round_) -> list[tuple]:
+    """``(start, speeds)`` of a round's walks.
+
+    Across each chain boundary, both ways, and (in the first round) both ways from each
+    optimal gait that a cold restart found inside a walk: a restart can land on another
+    branch than the walk's, a cheaper one that continuation from it extends to the
+    speeds around.
+    """
+    speeds = [float(v) for chain in chains for v in chain]
+    index = {round(v, 9): i for i, v in enumerate(speeds)}
+    walks = [walk for lower, upper in zip(chains, chains[1:], strict=False)
+             for walk in ((lower[-1], list(upper)), (upper[0], list(lower[::-1])))]
+    if round_ == 1:
+        for p in points:
+            k = index.get(round(p.speed, 9))  # (None: a bisection's speed)
+            if p.status == "optimal" and p.source == "restart" and k is not None:
+                walks += [(speeds[k], speeds[k + 1:]), (speeds[k], speeds[:k][::-1])]
+    return walks
+
+
+def _optimal_cost(by_speed: dict, v) -> float:
+    """The cost of the record at ``v`` if it is optimal, else NaN."""
+    p = by_speed.get(round(float(v), 9))
+    return p.cost if p is not None and p.status == "optimal" else math.nan
+
+
+# -- bisection ------------------------------------------------------------------------------
+
+
+def _bisection_units(g, points, chains, finished, started, resolution, knots, robot, out,
+                     solver) -> list:
+    """Bisection units of the range ends found so far that ``started`` does not hold yet.
+
+    Range ends are between an optimal and an infeasible speed; a "failed" speed (solver
+    or certification failure) is a hole, not an end: it is skipped. ``points`` are the
+    chains' records (and a polish's, not a bisection's), and an end counts once every
+    chain holding a speed from one side to the other is ``finished`` (indices into
+    ``chains``). The ends returned are added to ``started``.
+    """
+    done = {round(float(v), 9) for i in finished for v in chains[i]}
+    ordered = sorted((p for p in points if p.status != "failed"), key=lambda p: p.speed)
+    units = []
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        if (a.status == "optimal") == (b.status == "optimal") or (a.speed, b.speed) in started:
+            continue
+        between = [v for c in chains for v in c if a.speed - 1e-9 <= v <= b.speed + 1e-9]
+        if all(round(float(v), 9) in done for v in between):
+            started.add((a.speed, b.speed))
+            units.append((_run_bisection, (g, a.speed, b.speed, a.status == "optimal",
+                                           resolution, knots, robot, out, solver)))
+    return units
+
+
+def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
+    """Work unit: bisect the boundary between ``lo`` and ``hi`` (``lo_ok``: lo feasible)."""
+    store = _Store(out, gait)
+    points = []
+    good = store.load_solution(lo if lo_ok else hi)
+    while hi - lo > resolution + 1e-12:
+        mid = round(0.5 * (lo + hi), 9)
+        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
+                                          store)
+        points.append(point)
+        if (point.status == "optimal") == lo_ok:
+            lo = mid
+            if lo_ok:
+                good = sol
+        else:
+            hi = mid
+            if not lo_ok:
+                good = sol
+    return points
+
+
+# -- the solver -----------------------------------------------------------------------------
+
+
+def _default_solver():
+    """The solver of a sweep given none (:func:`solve_gait`; tests replace this)."""
+    return solve_gait
+
+
+def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
+    """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
+
+    A warm start (``initial_guess`` given) is solved on the lifted dynamics.
+    ``ProblemOptions(lift_dynamics=True)`` is the same NLP with each sample's torques,
+    single-support wrench and the impacts as variables, whose exact Hessian is about
+    three times cheaper to evaluate. From a neighbour's optimum it reaches the same
+    statuses and range ends as the default transcription; from the built-in guess it is
+    less reliable (it can end on a costlier local optimum), so cold solves keep the
+    default transcription. Multipliers are carried between the two by row labels (the
+    lifted rows start at 0).
+    """
+    from bipedopt.optimize.solve import optimize_gait
+
+    if initial_guess is not None:
+        options = options or SolveOptions()
+        options = replace(options, problem=replace(options.problem, lift_dynamics=True))
+    kw = {} if options is None else {"options": options}
+    return optimize_gait(v, gait, initial_guess=initial_guess, **kw, **kwargs)
+
+
+# -- the sweep ------------------------------------------------------------------------------
+
+
+class _Progress:
+    """The progress line on stderr: points done, feasible, elapsed, estimated time left."""
+
+    def __init__(self, total: int, enabled: bool, gait: str):
+        self.total, self.enabled, self.gait = total, enabled, gait
+        self.start = time.perf_counter()
+
+    def show(self, points: list[SweepPoint]) -> None:
+        """Redraw the line for ``points`` (nothing if disabled)."""
+        if not self.enabled:
+            return
+        n = len(points)
+        feasible = sum(p.status == "optimal" for p in points)
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / n * max(self.total - n, 0) if n else math.nan
+        print(f"\r{self.gait}: {n}/{self.total} points, {feasible} feasible, "
+              f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s   ", end="", file=sys.stderr,
+              flush=True)
+
+
+@dataclass
+class _Sweep:
+    """One gait's sweep: the chains, the records so far, the range ends being bisected.
+
+    The stages (:meth:`run`): the chains, the polish rounds (with ``polish``), then the
+    bisection of every range end not bisected yet. ``points`` holds every record the
+    units returned; ``chain_points`` the chains' (without polish, the records the range
+    ends are found in while the chains run).
+    """
+
+    gait: str
+    chains: list[list[float]]
+    resolution: float | None
+    polish: bool
+    executor: Executor | None
+    bar: _Progress
+    knots: object
+    robot: object
+    out: Path
+    solver: object
+    store: _Store = field(init=False)
+    points: list[SweepPoint] = field(default_factory=list)
+    chain_points: list[SweepPoint] = field(default_factory=list)
+    started: set = field(default_factory=set)  # the range ends whose bisection was submitted
+    finished: set[int] = field(default_factory=set)  # the chains done
+    taken: int = 0  # the points already sorted into chain_points
+
+    def __post_init__(self):
+        self.store = _Store(self.out, self.gait)
+
+    def run(self) -> SweepResult:
+        """Every stage in turn; the result."""
+        self.run_chains()
+        if self.polish:
+            self.run_polish_rounds()
+        self.points = _unique(self.points)
+        if self.resolution:  # the range ends not bisected yet (all of them after a polish)
+            self.bisect_remaining_ends()
+        return SweepResult(self.gait, _knots_dict(self.knots), self.points)
+
+    def run_chains(self) -> None:
+        """Every chain; meanwhile the range ends whose chains are done (:meth:`follow`)."""
+        units = [(_run_chain, (self.gait, c, self.knots, self.robot, self.out, self.solver))
+                 for c in self.chains]
+        for batch in _run_units(self.executor, units, self._tick(), follow=self.follow):
+            self.points.extend(batch)
+            self.bar.show(self.points)
+
+    def follow(self, i: int) -> list:
+        """The units to run once unit ``i``'s points are in ``points``.
+
+        Without polish the chains' records are final: a range end is bisected as soon as
+        the chains around it have finished, while the others still run.
+        """
+        new, self.taken = self.points[self.taken:], len(self.points)
+        if i < len(self.chains):
+            self.finished.add(i)
+            self.chain_points.extend(new)
+        if self.resolution and not self.polish:
+            return self.bisections(self.chain_points, self.finished)
+        return []
+
+    def run_polish_rounds(self) -> None:
+        """Polish rounds until one finds no cheaper gait (:data:`POLISH_ROUNDS` at most)."""
+        for round_ in range(1, POLISH_ROUNDS + 1):
+            if not self.polish_round(round_):
+                break
+
+    def polish_round(self, round_: int) -> bool:
+        """One round of polish walks; whether it found a cheaper gait anywhere."""
+        units = _polish_units(self.gait, _unique(self.points), self.chains, self.knots,
+                              self.robot, self.out, self.solver, round_)
+        for batch in _run_units(self.executor, units, self._tick()):
+            self.points = _unique(self.points + batch)
+            self.bar.show(self.points)
+        self.points = _unique(self.points + list(self.store.done().values()))
+        _adopt_polish(self.store, self.points)
+        gains = [src for src in self.store.sources(f"polish{round_} ").values()
+                 if not src.endswith((NO_GAIN, PASSED, BACK_NO_GAIN))]
+        return bool(gains)
+
+    def bisect_remaining_ends(self) -> None:
+        """Bisect the range ends not bisected while the chains ran."""
+        records = self.points if self.polish else self.chain_points
+        units = self.bisections(records, set(range(len(self.chains))))
+        for batch in _run_units(self.executor, units, self._tick()):
+            self.points.extend(batch)
+            self.bar.show(self.points)
+
+    def bisections(self, records: list[SweepPoint], finished: set[int]) -> list:
+        """The bisection units of the range ends in ``records`` that became ready."""
+        return _bisection_units(self.gait, records, self.chains, finished, self.started,
+                                self.resolution, self.knots, self.robot, self.out, self.solver)
+
+    def interrupted(self, speeds) -> SweepResult:
+        """The result after Ctrl-C: every finished point, the ``missing`` speeds named."""
+        done = self.store.done()
+        points = _unique(self.points + list(done.values()))
+        solved = set(done) | {round(p.speed, 9) for p in points}
+        missing = [float(v) for v in speeds if round(float(v), 9) not in solved]
+        print(f"\ninterrupted: {len(missing)} speeds missing: {missing}", file=sys.stderr)
+        return SweepResult(self.gait, _knots_dict(self.knots), points, missing)
+
+    def _tick(self):
+        """What :func:`_run_units` calls while it waits: the progress line, if shown."""
+        return self.show_progress if self.bar.enabled else None
+
+    def show_progress(self) -> None:
+        """The progress line, counting the points already in the store."""
+        self.bar.show(_unique(self.points + list(self.store.done().values())))
+
+
+def _checked_speeds(speeds, resolution) -> np.ndarray:
+    """The speeds to sweep, sorted and distinct (default 0.10 to 1.20 m/s step 0.05).
+
+    Raises:
+        ParameterError: empty or non-positive speeds, bad resolution.
+    """
+    if speeds is None:
+        speeds = np.round(np.arange(0.10, 1.20 + 1e-9, 0.05), 6)
+    speeds = np.asarray(speeds, dtype=float).ravel()
+    if speeds.size == 0:
+        raise ParameterError("speeds", [], "a non-empty list of speeds [m/s]")
+    if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
+        bad = speeds[~np.isfinite(speeds) | (speeds <= 0)]
+        raise ParameterError("speeds", bad.tolist(), "finite speeds > 0 [m/s]")
+    if resolution is not None and (not math.isfinite(resolution) or resolution < 0):
+        raise ParameterError("resolution", resolution, "a width >= 0 [m/s]")
+    return np.unique(np.round(speeds, 9))
+
+
+def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
+                 executor: Executor | None = None, out=None, progress: bool = True,
+                 chain_length: int = 30, jobs: int | None = None, solver=None,
+                 polish: bool = False) -> SweepResult:
+    """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
+
+    Args:
+        gait: catalog name or alias.
+        speeds: speeds [m/s] (default 0.10 to 1.20 step 0.05); sorted, duplicates dropped.
+        robot: a :class:`bipedopt.Biped` (default: the Hydroid). It must be picklable
+            for a process executor (the Hydroid is rebuilt in each worker when None).
+        knots: knot counts (default: the paper's).
+        resolution: bisection of each range end stops at this width [m/s]; None or
+            0 disables the bisection.
+        executor: any ``concurrent.futures.Executor`` (e.g. a ``ProcessPoolExecutor``
+            or ``dask.distributed.Client(...).get_executor()``); default: run here, or
+            a local ``ProcessPoolExecutor`` with ``jobs`` workers when ``jobs > 1``.
+        out: CSV file: every finished point is appended as it finishes; a re-run
+            with the same file skips them (resumption).
+        progress: print a progress line on stderr.
+        chain_length: speeds per continuation chain (work unit). Each chain starts
+            cold once (the built-in guess: the cost of many warm solves) and then warm;
+            the default gives 0.10-1.20 m/s at step 0.01 four chains per gait. Fewer,
+            longer chains are faster but explore fewer local optima: the problem is
+            multi-modal, and a chain follows the branch of its seed.
+        jobs: number of local worker processes when no executor is given.
+        solver: the single-speed solver (default :func:`solve_gait`:
+            :func:`bipedopt.optimize_gait`, warm starts on the lifted dynamics; tests
+            inject a cheap one), called as ``solver(v, gait, robot=, knots=,
+            initial_guess=)``; restarts also pass ``options=`` (a
+            :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
+        polish: after the chains, continue across every chain boundary, and from every
+            optimal gait a cold restart found inside a walk, both ways while that finds
+            cheaper optimal gaits (chains are seeded independently, a restart may land on
+            another branch, and continuation follows one local branch); each speed keeps
+            its best record.
+
+    Returns:
+        The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
+        and the result lists the ``missing`` speeds.
+
+    Raises:
+        ParameterError: empty or non-positive speeds, bad resolution.
+        ChoiceError: unknown gait.
+    """
+    g = get_gait(gait).name
+    speeds = _checked_speeds(speeds, resolution)
+    solver = solver or _default_solver()
+    tmp = None
+    if out is None:  # a private store: bisections warm-start from the saved solutions
+        tmp = tempfile.TemporaryDirectory(prefix="bipedopt-sweep-")
+        out = Path(tmp.name) / "sweep.csv"
+    own = _local_pool(jobs) if executor is None and jobs and jobs > 1 else None
+    chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
+    sweep = _Sweep(g, chains, resolution, polish, own if own is not None else executor,
+                   _Progress(len(speeds), progress, g), knots, robot, out, solver)
+    try:
+        return sweep.run()
+    except KeyboardInterrupt:
+        return sweep.interrupted(speeds)
+    finally:
+        if own is not None:
+            own.shutdown(cancel_futures=True)
+        if tmp is not None:
+            tmp.cleanup()
+        if progress:
+            print(file=sys.stderr)
+
+
+def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> list[SweepResult]:
+    """:func:`sweep_speeds` for several gaits; with ``jobs > 1`` they share one pool.
+
+    Each gait's sweep runs in a thread that submits its work units to one local
+    ``ProcessPoolExecutor`` of ``jobs`` workers, so that no worker idles while one gait
+    finishes; the points equal those of sequential sweeps. ``kwargs`` go to
+    :func:`sweep_speeds` (not ``executor``: pass one to :func:`sweep_speeds` per gait).
+
+    Returns:
+        One :class:`SweepResult` per gait, in the order of ``gaits``.
+    """
+    gaits = list(gaits)
+    if not (jobs and jobs > 1 and len(gaits) > 1):
+        return [sweep_speeds(gait, speeds, jobs=jobs, **kwargs) for gait in gaits]
+    with _local_pool(jobs) as pool, ThreadPoolExecutor(max_workers=len(gaits)) as threads:
+        futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kwargs)
+                   for gait in gaits]
+        return [f.result() for f in futures]

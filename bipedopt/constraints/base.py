@@ -19,10 +19,69 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 CHECKS = ("samples", "grid", "events")
 """Where certification checks a family (``None``: the NLP's rows only)."""
+
+
+@dataclass
+class SampleExpressions:
+    """One constraint sample of the NLP, as CasADi expressions (what sample rows constrain).
+
+    Attributes:
+        label: the sample's label (``"ss[3]"``): every row of the sample carries it.
+        fraction: its normalised time in the phase, in [0, 1].
+        q, v: Pinocchio coordinates and velocities.
+        tau: joint torques [N.m].
+        joint_speed: the actuated joints' relative speeds [rad/s].
+        contact_rows: ``C λ`` (eqs. (29), (31)), satisfied when >= 0.
+        row_families: the family of each contact row.
+        closed: the closed-chain legs whose angles are lifted variables.
+        kin: the phase's :class:`~bipedopt.gait.parametrization.PhaseKinematics`.
+        theta: its independent coordinates at the sample; ``d`` the step length.
+        ground: (side, point) on the ground at the sample.
+    """
+
+    label: str
+    fraction: float
+    q: object
+    v: object
+    tau: object
+    joint_speed: object
+    contact_rows: object
+    row_families: tuple[str, ...]
+    closed: tuple[str, ...]
+    kin: object
+    theta: object
+    d: object
+    ground: set
+
+
+@dataclass
+class CrossingExpressions:
+    """A transition of the NLP (an impact, a take-off or both), as CasADi expressions.
+
+    Attributes:
+        label: ``"landing"`` or ``"<phase key> end"``.
+        index: the index of the phase it ends.
+        transition: the gait's :class:`~bipedopt.gait.catalog.Transition`.
+        q: the configuration at the transition.
+        v_minus: the velocity just before it.
+        contacts: the contact set just after an impact (None without one).
+        v_plus, impulse: after an impact, the velocity and the contact impulses (eqs. (3)-(6));
+            without an impact ``v_plus`` is ``v_minus``.
+    """
+
+    label: str
+    index: int
+    transition: object
+    q: object
+    v_minus: object
+    contacts: tuple | None = None
+    v_plus: object = None
+    impulse: object = None
 
 
 @dataclass
@@ -136,6 +195,12 @@ class ConstraintFamily:
         """Violations at an impact, by label (check ``"events"``)."""
         raise NotImplementedError(f"{self.name} is not checked at impacts")
 
+    def sample_rows(self, nlp, s: SampleExpressions) -> None:
+        """Write this family's rows at one NLP sample into ``nlp`` (``nlp.add``)."""
+
+    def crossing_rows(self, nlp, c: CrossingExpressions) -> None:
+        """Write this family's rows at one transition of the NLP into ``nlp``."""
+
     def sample_values(self, motion, claims, options) -> tuple[list[float], list[str]]:
         """Violations at the NLP's samples and their locations (check ``"samples"``).
 
@@ -170,6 +235,22 @@ class JointLimitFamily(ConstraintFamily):
         """The limited quantity per grid sample and actuated joint (m x na)."""
         raise NotImplementedError
 
+    def expression(self, s: SampleExpressions):
+        """The limited quantity per actuated joint at an NLP sample."""
+        raise NotImplementedError
+
+    def sample_rows(self, nlp, s: SampleExpressions) -> None:
+        r"""One two-sided row per joint in units of its scaled, margined limit.
+
+        .. math:: -1 \le \frac{x_j}{s\,(1 - m)\,x_{max,j}} \le 1
+
+        with s the limit scale (an NLP parameter) and m ``options.limit_margin``.
+        """
+        keep = 1.0 - nlp.options.limit_margin
+        nlp.add(self.name, s.label,
+                self.expression(s) / (nlp.scale * keep * ca.DM(self.limits(nlp.robot))),
+                -1.0, 1.0)
+
     def ratios(self, grid: PhaseGrid) -> np.ndarray:
         """``|value| / limit`` per sample and joint."""
         return np.abs(self.joint_values(grid)) / self.limits(grid.robot)
@@ -202,6 +283,12 @@ class ContactFamily(ConstraintFamily):
         """The certification tolerance for ``robot``."""
         return CONTACT_TOLERANCE * robot.total_mass * 9.81
 
+    def sample_rows(self, nlp, s: SampleExpressions) -> None:
+        """This kind's rows of ``C λ >= 0`` at one NLP sample (none if the contacts have none)."""
+        sel = [i for i, f in enumerate(s.row_families) if f == self.name]
+        if sel:
+            nlp.add(self.name, s.label, s.contact_rows[sel])
+
     def grid_values(self, grid: PhaseGrid) -> np.ndarray:
         """Worst violation per grid sample."""
         sel = [i for i, f in enumerate(grid.row_families) if f == self.name]
@@ -214,3 +301,4 @@ class ContactFamily(ConstraintFamily):
 
 CONTACT_TOLERANCE = 1e-6
 """Tolerance of the contact families on the grid, as a fraction of the robot's weight m g."""
+

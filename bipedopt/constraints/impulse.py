@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from bipedopt.constraints.base import ConstraintFamily
@@ -20,6 +21,31 @@ class Impulse(ConstraintFamily):
     equation = "eqs. (30), (31)"
     unit = "N.s, m/s"
     check = "events"
+
+    def crossing_rows(self, nlp, c):
+        """``C i >= 0`` of the impulses; with ``rear_toe_impulse="zero"`` a rear toe's i = 0.
+
+        A rear toe that keeps contact through the impact cannot take an impulse inside
+        the friction cone (|i_x / i_z| ~ (L_f - l_f) / H_f = 2 > mu), so its cone rows --
+        which then admit only i = 0 and have no interior -- may be replaced by the
+        equivalent equality.
+        """
+        if c.contacts is None:
+            return
+        label = f"{c.label} impulse"
+        C, _, _ = distribution_constraints(nlp.robot, c.contacts)
+        keep = np.ones(C.shape[0], dtype=bool)
+        start, row = 0, 0
+        for contact in c.contacts:
+            n_rows = 5 if contact.kind == "flat" else 3
+            if contact.kind == "toe" and len(c.contacts) > 1 and \
+                    nlp.options.rear_toe_impulse == "zero":
+                nlp.add(self.name, f"{label} {contact.side} toe = 0",
+                        c.impulse[start:start + contact.dim], 0.0, 0.0)
+                keep[row:row + n_rows] = False
+            start += contact.dim
+            row += n_rows
+        nlp.add(self.name, label, ca.DM(C[keep]) @ c.impulse)
 
     def event_values(self, event):
         """Violations at the impact, by label."""

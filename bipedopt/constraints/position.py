@@ -21,6 +21,16 @@ class Position(ConstraintFamily):
     check = "grid"
     sampled = True
 
+    def sample_rows(self, nlp, s):
+        """The finite URDF limits of the actuated joints' angles, in radians, unmargined."""
+        robot = nlp.robot
+        iq = [int(robot.model.joints[j].idx_q) for j in robot.actuated_joint_ids]
+        lo, hi = robot.position_limit[:, 0], robot.position_limit[:, 1]
+        finite = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 100.0)
+        if finite.any():
+            sel = [iq[k] for k in np.flatnonzero(finite)]
+            nlp.add(self.name, s.label, s.q[sel], lo[finite], hi[finite])
+
     def grid_values(self, grid):
         """Worst violation per grid sample."""
         robot = grid.robot

@@ -15,6 +15,10 @@ class Power(JointLimitFamily):
         """The printed limit of each actuated joint."""
         return robot.power_limit
 
+    def expression(self, s):
+        """The joint powers at an NLP sample."""
+        return s.tau * s.joint_speed
+
     def joint_values(self, grid):
         """The limited quantity per grid sample and actuated joint."""
         return grid.torque * grid.joint_velocity

@@ -15,6 +15,12 @@ class Takeoff(ConstraintFamily):
     unit = "N.s, m/s"
     check = "events"
 
+    def crossing_rows(self, nlp, c):
+        """The vertical velocity of each point that lifts off, just after the transition."""
+        for side, point in c.transition.takeoff:
+            nlp.add(self.name, f"{c.label} {side} {point}",
+                    nlp.point_velocity(side, point, c.q, c.v_plus)[2])
+
     def event_values(self, event):
         """Violations at the impact, by label."""
         robot, model = event.robot, event.robot.model

@@ -15,6 +15,10 @@ class Torque(JointLimitFamily):
         """The printed limit of each actuated joint."""
         return robot.torque_limit
 
+    def expression(self, s):
+        """The joint torques at an NLP sample."""
+        return s.tau
+
     def joint_values(self, grid):
         """The limited quantity per grid sample and actuated joint."""
         return grid.torque

@@ -19,6 +19,14 @@ class Touchdown(ConstraintFamily):
     unit = "N.s, m/s"
     check = "events"
 
+    def crossing_rows(self, nlp, c):
+        """Minus the vertical velocity of each landing heel or toe, just before the impact."""
+        if c.transition.impact is None:
+            return
+        for side, point in nlp.gait.touchdown_points(c.index):
+            nlp.add(self.name, f"{c.label} {side} {point}",
+                    -nlp.point_velocity(side, point, c.q, c.v_minus)[2])
+
     def event_values(self, event):
         """Violations at the impact, by label."""
         robot, model = event.robot, event.robot.model

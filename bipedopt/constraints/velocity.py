@@ -15,6 +15,10 @@ class Velocity(JointLimitFamily):
         """The printed limit of each actuated joint."""
         return robot.velocity_limit
 
+    def expression(self, s):
+        """The relative joint speeds at an NLP sample."""
+        return s.joint_speed
+
     def joint_values(self, grid):
         """The limited quantity per grid sample and actuated joint."""
         return grid.joint_velocity

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from bipedopt.constraints import LIMITS, NAMES, family
+from bipedopt.constraints.base import CrossingExpressions, SampleExpressions
 from bipedopt.dynamics.contact import contact_jacobian_function, contact_set, impact_function
 from bipedopt.dynamics.distribution import distribution_constraints, distribution_terms
 from bipedopt.dynamics.symbolic import SymbolicModel
@@ -35,25 +37,31 @@ from bipedopt.gait.catalog import (
     LEG_COORDINATES,
     LEG_SWAP,
     PAPER_ORDER,
-    SIDES,
     Configuration,
     Gait,
     Phase,
     Transition,
     get_gait,
 )
-from bipedopt.gait.parametrization import REACH_LIMIT, ChainKinematics, PhaseKinematics
+from bipedopt.gait.parametrization import ChainKinematics, PhaseKinematics
 from bipedopt.gait.splines import basis, lobatto
 from bipedopt.gait.transcription import DISTRIBUTIONS, Knots, ProblemOptions
 
-FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "impulse",
-            "takeoff", "touchdown", "clearance", "knee", "position", "reach", "duration")
-LIFTED_FAMILIES = ("dynamics", "spline", "continuity", "closure", "actuation", "impact")
-"""Equality families of the NLP besides :data:`FAMILIES` (eq. (11) and the lifting ties)."""
+FAMILIES = LIMITS
+"""The NLP's inequality families (:data:`bipedopt.constraints.LIMITS`)."""
+TIES = ("spline", "continuity", "actuation")
+"""Rows tying a lifted variable block to its definition: the transcription's, not constraints."""
+LIFTED_FAMILIES = ("dynamics", "closure", "impact", *TIES)
+"""The NLP's equality rows: eqs. (11)/(28), the closed chain, the lifted impacts, the ties."""
+SAMPLE_ROWS = ("unilateral", "friction", "cop", "torque", "velocity", "power", "position",
+               "knee", "reach", "clearance")
+"""The constraint families written at every NLP sample, in the order of their rows in g."""
+BEFORE_IMPACT = ("touchdown",)
+AFTER_IMPACT = ("impulse", "takeoff")
+"""The families written at a transition, before and after its impact map."""
 LIFTED_BLOCKS = (".start", ".start_velocity", ".end_lifted", ".samples", ".dependent",
                  ".reaction", ".torque", ".impact")
 """Name endings of the lifted variable blocks (functions of the other variables)."""
-_FOOT_POINTS = {"sole": ("heel", "sole", "toe"), "heel": ("heel",), "toe": ("toe",)}
 
 
 @dataclass
@@ -200,9 +208,9 @@ class GaitProblem:
         raise ChoiceError("variable block", name, [b.name for b in self.blocks])
 
     def families(self) -> list[str]:
-        """Constraint families present, in :data:`FAMILIES` order."""
+        """Constraint families present, in :data:`bipedopt.constraints.FAMILIES` order."""
         present = {r.family for r in self.rows}
-        return [f for f in (*FAMILIES, *LIFTED_FAMILIES) if f in present]
+        return [f for f in (*NAMES, *TIES) if f in present]
 
     def margins(self, g: np.ndarray) -> dict[str, tuple[float, str]]:
         """Smallest margin per family (> 0 satisfied) and the label where it occurs."""
@@ -335,35 +343,6 @@ class _Builder:
         name = self.robot.model.frames[self.robot.frame_ids[side][point]].name
         return self.sym.frame_velocity(name)(q, v)[0]
 
-    def limits(self, q, v, tau, label: str, closed: tuple[str, ...] = ()) -> None:
-        """Table IV torque, velocity and power limits, scaled by the limit scale.
-
-        Each is one two-sided row in units of its (scaled, margined) limit:
-        ``-1 <= value / (s (1 - margin) limit) <= 1``. The knee rows of the ``closed``
-        sides (lifted closed-chain legs) also keep the flexion below pi: with the lower
-        bound this selects the IK's branch among the closure's solutions (the IK's
-        flexion, pi minus the knee's interior angle, is always below pi).
-        """
-        r = self.robot
-        keep = 1.0 - self.options.limit_margin
-        qd = v[[int(i) for i in r.actuated_v]]
-        for family, value, bound in (("torque", tau, r.torque_limit),
-                                     ("velocity", qd, r.velocity_limit),
-                                     ("power", tau * qd, r.power_limit)):
-            self.add(family, label, value / (self.scale * keep * ca.DM(bound)), -1.0, 1.0)
-        iq = [int(self.robot.model.joints[j].idx_q) for j in self.robot.actuated_joint_ids]
-        lo, hi = self.robot.position_limit[:, 0], self.robot.position_limit[:, 1]
-        finite = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 100.0)
-        if finite.any():  # URDF joint-angle limits
-            sel = [iq[k] for k in np.flatnonzero(finite)]
-            self.add("position", label, q[sel], lo[finite], hi[finite])
-        knee_ids = [self.robot.joint_ids[s][1] for s in SIDES]
-        knees = [self.robot.model.joints[j].idx_q for j in knee_ids]
-        sign = ca.DM([self.robot.joint_sign(j) for j in knee_ids])  # flexion > 0 about +y
-        ub = [np.pi - self.options.knee_margin if s in closed else np.inf for s in SIDES]
-        self.add("knee", label, sign * q[knees] - self.options.knee_margin, 0.0,
-                 np.array(ub))  # no counter-flexion
-
 
 def _swap_matrix() -> np.ndarray:
     """Eq. (7) in paper coordinates: exchange leg 1 and leg 2."""
@@ -371,36 +350,6 @@ def _swap_matrix() -> np.ndarray:
     for new, old in LEG_SWAP.items():
         A[PAPER_ORDER.index(new), PAPER_ORDER.index(old)] = 1.0
     return A
-
-
-def _points_in_contact(support: dict) -> set[tuple[str, str]]:
-    return {(side, p) for side, hold in support.items() for p in _FOOT_POINTS[hold.point]}
-
-
-def _swapped(conf: Configuration) -> dict:
-    other = {"left": "right", "right": "left"}
-    return {other[s]: h for s, h in conf.support.items()}
-
-
-def _impulse_rows(b: _Builder, contacts, imp, label: str) -> None:
-    """Eq. (30) (non-strict: i_z >= 0) and the impulse CoP inside a flat sole (eq. (31)).
-
-    A rear toe that keeps contact through the impact cannot take an impulse inside
-    the friction cone (|i_x / i_z| ~ (L_f - l_f) / H_f = 2 > mu, see docs/results.md),
-    so with ``rear_toe_impulse="zero"`` its cone rows -- which then admit only
-    i = 0 and have no interior -- are replaced by the equivalent equality i = 0.
-    """
-    C, _, _ = distribution_constraints(b.robot, contacts)
-    keep = np.ones(C.shape[0], dtype=bool)
-    start, row = 0, 0
-    for c in contacts:
-        n_rows = 5 if c.kind == "flat" else 3
-        if c.kind == "toe" and len(contacts) > 1 and b.options.rear_toe_impulse == "zero":
-            b.add("impulse", f"{label} {c.side} toe = 0", imp[start:start + c.dim], 0.0, 0.0)
-            keep[row:row + n_rows] = False
-        start += c.dim
-        row += n_rows
-    b.add("impulse", label, ca.DM(C[keep]) @ imp)
 
 
 # -- per-phase models: chosen once per phase, applied at every sample ---------------------
@@ -654,6 +603,7 @@ class _LiftedTorques(_Torques):
 class _Phase:
     """What the samples and the closing transition of one phase share (internal)."""
 
+    index: int
     phase: Phase
     transition: Transition
     layout: PhaseLayout
@@ -666,9 +616,6 @@ class _Phase:
     chain: _OpenChain | _LiftedClosedChain
     wrench: _WrenchModel
     torques: _Torques
-    on_ground: set  # points on the ground throughout
-    before: set  # ... and at its start
-    after: set  # ... and at its end
     record: dict  # per-sample q, v, a, tau, lam for the "samples" Function
 
 
@@ -748,30 +695,28 @@ class _Transcription:
         P, Pinv, A = self.robot.paper_to_model, self.robot.model_to_paper, _swap_matrix()
         land_kin = self.kin.phase(transition.at)
         q_land_p = land_kin.configuration(self.land, d)
-        _reach_rows(b, land_kin, self.land, d, "landing")
+        family("reach").rows(b, land_kin, self.land, d, "landing")
         last = self.layouts[-1]
         self.theta_T = ca.vertcat(*(q_land_p[PAPER_ORDER.index(nm)] for nm in last.independent))
         _, v_T_pin, _ = self.kin.phase(last.configuration).motion(
             self.theta_T, self.phase_vars[-1][1], ca.SX.zeros(len(last.independent)), d)
         q_T_pin = ca.DM(P) @ q_land_p
         contacts = contact_set(transition.impact)
-        _touchdown_rows(b, transition, self.gait.phases[-1], q_T_pin, v_T_pin, "landing")
+        crossing = CrossingExpressions("landing", len(self.gait.phases) - 1, transition, q_T_pin,
+                                       v_T_pin, contacts)
+        _rows(BEFORE_IMPACT, b, crossing)
         v_plus, imp = b.impact_map(contacts, q_T_pin, v_T_pin, "landing.impact")
-        _impulse_rows(b, contacts, imp, "landing impulse")
-        _takeoff_rows(b, transition, q_T_pin, v_plus, "landing")
+        _rows(AFTER_IMPACT, b, replace(crossing, v_plus=v_plus, impulse=imp))
         shift = ca.DM.zeros(9)
         shift[PAPER_ORDER.index("x")] = 1.0
         self.q_start_p = ca.DM(A) @ q_land_p - d * shift
         self.v_start_p = ca.DM(A) @ (ca.DM(Pinv) @ v_plus)
-        self.before = _points_in_contact(_swapped(transition.at))  # on the ground at t = 0
 
     def timing(self) -> None:
         """Phase durations from T_DS and the step duration T = d / v (eq. (9))."""
         self.T_total = self.d / self.b.v
         self.durations = self.gait.durations(self.T_ds, self.T_total)
-        for phase, Ti in zip(self.gait.phases, self.durations, strict=True):
-            if phase.key == "ss":
-                self.b.add("duration", "T_ss", Ti - self.options.min_ss_duration)
+        family("duration").rows(self.b, self.gait, self.durations)
 
     # -- phases ----------------------------------------------------------------------
     def phase(self, i: int) -> None:
@@ -844,10 +789,8 @@ class _Transcription:
             chain = _OpenChain(kin, self.d)
         lift_torques = self.options.lifted and self.options.lift_dynamics
         torques = _LiftedTorques(self.b, lay, self.robot) if lift_torques else _Torques()
-        return _Phase(phase, transition, lay, kin, self.durations[i], (th1, end_vel), samples,
-                      jacobian, cone, chain, wrench, torques,
-                      on_ground=_points_in_contact(phase.configuration.support),
-                      before=self.before, after=_points_after(transition), record=record)
+        return _Phase(i, phase, transition, lay, kin, self.durations[i], (th1, end_vel), samples,
+                      jacobian, cone, chain, wrench, torques, record=record)
 
     def _wrench_model(self, lay: PhaseLayout) -> _WrenchModel:
         """Eq. (28) in single support; eq. (11) or eqs. (19)/(26) in double support."""
@@ -874,12 +817,11 @@ class _Transcription:
         b.cost_terms[label] = (lay.quadrature_w[k], ph.duration * ca.sumsqr(tau) / d)
         for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
             ph.record[name].append(value.T)
-        _contact_rows(b, lay.contacts, ph.cone, lam, label)
-        b.limits(q, v, tau, label, ph.chain.closed_legs)
-        _reach_rows(b, ph.kin, th, d, label)
-        ground = ph.on_ground | (ph.before if tau_k == 0.0 else set()) | \
-            (ph.after if tau_k == 1.0 else set())
-        _clearance_rows(b, q, tau_k, ground, label)
+        _, row_families, _ = distribution_constraints(self.robot, lay.contacts)
+        expressions = SampleExpressions(
+            label, tau_k, q, v, tau, v[self.act], ca.DM(ph.cone) @ lam, tuple(row_families),
+            ph.chain.closed_legs, ph.kin, th, d, self.gait.grounded(ph.index, tau_k))
+        _rows(SAMPLE_ROWS, b, expressions)
 
     def transition(self, ph: _Phase) -> None:
         """The impact (eqs. (3)-(6)) and take-off ending ``ph``: the next start state."""
@@ -893,14 +835,18 @@ class _Transcription:
             q_end_p = ph.kin.configuration(th1, self.d)
             _, v_end, _ = ph.kin.motion(th1, end_vel, ca.SX.zeros(len(ph.layout.independent)),
                                         self.d)
+        # (each use of the configuration is its own product P q: the expressions' graph,
+        # and so the compiled kernels' cache keys, stay as they are)
+        crossing = CrossingExpressions(f"{key} end", ph.index, transition, None, v_end)
         if transition.impact is not None:
             contacts = contact_set(transition.impact)
-            _touchdown_rows(b, transition, ph.phase, ca.DM(P) @ q_end_p, v_end, f"{key} end")
+            crossing = replace(crossing, q=ca.DM(P) @ q_end_p, contacts=contacts)
+            _rows(BEFORE_IMPACT, b, crossing)
             v_end, imp = b.impact_map(contacts, ca.DM(P) @ q_end_p, v_end, f"{key}.impact")
-            _impulse_rows(b, contacts, imp, f"{key} end impulse")
-        _takeoff_rows(b, transition, ca.DM(P) @ q_end_p, v_end, f"{key} end")
+            crossing = replace(crossing, impulse=imp)
+            _rows(("impulse",), b, crossing)
+        _rows(("takeoff",), b, replace(crossing, q=ca.DM(P) @ q_end_p, v_plus=v_end))
         self.q_start_p, self.v_start_p = q_end_p, ca.DM(Pinv) @ v_end
-        self.before = ph.on_ground | ph.after
 
     # -- functions -------------------------------------------------------------------
     def problem(self) -> GaitProblem:
@@ -980,76 +926,14 @@ def build_problem(gait="heel-toe", *, robot=None, knots=None, options: ProblemOp
     return problem
 
 
-def _hold(kind: str):
-    from bipedopt.gait.catalog import Foothold
-
-    return Foothold({"flat": "sole"}.get(kind, kind), 0)
-
-
-def touchdown_points(transition, phase) -> list[tuple[str, str]]:
-    """Heel/toe points that touch the ground at ``transition`` (not on it in ``phase``)."""
-    new = _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
-    if transition.at is not None:
-        new |= _points_in_contact(transition.at.support)
-    new -= _points_in_contact(phase.configuration.support)
-    return sorted(p for p in new if p[1] in ("heel", "toe"))
-
-
-def _touchdown_rows(b: _Builder, transition, phase, q, v_minus, label: str) -> None:
-    """The landing points move down (or not at all) just before the impact.
-
-    Without it an impactless landing can approach from below the ground between the
-    last samples (h(1) = 0 with dh/dt(1) > 0).
-    """
-    for side, point in touchdown_points(transition, phase):
-        b.add("touchdown", f"{label} {side} {point}", -b.point_velocity(side, point, q,
-                                                                          v_minus)[2])
-
-
-def _contact_rows(b: _Builder, contacts, C: np.ndarray, lam, label: str) -> None:
-    """Eq. (29) unilateral and friction, eq. (31) CoP inside a flat sole."""
-    _, families, _ = distribution_constraints(b.robot, contacts)
-    rows = ca.DM(C) @ lam
-    for family in ("unilateral", "friction", "cop"):
-        sel = [i for i, f in enumerate(families) if f == family]
-        if sel:
-            b.add(family, label, rows[sel])
-
-
-def _points_after(transition: Transition) -> set[tuple[str, str]]:
-    """Points on the ground just after ``transition``: its configuration and impact."""
-    after = (_points_in_contact(transition.at.support) if transition.at is not None else set())
-    if transition.impact is not None:
-        after |= _points_in_contact({s: _hold(k) for s, k in transition.impact.items()})
-    return after
-
-
-def _takeoff_rows(b: _Builder, transition, q, v, label: str) -> None:
-    """The points that leave the ground at ``transition`` move up (or not at all) after it."""
-    for side, point in transition.takeoff:
-        b.add("takeoff", f"{label} {side} {point}", b.point_velocity(side, point, q, v)[2])
-
-
-def _reach_rows(b: _Builder, kin: PhaseKinematics, theta, d, label: str) -> None:
-    """Each closed-chain leg's hip-ankle distance below REACH_LIMIT of its length.
-
-    The 2-link IK of :mod:`bipedopt.gait.parametrization` is defined (and its
-    derivatives bounded) only there.
-    """
-    b.add("reach", label, REACH_LIMIT - kin.reach(theta, d))
-
-
-def _clearance_rows(b: _Builder, q, tau: float, ground: set, label: str) -> None:
-    """Eq. (32): heel and toe points not on the ``ground`` stay above it.
-
-    With a margin tapered as 4 tau (1 - tau) to zero at the phase ends, where the
-    foot touches down or lifts off.
-    """
-    for side in SIDES:
-        for point in ("heel", "toe"):
-            if (side, point) not in ground:
-                b.add("clearance", f"{label} {side} {point}", b.point_height(side, point, q),
-                      b.options.clearance_margin * 4 * tau * (1 - tau))
+def _rows(families, nlp: _Builder, expressions) -> None:
+    """Write the rows of the named constraint ``families``, in this order."""
+    for name in families:
+        fam = family(name)
+        if isinstance(expressions, SampleExpressions):
+            fam.sample_rows(nlp, expressions)
+        else:
+            fam.crossing_rows(nlp, expressions)
 
 
 __all__ = ["build_problem", "GaitProblem", "Knots", "ProblemOptions", "DISTRIBUTIONS", "FAMILIES",

@@ -17,14 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bipedopt.constraints import LIMITS
 from bipedopt.exceptions import ParameterError
 
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
            "binding", "source", "seconds", "iterations")
-LIMIT_FAMILIES = ("torque", "velocity", "power", "unilateral", "friction", "cop", "clearance",
-                  "touchdown",
-                  "position",
-                  "impulse", "takeoff", "knee", "reach", "duration")
+LIMIT_FAMILIES = LIMITS
+"""The limit families a sweep reports when they bind (:data:`bipedopt.constraints.LIMITS`)."""
 
 
 @dataclass

@@ -112,6 +112,7 @@ def test_a_solution_saved_before_the_closure_lifting_still_fits(saved, tmp_path)
 # -- plot --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_plot_writes_the_four_figures(saved, tmp_path, capsys):
     out_dir = tmp_path / "figs"
     assert main(["plot", str(saved), "--figures", str(out_dir), "--format", "png,svg"]) == 0

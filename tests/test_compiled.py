@@ -77,6 +77,7 @@ def test_compiled_kernels_give_the_virtual_machines_bits(cache, hydroid, monkeyp
         assert np.array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_a_record_that_does_not_fit_its_kernel_is_ignored(cache, hydroid, monkeypatch):
     """A kernel on the virtual machine takes up its compiled Functions only if they are
     its own (here a stand-in record: every Function "none")."""
@@ -88,6 +89,7 @@ def test_a_record_that_does_not_fit_its_kernel_is_ignored(cache, hydroid, monkey
     assert not kern.upgrade() and not kern.compiled  # not this kernel's: kept as it is
 
 
+@pytest.mark.slow
 def test_a_failed_compilation_is_not_retried(cache, hydroid, monkeypatch):
     problem = build_problem("heel-toe", robot=hydroid)
     _, kern = _most_shared(problem, monkeypatch)
@@ -123,6 +125,7 @@ def test_a_kernel_being_compiled_is_left_to_its_process_unless_the_lock_is_stale
     assert compiled._take_lock(lock) and time.time() - lock.stat().st_mtime < 60
 
 
+@pytest.mark.slow
 def test_precompile_waits_for_every_kernel_and_counts_the_failures(cache, hydroid,
                                                                      monkeypatch):
     """With a "compiler" that always fails, every kernel ends on the virtual machine:

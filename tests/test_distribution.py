@@ -239,7 +239,8 @@ def test_batch_terms_are_pinocchios_per_sample(hydroid, rng, contacts):
         _batch_terms(hydroid, qs, vs[:-1], accs, cs)
 
 
-@pytest.mark.parametrize("contacts", [GAIT1, GAIT2], ids=["gait1", "gait2"])
+@pytest.mark.parametrize("contacts", [GAIT1, pytest.param(GAIT2, marks=pytest.mark.slow)],
+                         ids=["gait1", "gait2"])
 def test_batch_with_limits_equals_the_limited_qp(hydroid, rng, contacts):
     """Samples over a limit are re-solved with the limit rows: as the QP built with them.
 

@@ -19,11 +19,13 @@ def test_every_example_is_listed_in_the_examples_readme():
 
 
 @pytest.mark.parametrize(("script", "expected"), [
-    ("01_optimize.py", ["heel_toe_0.9.npz"]),
+    pytest.param("01_optimize.py", ["heel_toe_0.9.npz"], marks=pytest.mark.slow),
     ("02_sweep.py", []),
-    ("03_playback.py", ["walk.html"]),
-    ("04_figures.py", [f"figures/{n}.png" for n in ("stick", "feet", "torques", "reactions")]),
-    ("05_talos.py", ["talos.html"]),
+    pytest.param("03_playback.py", ["walk.html"], marks=pytest.mark.slow),
+    pytest.param("04_figures.py", [f"figures/{n}.png" for n in ("stick", "feet", "torques",
+                                                                "reactions")],
+                 marks=pytest.mark.slow),
+    pytest.param("05_talos.py", ["talos.html"], marks=pytest.mark.slow),
 ])
 def test_example_runs_in_quick_mode(script, expected, tmp_path):
     result = subprocess.run([sys.executable, str(EXAMPLES / script), "--quick"], cwd=tmp_path,

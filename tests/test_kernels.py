@@ -50,14 +50,19 @@ def _assert_equal_derivatives(problem, rng, v=0.6):
     assert ours["jac_g"].sparsity_out(0).is_dense()
 
 
-@pytest.mark.parametrize("gait", ["heel-toe", "flat-foot"])
-@pytest.mark.parametrize("options", [ProblemOptions(), ProblemOptions(lift_dynamics=True),
-                                     ProblemOptions(extra_samples=EXTRA)],
+@pytest.mark.parametrize("gait", [pytest.param("heel-toe", marks=pytest.mark.slow),
+                                  "flat-foot"])
+@pytest.mark.parametrize("options", [ProblemOptions(),
+                                     pytest.param(ProblemOptions(lift_dynamics=True),
+                                                  marks=pytest.mark.slow),
+                                     pytest.param(ProblemOptions(extra_samples=EXTRA),
+                                                  marks=pytest.mark.slow)],
                          ids=["default", "lifted dynamics", "added samples"])
 def test_kernel_derivatives_equal_the_generated_ones(gait, options, hydroid, rng):
     _assert_equal_derivatives(build_problem(gait, robot=hydroid, options=options), rng)
 
 
+@pytest.mark.slow
 def test_kernel_derivatives_of_a_transcription_without_kernels(hydroid, rng):
     """Not lifted, each sample depends on its whole phase (no two samples alike): every
     group is its own kernel, and the derivatives are still the NLP's."""
@@ -79,6 +84,7 @@ def test_the_cost_terms_sum_to_the_cost(gait, hydroid, rng):
     assert len(problem.cost_terms) == n_samples
 
 
+@pytest.mark.slow
 def test_samples_alike_share_a_kernel_and_refined_problems_reuse_them(monkeypatch, hydroid):
     """The heel-toe NLP's 30 samples are 6 kernels (each phase's first, last and inner
     samples), besides its spline ties and its other rows; an NLP with added samples

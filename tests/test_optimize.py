@@ -316,6 +316,7 @@ def test_swing_foot_pushed_into_the_ground_fails_the_clearance_check(solved):
     assert report.checks["closure"].passed
 
 
+@pytest.mark.slow
 def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
     """IPOPT's options are fixed per solver; the per-call cap is an iteration callback,
     called every CALLBACK_STEP iterations: a cap is met exactly at a multiple of it and

@@ -95,7 +95,9 @@ def test_paper_variable_counts():
     assert _problem("heel-toe").knots == Knots(ss=3, ds=3)
 
 
-@pytest.mark.parametrize(("ss", "ds"), [(2, 2), (3, 4), (5, 3), (7, 5)])
+@pytest.mark.parametrize(("ss", "ds"), [(2, 2), pytest.param(3, 4, marks=pytest.mark.slow),
+                                        pytest.param(5, 3, marks=pytest.mark.slow),
+                                        pytest.param(7, 5, marks=pytest.mark.slow)])
 def test_variable_counts_follow_tables_ii_and_iii(ss, ds):
     gait1 = build_problem("gait1", knots=(ss, ds), distribution="paper",
                           options=ProblemOptions(nodes_per_interval=2, ds_nodes_per_interval=2,
@@ -273,10 +275,12 @@ def _fd(f, x, h):
     return np.column_stack(cols)
 
 
-@pytest.mark.parametrize("gait", GAITS)
+@pytest.mark.parametrize("gait", [GAITS[0], pytest.param(GAITS[1], marks=pytest.mark.slow)])
 @pytest.mark.parametrize(("distribution", "lifted", "lift_dynamics"),
-                         [("qp", False, False), ("paper", False, False), ("qp", True, False),
-                          ("qp", True, True)])
+                         [("qp", False, False),
+                          pytest.param("paper", False, False, marks=pytest.mark.slow),
+                          pytest.param("qp", True, False, marks=pytest.mark.slow),
+                          pytest.param("qp", True, True, marks=pytest.mark.slow)])
 def test_gradients_match_finite_differences(gait, distribution, lifted, lift_dynamics):
     problem = _problem(gait, distribution, lifted=lifted, lift_dynamics=lift_dynamics)
     x = _guess(gait, distribution)

@@ -342,6 +342,7 @@ def test_priority_pool_lets_the_gaits_take_turns():
                      ("heel-toe", 2), ("flat-foot", 2)]
 
 
+@pytest.mark.slow
 def test_same_result_with_a_dask_local_cluster(call_log):
     distributed = pytest.importorskip("dask.distributed")
     serial = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=fake_solver,
@@ -608,6 +609,7 @@ def test_polish_walks_back_from_a_restart_that_found_a_cheaper_branch(tmp_path, 
     np.testing.assert_array_equal(again.cost, polished.cost)
 
 
+@pytest.mark.slow
 def test_polish_gives_the_same_result_with_a_process_pool():
     kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5,
           "polish": True}

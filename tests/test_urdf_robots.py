@@ -507,6 +507,7 @@ def test_talos_sagittal_is_the_3d_robot_with_joints_locked(talos, talos_xml, rng
     assert err_c < 1e-12
 
 
+@pytest.mark.slow
 def test_talos_planar_urdf_rebuilds_the_same_robot(talos, rng):
     # What a saved solution does (bipedopt.solution): JSON meta -> from_urdf_string.
     from bipedopt.solution import _robot_from_meta, _robot_meta
@@ -525,6 +526,7 @@ def test_talos_planar_urdf_rebuilds_the_same_robot(talos, rng):
     assert again.visual_model.ngeoms == talos.visual_model.ngeoms > 40
 
 
+@pytest.mark.slow
 def test_talos_nlp_builds_with_a_finite_guess(talos):
     from bipedopt.optimize.guess import initial_guess
     from bipedopt.optimize.problem import build_problem

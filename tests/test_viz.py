@@ -182,6 +182,7 @@ def _colour_masks(png):
     }, img
 
 
+@pytest.mark.slow
 @needs_chromium
 def test_static_page_renders_the_walking_robot_in_headless_chromium(sol, tmp_path):
     fps, steps, width, height = 30.0, 2, 800, 600
@@ -218,6 +219,7 @@ def test_static_page_renders_the_walking_robot_in_headless_chromium(sol, tmp_pat
     assert moved == pytest.approx(expected, rel=0.35)
 
 
+@pytest.mark.slow
 @needs_chromium
 def test_live_viewer_shows_the_robot_in_headless_chromium(sol, tmp_path):
     with MeshcatPlayer(sol.robot, quiet=True) as player:
@@ -228,6 +230,7 @@ def test_live_viewer_shows_the_robot_in_headless_chromium(sol, tmp_path):
     assert masks["blue"].sum() > 300 and masks["red"].sum() > 300 and masks["grey"].sum() > 300
 
 
+@pytest.mark.slow
 @needs_chromium
 def test_a_robot_with_mesh_visuals_plays_too(tmp_path):
     """Talos (example-robot-data meshes) reduced to the sagittal plane, its guess step."""
@@ -359,6 +362,7 @@ def test_sole_cop_matches_the_distribution_qp(sol):
     assert compared > len(sol.t)
 
 
+@pytest.mark.slow
 def test_save_figures_writes_png_and_svg(sol, tmp_path):
     paths = save_figures(sol, tmp_path / "figs", formats=("png", "svg"))
     assert [p.name for p in paths] == [f"{n}.{f}" for n in ("stick", "feet", "torques",

@@ -78,27 +78,23 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.optimize._numdiff import approx_derivative
 
-from bipedopt import ProblemOptions, optimize_gait
+from bipedopt import optimize_gait
+from bipedopt.optimize import cache as cache_module
 from bipedopt.optimize import compiled as compiled_module
 from bipedopt.optimize import kernels as kernels_module
-from bipedopt.optimize import solve as solve_module
 from bipedopt.optimize.refine import transfer
 
 
 def baseline_problem(solution):
     """The unlifted NLP of ``solution``'s problem (qp distribution, its extra samples)."""
-    opts = dict(solution.problem_options)
-    opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
-    opts.update(lifted=False, rear_toe_impulse="zero")
-    options = ProblemOptions(**{f.name: opts[f.name] for f in dataclasses.fields(ProblemOptions)
-                                if f.name in opts})
-    return solve_module.cached_problem(None, solution.gait, None, options.distribution, options)
+    options = dataclasses.replace(solution.problem_options, lifted=False,
+                                  rear_toe_impulse="zero")
+    return cache_module.cached_problem(None, solution.gait, None, options.distribution, options)
 
 
 def same_point(solution, problem) -> np.ndarray:
     """``solution.x`` in ``problem``'s layout, block by block (no wrench re-distribution)."""
-    source = solution._problem()
-    x = np.asarray(solution.x, dtype=float)
+    source, x = cache_module.problem_of(solution)
     return np.concatenate([x[source.block(b.name).slice] for b in problem.blocks])
 
 
@@ -225,7 +221,7 @@ def main() -> None:
                         ("heel-toe", args.speed, args.neighbour)):
         for mode in ("0", "1"):  # the virtual machine, then the compiled kernels
             os.environ["BIPEDOPT_COMPILE"] = mode
-            solve_module._CACHE.clear()
+            cache_module._CACHE.clear()
             kernels_module._KERNELS.clear()
             compiled_module._LOADED.clear()
             t = time.perf_counter()
@@ -251,8 +247,7 @@ def main() -> None:
               f"{base['iterations']:6d} {status:<11} {base['cost']:9.1f}  ({base['message']}; "
               f"max violation {base['violation']:.1e}; {problem.nx} variables, "
               f"{problem.ng} rows; {base['g_evals']} g and {base['f_evals']} cost evaluations)")
-        same = tuple(map(tuple, warm.problem_options["extra_samples"])) == \
-            problem.options.extra_samples
+        same = warm.problem_options.extra_samples == problem.options.extra_samples
         note = "" if same else " (warm's certification added samples: not the same NLP)"
         if warm.status == "optimal":
             print(f"{gait:<10} {'  cost: baseline vs warm IPOPT':<38} {'':8} {'':6} {'':<11} "

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.gait.transcription import Knots
 from bipedopt.optimize.sweep import SweepPoint, SweepResult, plot_sweeps, sweep_speeds
 from bipedopt.solution import GaitSolution
 
@@ -55,7 +56,7 @@ def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=
         tau=np.zeros((n, 6)), phase=np.array(["ss"] * n), foot_wrench={"left": np.zeros((n, 3)),
                                                                        "right": np.zeros((n, 3))},
         impulses=[], margins={"torque": (0.0 if feasible else -0.1, "ss[0]")},
-        stats={"iterations": 1}, knots={"ss": 3, "ds": 3}, x=np.zeros(3))
+        stats={"iterations": 1}, knots=Knots(3, 3), x=np.zeros(3))
 
 
 def _calls(path: Path) -> list[str]:
@@ -448,7 +449,7 @@ def test_a_dead_worker_is_a_clear_error_and_keeps_the_finished_points(tmp_path):
 
 
 def test_problem_cache_is_bounded(monkeypatch):
-    from bipedopt.optimize import solve
+    from bipedopt.optimize import cache as solve
     from bipedopt.optimize.problem import ProblemOptions
 
     monkeypatch.setattr(solve, "CACHE_SIZE", 2)

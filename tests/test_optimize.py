@@ -320,18 +320,18 @@ def test_a_cost_solve_stops_at_its_iteration_cap(monkeypatch):
     """IPOPT's options are fixed per solver; the per-call cap is an iteration callback,
     called every CALLBACK_STEP iterations: a cap is met exactly at a multiple of it and
     otherwise at the next one (this solve needs more than 100 iterations)."""
-    from bipedopt.optimize import solve
+    from bipedopt.optimize import ipopt
 
     problem = cached_problem(None, "heel-toe", None)
     x0 = initial_guess(problem, V)
-    step = solve.CALLBACK_STEP
+    step = ipopt.CALLBACK_STEP
     for cap, stop in ((2 * step, 2 * step), (2 * step + 1, 3 * step)):
-        monkeypatch.setattr(solve, "COST_ITERATIONS", cap)
-        res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
+        monkeypatch.setattr(ipopt, "COST_ITERATIONS", cap)
+        res = ipopt.Solvers(problem, {}).solve_cost(x0, V, 1.0)
         assert res.stats["return_status"] == "User_Requested_Stop" and not res.success
         assert res.stats["iter_count"] == stop
-    monkeypatch.setattr(solve, "COST_ITERATIONS", 10**6)  # the same solver, uncapped
-    res = solve._Solvers(problem, {}).solve_cost(x0, V, 1.0)
+    monkeypatch.setattr(ipopt, "COST_ITERATIONS", 10**6)  # the same solver, uncapped
+    res = ipopt.Solvers(problem, {}).solve_cost(x0, V, 1.0)
     assert res.stats["iter_count"] > 3
 
 
@@ -343,19 +343,19 @@ def test_casadis_openblas_runs_one_thread_unless_the_user_chose(monkeypatch):
 
     import casadi as ca
 
-    from bipedopt.optimize import solve
+    from bipedopt.optimize import ipopt
 
     blas = ctypes.CDLL(os.path.join(os.path.dirname(ca.__file__), "libcasadi-tp-openblas.so.0"))
-    monkeypatch.setattr(solve, "_BLAS_LIMITED", [])
+    monkeypatch.setattr(ipopt, "_BLAS_LIMITED", [])
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
     blas.openblas_set_num_threads(2)
-    solve._limit_blas_threads()
+    ipopt._limit_blas_threads()
     assert blas.openblas_get_num_threads() == 2  # the user's choice is kept
-    monkeypatch.setattr(solve, "_BLAS_LIMITED", [])
+    monkeypatch.setattr(ipopt, "_BLAS_LIMITED", [])
     monkeypatch.delenv("OPENBLAS_NUM_THREADS")
     problem = cached_problem(None, "heel-toe", None)
-    solve._Solvers(problem, {"ipopt.max_iter": 999})._get("cold")  # a new solver
-    assert blas.openblas_get_num_threads() == solve.BLAS_THREADS == 1
+    ipopt.Solvers(problem, {"ipopt.max_iter": 999})._get("cold")  # a new solver
+    assert blas.openblas_get_num_threads() == ipopt.BLAS_THREADS == 1
 
 
 def test_a_further_solver_of_a_problem_takes_the_iterates_of_one_built_on_its_expressions(
@@ -365,13 +365,13 @@ def test_a_further_solver_of_a_problem_takes_the_iterates_of_one_built_on_its_ex
     and derivative Functions, 40 iterations from the built-in guess, to the last bit."""
     import casadi as ca
 
-    from bipedopt.optimize import solve
+    from bipedopt.optimize import ipopt
 
     problem = cached_problem(None, "heel-toe", None)
     x0 = initial_guess(problem, V)
-    solvers = solve._Solvers(problem, {})
+    solvers = ipopt.Solvers(problem, {})
     solvers._get("cold")  # the first: generates the derivatives from the expressions
-    monkeypatch.setattr(solve, "COST_ITERATIONS", 40)
+    monkeypatch.setattr(ipopt, "COST_ITERATIONS", 40)
     res = solvers.solve_cost(x0, V, 1.0, kind="feasible")
     assert isinstance(problem._solvers["oracle"], ca.Function)
     assert res.stats["iter_count"] == 40
@@ -380,7 +380,7 @@ def test_a_further_solver_of_a_problem_takes_the_iterates_of_one_built_on_its_ex
     w = ca.SX.sym("w", 2)
     reference = ca.nlpsol("reference", "ipopt", {
         "x": ca.vertcat(nlp["x"], s), "p": ca.vertcat(v, w), "f": w[0] * nlp["f"] + w[1] * s,
-        "g": nlp["g"]}, {**solve.DEFAULT_IPOPT, **solve.SOLVER_KINDS["feasible"],
+        "g": nlp["g"]}, {**ipopt.DEFAULT_IPOPT, **ipopt.SOLVER_KINDS["feasible"],
                          **problem._solvers["derivatives"], "ipopt.max_iter": 40})
     out = reference(x0=np.r_[x0, 1.0], lbx=np.r_[problem.lbx, 1.0],
                     ubx=np.r_[problem.ubx, 1.0], lbg=problem.lbg, ubg=problem.ubg,

@@ -20,10 +20,13 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
 4. The result is certified by :func:`bipedopt.verify`; where a sampled family fails
    between samples, samples are added there and the problem re-solved (warm; the
    refined NLP's derivatives reuse the first one's per-sample kernels,
-   :mod:`bipedopt.optimize.kernels`). Only a passing report gives
-   ``status == "optimal"``. If a re-solve with added samples fails, λ* on that refined
-   NLP tells why: above 1, the speed is infeasible once the constraints hold there too
-   (the result carries that λ* and gait); otherwise ``"failed"``.
+   :mod:`bipedopt.optimize.kernels`; :mod:`bipedopt.optimize.certify`). Only a passing
+   report gives ``status == "optimal"``. If a re-solve with added samples fails, λ* on
+   that refined NLP tells why: above 1, the speed is infeasible once the constraints
+   hold there too (the result carries that λ* and gait); otherwise ``"failed"``.
+
+:class:`GaitSolve` holds one call's state, one method per stage; :meth:`GaitSolve.run`
+makes every decision between them. The IPOPT plumbing is :mod:`bipedopt.optimize.ipopt`.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
+from bipedopt.optimize.certify import FINE_SAMPLE_GRID as FINE_SAMPLE_GRID
+from bipedopt.optimize.certify import SAMPLE_GRID as SAMPLE_GRID
+from bipedopt.optimize.certify import Certification, certify, snap
 from bipedopt.optimize.evaluate import dense_samples
 from bipedopt.optimize.guess import initial_guess as builtin_guess
 from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
@@ -47,9 +53,11 @@ from bipedopt.optimize.ipopt import SOLVER_KINDS as SOLVER_KINDS
 from bipedopt.optimize.ipopt import WARM_IPOPT as WARM_IPOPT
 from bipedopt.optimize.ipopt import Result, Solvers
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions, build_problem
+from bipedopt.optimize.refine import transfer, warm_point
 from bipedopt.solution import GaitSolution
 
-_Solvers = Solvers  # (the name under which other modules import it)
+_Solvers = Solvers  # (the names under which other modules import them)
+_snap = snap
 
 _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 6
@@ -81,12 +89,9 @@ class SolveOptions:
             already gave λ*.
         scale_first: solve λ* first and the cost only if λ* <= 1 (done anyway from a
             warm start near its limits, :data:`NEAR_LIMIT`, or infeasible). From the
-            built-in guess at a speed expected infeasible this halves the time
-            (flat-foot 0.85 / 1.1 m/s: 4.6 / 5.3 s instead of 8.3 / 9.8 s; measured
-            again with the cap counting IPOPT's iterations: 312 / 384 iterations
-            instead of 418 / 745, at 0.85 the same λ*, at 1.1 another local minimum,
-            1.509 against 1.492); at a feasible one it costs more (flat-foot 0.6 m/s:
-            10.1 vs 7.9 s).
+            built-in guess at a speed expected infeasible this saves the cost solve
+            that runs into its iteration cap (about half the time); at a feasible one
+            it costs one solve more.
     """
 
     problem: ProblemOptions = field(default_factory=ProblemOptions)
@@ -132,6 +137,7 @@ NEAR_LIMIT = 0.97
 """A warm start from an optimal neighbour with λ* >= this (or from an infeasible one)
 solves λ* first: past the range end the cost is not solved at all."""
 
+
 def _check_speed(v) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
         raise ParameterError("v", v, "a walking speed in m/s (a number > 0)")
@@ -168,190 +174,305 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = _check_speed(v)
-    gait_ = get_gait(gait)
-    options = options or SolveOptions()
-    problem_options = replace(options.problem, distribution=distribution)
-    robot = robot or _default_robot()
-    knots_ = Knots.parse(knots, gait_)
-    problem_options = _inherit_samples(problem_options, initial_guess, gait_, knots_)
-    t0 = time.perf_counter()
-    problem = cached_problem(robot, gait_, knots_, distribution, problem_options)
-    build_seconds = time.perf_counter() - t0
-    solvers = _Solvers(problem, options.ipopt)
-    x0, warm, dual = _start(problem, initial_guess, v)
-    stages = []
-    t_solve = time.perf_counter()
+    return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
-    def run_cost(x, s, dual=None) -> Result:
-        res = solvers.solve_cost(x, v, s, dual)
-        st = res.stats
-        stages.append({"stage": f"cost@{s:g}" + (" warm" if dual is not None else ""),
-                       "status": st["return_status"], "iterations": st["iter_count"]})
-        log.info("%s v=%.3f: cost at limit scale %g: %s after %d iterations (cost %.1f)",
-                 gait_.name, v, s, st["return_status"], st["iter_count"], res.f)
-        return res
 
-    def run_scale(x, s0, on=None, near=False) -> Result:
-        """λ* on the problem ``on`` (default: this one).
+class GaitSolve:
+    """One call of :func:`optimize_gait`: its problem, start and stages.
 
-        Warm from the neighbour's λ* solve (primal-dual; carried over by labels when
-        certification added samples since), else from x. A warm λ* above a scale at
-        which x is known feasible is a local minimum: then it starts again from x.
-        ``near``: x is feasible but for a few rows (as when ``feasible_at`` is known,
-        x starts with the warm options and zero multipliers).
+    Building it is the first stage (the problem, built or reused, and the start);
+    :meth:`run` runs the others in order and makes every decision between them. Each
+    solve is recorded in :attr:`stages`, which becomes the solution's
+    ``stats["stages"]``.
+
+    Attributes:
+        v: walking speed [m/s].
+        gait: the :class:`~bipedopt.gait.catalog.Gait`.
+        robot: the :class:`bipedopt.Biped`.
+        knots: the :class:`Knots`.
+        distribution: ``"qp"`` or ``"paper"``.
+        options: the :class:`SolveOptions`.
+        guess: the ``initial_guess`` as given (a :class:`GaitSolution`, an array or None).
+        problem: the NLP at the printed limits.
+        solvers: its IPOPT solvers.
+        x0: the start's decision vector.
+        warm: whether the start is a given one (not the built-in guess).
+        dual: the start's multipliers (only from a solution of this very problem), or None.
+        s0: the limit scale a λ* solve from the start begins at: 5 % above the
+            neighbour's λ* if that is above 1 (the start is near-feasible there), else 1.5.
+        stages: one entry per IPOPT solve, in order.
+        stats: the solution's statistics (set when the result is assembled).
+    """
+
+    def __init__(self, v: float, gait, robot, knots, initial_guess, distribution: str,
+                 options: SolveOptions | None):
+        self.v, self.gait = v, get_gait(gait)
+        self.options = options or SolveOptions()
+        problem_options = replace(self.options.problem, distribution=distribution)
+        self.robot = robot or _default_robot()
+        self.knots, self.distribution = Knots.parse(knots, self.gait), distribution
+        self.guess = initial_guess
+        problem_options = _inherit_samples(problem_options, initial_guess, self.gait,
+                                           self.knots)
+        t0 = time.perf_counter()
+        self.problem = cached_problem(self.robot, self.gait, self.knots, distribution,
+                                      problem_options)
+        self.build_seconds = time.perf_counter() - t0
+        self.solvers = Solvers(self.problem, self.options.ipopt)
+        self.x0, self.warm, self.dual = _start(self.problem, initial_guess, v)
+        s_guess = getattr(initial_guess, "limit_scale", math.nan)
+        self.s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
+        self.stages: list[dict] = []
+        self.stats: dict = {}
+        self.t_solve = time.perf_counter()
+
+    def run(self) -> GaitSolution:
+        """Solve, certify and return the :class:`GaitSolution` (the strategy's decisions)."""
+        companion = self.limit_scale(self.x0, self.s0) if self.lambda_first() else None
+        known = _converged(companion)
+        infeasible = known and companion.scale > 1.0
+        # no multipliers to warm-start the cost from the neighbour: start it from the
+        # companion's gait, which is feasible
+        from_companion = known and not infeasible and self.dual is None
+        best = None
+        if from_companion:
+            best = self.cost_from(companion)
+        elif not infeasible:
+            best = self.cost_at_printed_limits(retry_cold=not known)
+        if not _converged(best) and self.options.fallback:
+            # the companion from the start: the smallest feasible scale λ*, then (if
+            # λ* <= 1) the cost at the printed limits from that feasible gait
+            if companion is None:
+                companion = self.limit_scale(self.x0 if self.warm else best.x, self.s0)
+            if not companion.success and any(s > 1.0 for s in self.options.homotopy):
+                companion = self.homotopy()
+            if companion.success and companion.scale <= 1.0 and not from_companion:
+                best = self.cost_from(companion)
+        # (a speed solved at the printed limits gets λ* after its certification, on the
+        # certified problem: one IPOPT solver fewer when certification adds samples)
+        sol = self.assemble(best, companion)
+        state = (self.problem, companion) if _converged(companion) else None
+        if not _converged(best):
+            return _finish(sol, companion=state)
+        return self.final_limit_scale(self.certified(sol, best), state)
+
+    def lambda_first(self) -> bool:
+        """Whether λ* is solved before the cost.
+
+        Asked for (``scale_first``), or from a neighbour that is infeasible or near its
+        limits (λ* >= :data:`NEAR_LIMIT`): a cost solve at an infeasible speed runs into
+        its iteration cap, where λ* warm from the neighbour's companion takes a few
+        iterations; the cost is then solved only if λ* <= 1.
         """
-        from bipedopt.optimize.refine import warm_point
+        status = getattr(self.guess, "status", "")
+        s_guess = getattr(self.guess, "limit_scale", math.nan)
+        return self.options.scale_first or self.warm and (
+            status == "infeasible" or (status == "optimal" and s_guess >= NEAR_LIMIT))
 
-        res = None
-        on = on or problem
-        solvers_ = solvers if on is problem else _Solvers(on, options.ipopt)
-        prev = getattr(initial_guess, "companion", None)
-        if warm and prev is not None and prev[0].robot is on.robot \
-                and prev[0].gait.name == on.gait.name and prev[0].knots == on.knots:
-            x_prev, dual = warm_point(prev[0], prev[1].x, prev[1].lam_x, prev[1].lam_g, on,
-                                      v)
-            res = solvers_.solve_scale(np.clip(x_prev, on.lbx, on.ubx), v, prev[1].scale,
-                                       dual)
-            stages.append({"stage": "limit scale warm", "status": res.stats["return_status"],
-                           "iterations": res.stats["iter_count"]})
-            if res.success and feasible_at is not None and res.scale > feasible_at:
-                res = None  # a local minimum above a scale known feasible: start from x
-        if res is None or not res.success:
-            # from a gait feasible at s0, IPOPT's default start (barrier 0.1) first
-            # inflates s to centre the many tight limit rows (flat-foot 0.6 m/s: up to
-            # s = 5.7, 373 iterations); the warm options with zero multipliers do not
-            # (76 iterations, the same λ*)
-            zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at or near else None
-            res = solvers_.solve_scale(x, v, s0, zero, kind="feasible" if zero else None)
-            stages.append({"stage": "limit scale", "status": res.stats["return_status"],
-                           "iterations": res.stats["iter_count"]})
+    # -- the stages -----------------------------------------------------------------------
+
+    def cost(self, x, s: float, dual=None) -> Result:
+        """The cost at limit scale ``s`` from ``x`` (``dual``: warm-start multipliers)."""
+        res = self.solvers.solve_cost(x, self.v, s, dual)
         st = res.stats
-        log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", gait_.name, v,
-                 res.scale, st["return_status"], st["iter_count"])
+        self.stages.append(res.stage(f"cost@{s:g}" + (" warm" if dual is not None else "")))
+        log.info("%s v=%.3f: cost at limit scale %g: %s after %d iterations (cost %.1f)",
+                 self.gait.name, self.v, s, st["return_status"], st["iter_count"], res.f)
         return res
 
-    def cost_from(companion: Result) -> Result:
+    def cost_at_printed_limits(self, retry_cold: bool) -> Result:
+        """The cost at s = 1 from the start, with its multipliers if it has them.
+
+        ``retry_cold``: if the warm solve fails, solve again from IPOPT's default start.
+        """
+        res = self.cost(self.x0, 1.0, self.dual)
+        if not res.success and self.dual is not None and retry_cold:
+            res = self.cost(self.x0, 1.0)
+        return res
+
+    def cost_from(self, companion: Result) -> Result:
         """The cost at the printed limits from the companion's feasible gait.
 
-        Warm, with its multipliers (flat-foot 0.25, 0.5, 0.55 m/s cold: 32, 87, 60
-        iterations; from IPOPT's default start: failed after 300, 53, 175), else from
-        the default start.
+        Warm, with its multipliers; if that fails, from IPOPT's default start.
         """
-        res = run_cost(companion.x, 1.0, (companion.lam_x, companion.lam_g))
-        return res if res.success else run_cost(companion.x, 1.0)
+        res = self.cost(companion.x, 1.0, (companion.lam_x, companion.lam_g))
+        return res if res.success else self.cost(companion.x, 1.0)
 
-    # 1. the printed limits directly (from a warm start: with its multipliers) -- unless
-    #    the start is infeasible or near its limits: then λ* first, warm from the
-    #    neighbour's companion (a few iterations), and the cost only if λ* <= 1 (a cost
-    #    solve at an infeasible speed runs into its iteration cap: flat-foot 0.73 m/s
-    #    from 0.72, 575 iterations, 25 s, where λ* took 5)
-    s_guess = getattr(initial_guess, "limit_scale", math.nan)
-    s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
-    status_guess = getattr(initial_guess, "status", "")
-    companion, feasible_at, best = None, None, None
-    if options.scale_first or warm and (status_guess == "infeasible"
-                                        or (status_guess == "optimal"
-                                            and s_guess >= NEAR_LIMIT)):
-        companion = run_scale(x0, s0)
-    known = companion is not None and companion.success
-    infeasible = known and companion.scale > 1.0
-    from_companion = known and not infeasible and dual is None
-    if from_companion:
-        # no multipliers to warm-start the cost from the neighbour: start it from the
-        # companion's gait, which is feasible (flat-foot 0.73 m/s from 0.74, λ* = 0.996:
-        # 300 iterations from the neighbour's gait at its λ*, then 300 from this one)
-        best = cost_from(companion)
-    elif not infeasible:
-        best = run_cost(x0, 1.0, dual)
-        if not best.success and dual is not None and not known:
-            best = run_cost(x0, 1.0)
-    if (best is None or not best.success) and options.fallback:
-        # 2. the companion from the start: the smallest feasible scale λ*, then (if
-        #    λ* <= 1) the cost at the printed limits from that feasible gait
-        if companion is None:
-            # from the built-in guess, start λ* where the cost solve stopped: nearer a
-            # feasible gait than the guess (heel-toe 0.3 / 0.95, flat-foot 0.75 m/s: 61 /
-            # 38 / 106 iterations instead of 489 / 383 / 439; heel-toe 0.38 m/s: λ* 0.70,
-            # optimal, where the guess led to a local λ* of 2.35, "infeasible")
-            companion = run_scale(best.x if best is not None and not warm else x0, s0)
-        if not companion.success and any(s > 1.0 for s in options.homotopy):
-            # 3. continuation on the limit scale, wide to narrow, then the companion
-            x_ok, s_ok = x0, 3.0
-            for s in (s for s in options.homotopy if s > 1.0):
-                res = run_cost(x_ok, s)
-                if res.success:
-                    x_ok, s_ok = res.x, s
-            companion = run_scale(x_ok, s_ok)
-        if companion.success and companion.scale <= 1.0 and not from_companion:
-            best = cost_from(companion)
-    # (a speed solved at the printed limits gets λ* after its certification, on the
-    # certified problem: one IPOPT solver fewer when certification adds samples)
-    limit_scale = companion.scale if companion is not None and companion.success else math.nan
-    solve_seconds = time.perf_counter() - t_solve
-    solved = best is not None and best.success
-    if solved:
-        x_final, status = best.x, "optimal"
-        message = "solved: " + ", ".join(f"{s['stage']} {s['status']}" for s in stages)
-    elif companion is not None and companion.success and limit_scale > 1.0:
-        x_final, status = companion.x, "infeasible"
-        message = (f"infeasible under the printed limits: the limits must be scaled by "
-                   f"λ* = {limit_scale:.4f} (gait shown at that scale)")
-    else:
-        x_final = companion.x if companion is not None and companion.success else (
-            best.x if best is not None else x0)
-        status = "failed"
-        message = "no solution found: " + ", ".join(f"{s['stage']} {s['status']}"
-                                                    for s in stages)
-    stats = {"iterations": int(sum(s["iterations"] for s in stages)), "stages": stages,
-             "build_seconds": build_seconds, "solve_seconds": solve_seconds,
-             "n_motion": problem.n_motion, "nx": problem.nx, "ng": problem.ng}
-    sol = make_solution(problem, x_final, v, status, message, limit_scale, stats,
-                        options.samples)
-    if companion is not None and companion.success:
-        sol.companion = (problem, companion)
-    if solved:
-        sol.lam_x, sol.lam_g = best.lam_x, best.lam_g
+    def homotopy(self) -> Result:
+        """λ* after a continuation on the limit scale, wide to narrow.
+
+        The cost is solved at each scale of ``options.homotopy`` above 1, each from the
+        last gait found; λ* starts from the last one that converged.
+        """
+        x_ok, s_ok = self.x0, 3.0
+        for s in (s for s in self.options.homotopy if s > 1.0):
+            res = self.cost(x_ok, s)
+            if res.success:
+                x_ok, s_ok = res.x, s
+        return self.limit_scale(x_ok, s_ok)
+
+    def limit_scale(self, x, s0: float, on: GaitProblem | None = None,
+                    feasible_at: float | None = None, near: bool = False) -> Result:
+        """λ*, the companion problem, on the problem ``on`` (default: this one).
+
+        Warm from the neighbour's λ* solve (:meth:`limit_scale_from_neighbour`), else
+        from ``x`` at scale ``s0``. From a gait feasible at a known scale
+        (``feasible_at``) or feasible but for a few rows (``near``), ``x`` starts with
+        the warm options and zero multipliers: IPOPT's default start (barrier 0.1)
+        would first inflate s to centre the many tight limit rows.
+        """
+        on = on or self.problem
+        solvers = self.solvers if on is self.problem else Solvers(on, self.options.ipopt)
+        res = self.limit_scale_from_neighbour(on, solvers, feasible_at)
+        if res is None or not res.success:
+            zero = (np.zeros(on.nx), np.zeros(on.ng)) if feasible_at or near else None
+            res = solvers.solve_scale(x, self.v, s0, zero, kind="feasible" if zero else None)
+            self.stages.append(res.stage("limit scale"))
+        st = res.stats
+        log.info("%s v=%.3f: limit scale %.4f: %s after %d iterations", self.gait.name,
+                 self.v, res.scale, st["return_status"], st["iter_count"])
+        return res
+
+    def limit_scale_from_neighbour(self, on: GaitProblem, solvers: Solvers,
+                                   feasible_at: float | None) -> Result | None:
+        """λ* warm from the neighbour's λ* solve (primal-dual), or None if it has none.
+
+        Its point is carried over by labels when certification added samples since. A
+        λ* above a scale at which the gait is known feasible (``feasible_at``) is a
+        local minimum: then None too (λ* starts again from that gait).
+        """
+        prev = getattr(self.guess, "companion", None)
+        if not (self.warm and prev is not None and prev[0].robot is on.robot
+                and prev[0].gait.name == on.gait.name and prev[0].knots == on.knots):
+            return None
+        x_prev, dual = warm_point(prev[0], prev[1].x, prev[1].lam_x, prev[1].lam_g, on,
+                                  self.v)
+        res = solvers.solve_scale(np.clip(x_prev, on.lbx, on.ubx), self.v, prev[1].scale,
+                                  dual)
+        self.stages.append(res.stage("limit scale warm"))
+        if res.success and feasible_at is not None and res.scale > feasible_at:
+            return None
+        return res
+
+    def assemble(self, best: Result | None, companion: Result | None) -> GaitSolution:
+        """The solution the solves found, and its statistics (:attr:`stats`).
+
+        Optimal if the cost at the printed limits converged; else infeasible if λ* > 1
+        (the gait at s = λ*); else failed (the last gait found).
+        """
+        limit_scale = companion.scale if _converged(companion) else math.nan
+        solve_seconds = time.perf_counter() - self.t_solve
+        if _converged(best):
+            x, status, message = best.x, "optimal", "solved: " + self.summary()
+        elif _converged(companion) and limit_scale > 1.0:
+            x, status = companion.x, "infeasible"
+            message = (f"infeasible under the printed limits: the limits must be scaled by "
+                       f"λ* = {limit_scale:.4f} (gait shown at that scale)")
+        else:
+            x = companion.x if _converged(companion) else (
+                best.x if best is not None else self.x0)
+            status, message = "failed", "no solution found: " + self.summary()
+        self.stats = {"iterations": self.iterations(), "stages": self.stages,
+                      "build_seconds": self.build_seconds, "solve_seconds": solve_seconds,
+                      "n_motion": self.problem.n_motion, "nx": self.problem.nx,
+                      "ng": self.problem.ng}
+        return self.solution(self.problem, x, status, message, limit_scale)
+
+    def certified(self, sol: GaitSolution, best: Result) -> Certification:
+        """Certify the optimum (:func:`bipedopt.optimize.certify.certify`), timed."""
         t_cert = time.perf_counter()
-        sol, unsolved = _certify(sol, problem, robot, gait_, knots_, distribution, options,
-                                 stats, v)
-        stats["certify_seconds"] = time.perf_counter() - t_cert
-        # certification added samples and the re-solve on that NLP failed: its λ* tells a
-        # speed infeasible under the added rows (λ* > 1) from a solver failure (flat-foot
-        # 0.73 m/s from the λ*-first start: λ* 0.996 before the samples, 1.006 with them)
-        unsolved = unsolved if options.fallback else None
-        final = sol._problem() if unsolved is None else unsolved
-        if (options.limit_scale or unsolved is not None) and not (
-                sol.companion is not None and sol.companion[0] is final):
-            # (λ* is already known when the start went through it and certification
-            # added no samples)
-            t_scale = time.perf_counter()
-            if unsolved is None:
-                feasible_at, x_scale = 1.0, sol.x  # feasible at the printed limits
-            else:  # (feasible but for the added rows: the same start, 124 vs 297 iterations)
-                from bipedopt.optimize.refine import transfer
+        cert = certify(sol, (best.lam_x, best.lam_g), self)
+        self.stats["certify_seconds"] = time.perf_counter() - t_cert
+        return cert
 
-                feasible_at = None
-                x_scale = np.clip(transfer(sol, final), final.lbx, final.ubx)
-            companion = run_scale(x_scale, 1.0, on=final, near=unsolved is not None)
-            if companion.success and unsolved is not None and companion.scale > 1.0:
-                before = (f"without them λ* was {sol.limit_scale:.4f}, and "
-                          if math.isfinite(sol.limit_scale) else "")
-                message = (f"infeasible under the printed limits: with the samples "
-                           f"certification added, the limits must be scaled by λ* = "
-                           f"{companion.scale:.4f} (gait shown at that scale; {before}"
-                           f"certification failed: {'; '.join(sol.report.failures())})")
-                sol = make_solution(final, companion.x, v, "infeasible", message,
-                                    companion.scale, stats, options.samples)
-            if companion.success:
-                sol.limit_scale, sol.companion = companion.scale, (final, companion)
-            stats["solve_seconds"] += time.perf_counter() - t_scale
-            stats["iterations"] = int(sum(s["iterations"] for s in stages))
+    def final_limit_scale(self, cert: Certification, companion) -> GaitSolution:
+        """λ* of the certified gait (``options.limit_scale``), and the final solution.
+
+        On the certified problem from the certified gait, feasible at the printed limits;
+        or, when a re-solve with added samples failed, on that refined problem: its λ*
+        tells a speed infeasible under the added rows (λ* > 1) from a solver failure.
+        Not solved again when the start went through λ* and certification added no
+        samples (``companion``, the λ* solve so far, is on the certified problem).
+        """
+        unsolved = cert.unsolved if self.options.fallback else None
+        final = cert.solution.problem if unsolved is None else unsolved
+        sol, dual, report = cert.solution, cert.dual, cert.report
+        if not (self.options.limit_scale or unsolved is not None) or (
+                companion is not None and companion[0] is final):
+            return _finish(sol, companion=companion, dual=dual, report=report)
+        t_scale = time.perf_counter()
+        if unsolved is None:  # (feasible at the printed limits)
+            res = self.limit_scale(sol.x, 1.0, on=final, feasible_at=1.0)
+        else:  # (feasible but for the added rows)
+            res = self.limit_scale(np.clip(transfer(sol, final), final.lbx, final.ubx), 1.0,
+                                   on=final, near=True)
+        if res.success:
+            companion = (final, res)
+            if unsolved is not None and res.scale > 1.0:
+                sol, dual, report = self.infeasible_with_samples(cert, final, res), None, None
+        self.stats["solve_seconds"] += time.perf_counter() - t_scale
+        self.stats["iterations"] = self.iterations()
+        return _finish(sol, companion=companion, dual=dual, report=report)
+
+    def infeasible_with_samples(self, cert: Certification, final: GaitProblem,
+                                res: Result) -> GaitSolution:
+        """The gait at λ* > 1 of the refined problem whose re-solve failed."""
+        was = cert.solution.limit_scale
+        before = f"without them λ* was {was:.4f}, and " if math.isfinite(was) else ""
+        message = (f"infeasible under the printed limits: with the samples "
+                   f"certification added, the limits must be scaled by λ* = "
+                   f"{res.scale:.4f} (gait shown at that scale; {before}"
+                   f"certification failed: {'; '.join(cert.report.failures())})")
+        return self.solution(final, res.x, "infeasible", message, res.scale)
+
+    # -- what the stages share ------------------------------------------------------------
+
+    def solution(self, problem: GaitProblem, x, status: str, message: str,
+                 limit_scale: float) -> GaitSolution:
+        """The solution of ``problem`` at ``x`` (:func:`make_solution`), with :attr:`stats`."""
+        return make_solution(problem, x, self.v, status, message, limit_scale, self.stats,
+                             self.options.samples)
+
+    def with_samples(self, problem: GaitProblem, samples) -> GaitProblem:
+        """``problem`` with ``samples`` added (:func:`cached_problem`)."""
+        extra = (*tuple(problem.options.extra_samples), *samples)
+        return cached_problem(self.robot, self.gait, self.knots, self.distribution,
+                              replace(problem.options, extra_samples=extra))
+
+    def iterations(self) -> int:
+        """IPOPT iterations of every stage so far."""
+        return int(sum(s["iterations"] for s in self.stages))
+
+    def summary(self) -> str:
+        """The stages and how each ended, for the message."""
+        return ", ".join(f"{s['stage']} {s['status']}" for s in self.stages)
+
+
+def _converged(res: Result | None) -> bool:
+    return res is not None and res.success
+
+
+def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None) -> GaitSolution:
+    """Attach the solver's state to the final solution: the one place that does.
+
+    Args:
+        sol: the solution as :func:`make_solution` built it.
+        companion: the last converged λ* solve, ``(problem, Result)``: a warm start of
+            the next speed's λ*; ``sol.limit_scale`` is its λ*.
+        dual: the multipliers ``(lam_x, lam_g)`` at ``sol.x``, for a warm start.
+        report: the certification of ``sol``; if it failed, the status is ``"failed"``
+            (only a passing report gives ``"optimal"``) and the message says why.
+    """
+    if report is not None:
+        sol.report = report
+        if not report.passed:
+            sol.status = "failed"
+            sol.message += "; certification failed: " + "; ".join(report.failures())
+    if dual is not None:
+        sol.lam_x, sol.lam_g = dual
+    if companion is not None:
+        sol.limit_scale, sol.companion = companion[1].scale, companion
     return sol
-
-
-SAMPLE_GRID = 0.002
-"""Samples added by certification are snapped to multiples of this phase fraction, so
-that neighbouring speeds of a sweep add the same samples (one problem, cached)."""
 
 
 def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOptions:
@@ -365,92 +486,6 @@ def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOpti
     return replace(options, extra_samples=extra)
 
 
-def _certify(sol: GaitSolution, problem: GaitProblem, robot, gait, knots, distribution,
-             options: SolveOptions, stats: dict, v: float):
-    """Verify; where a sampled family fails between samples, add samples there and re-solve.
-
-    Each round adds constraint-only samples at the worst violations found by the dense
-    check (DESIGN: "certify on a fine grid ... add samples where the certification
-    fails"), warm-starts from the current optimum (primal and dual: the added rows
-    start with zero multipliers) and verifies again.
-
-    Returns:
-        ``(solution, unsolved)``: the last certified or failed solution, and the refined
-        problem whose re-solve failed (None if none did).
-    """
-    from bipedopt.optimize.refine import warm_point
-    from bipedopt.verify import SAMPLED, verify
-
-    unsolved = None
-    for round_ in range(options.refine_rounds + 1):
-        report = verify(sol, n=options.verify_samples)
-        sol.report = report
-        failing = [c.name for c in report.checks.values() if not c.passed]
-        if not failing:
-            return sol, None
-        old = tuple(problem.options.extra_samples)
-        new = _snap(report.violation_samples(), {*old, *_nodes(problem)})
-        if round_ == options.refine_rounds or not set(failing) <= set(SAMPLED) or not new:
-            break
-        log.info("%s v=%.3f: certification failed (%s); adding %d samples", gait.name, v,
-                 ", ".join(failing), len(new))
-        source = problem
-        problem = cached_problem(robot, gait, knots, distribution,
-                                 replace(problem.options, extra_samples=(*old, *new)))
-        x0, dual = warm_point(source, sol.x, sol.lam_x, sol.lam_g, problem, v)
-        solvers = _Solvers(problem, options.ipopt)
-        # from the optimum, with the added rows violated at zero multipliers: the
-        # monotone barrier took 166 iterations where the adaptive one took 225 (heel-toe
-        # 0.25, 0.6, 0.9 and flat-foot 0.4, 0.6 m/s; 48 vs 105 at heel-toe 0.9)
-        res = solvers.solve_cost(x0, v, 1.0, dual, kind="feasible" if dual else None)
-        if not res.success and dual is not None:
-            res = solvers.solve_cost(x0, v, 1.0)
-        st = res.stats
-        stats["stages"].append({"stage": f"cost@1 +{len(new)} samples",
-                                "status": st["return_status"], "iterations": st["iter_count"]})
-        stats["iterations"] += st["iter_count"]
-        if not res.success:
-            unsolved = problem
-            break
-        stats["extra_samples"] = len(problem.options.extra_samples)
-        stats["nx"], stats["ng"] = problem.nx, problem.ng  # the certified NLP's size
-        companion = sol.companion
-        sol = make_solution(problem, res.x, v, "optimal", sol.message, sol.limit_scale, stats,
-                            options.samples)
-        sol.companion = companion
-        sol.lam_x, sol.lam_g = res.lam_x, res.lam_g
-    sol.status = "failed"
-    sol.message += "; certification failed: " + "; ".join(sol.report.failures())
-    return sol, unsolved
-
-
-def _nodes(problem: GaitProblem) -> set[tuple[str, float]]:
-    return {(lay.key, float(t)) for lay in problem.phases for t in lay.quadrature_tau}
-
-
-FINE_SAMPLE_GRID = 0.0002
-"""The grid of a violation that the :data:`SAMPLE_GRID` cannot separate from the samples
-already there (heel-toe 0.11 m/s: a 1.7e-3 N pull in a 0.8 s double support, within
-0.001 of the phase from a sample)."""
-
-
-def _snap(samples, existing, grid: float | None = None) -> tuple[tuple[str, float], ...]:
-    """Samples snapped to ``grid``, without those already (nearly) present.
-
-    ``grid`` defaults to :data:`SAMPLE_GRID`, then, if that leaves no new sample,
-    :data:`FINE_SAMPLE_GRID`.
-    """
-    out: list[tuple[str, float]] = []
-    step = grid or SAMPLE_GRID
-    for key, tau in sorted(samples):
-        t = round(round(tau / step) * step, 6)
-        if all(k != key or abs(t - e) > 0.5 * step for k, e in (*existing, *out)):
-            out.append((key, t))
-    if not out and grid is None:
-        return _snap(samples, existing, FINE_SAMPLE_GRID)
-    return tuple(out)
-
-
 def _start(problem: GaitProblem, guess, v: float):
     """Initial decision vector, whether it is a warm start, and warm-start multipliers.
 
@@ -459,8 +494,6 @@ def _start(problem: GaitProblem, guess, v: float):
     if guess is None:
         return builtin_guess(problem, v), False, None
     if isinstance(guess, GaitSolution):
-        from bipedopt.optimize.refine import transfer, warm_point
-
         if guess.lam_g is None or guess.gait != problem.gait.name:  # (transfer says why)
             return np.clip(transfer(guess, problem), problem.lbx, problem.ubx), True, None
         x, dual = warm_point(guess._problem(), guess.x, guess.lam_x, guess.lam_g, problem,

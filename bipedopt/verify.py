@@ -195,7 +195,8 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp") -> PhaseGrid:
     lam = np.array([dd.lam for dd in ds]).reshape(m, C.shape[1])
     anchors = motion.anchors(i)
     feet = [robot.frame_ids[s][p] for s, p in FOOT_POINTS]
-    vel, acc, pos = _grid_kinematics(robot, q, v, a, contacts, [fid for fid, _ in anchors] + feet)
+    vel, acc, pos = _grid_kinematics(robot, robot.model.createData(), q, v, a, contacts,
+                                     [fid for fid, _ in anchors] + feet)
     pos_err = np.zeros(m)
     for fid, anchor in anchors:
         pos_err = np.maximum(pos_err, np.abs(pos[fid][:, [0, 2]] - anchor).max(axis=1))
@@ -252,7 +253,7 @@ def check_events(report: VerificationReport, motion) -> None:
                fam.tol(robot))
 
 
-def _grid_kinematics(robot, q, v, a, contacts, frames):
+def _grid_kinematics(robot, data, q, v, a, contacts, frames):
     """Contact velocities and accelerations (N, nc) and frame positions on a grid.
 
     One forward pass per sample, with the calls of
@@ -262,7 +263,7 @@ def _grid_kinematics(robot, q, v, a, contacts, frames):
         ``(velocity, acceleration, positions)``: positions maps each id of ``frames``
         to its world translations (N, 3) [m].
     """
-    model, data = robot.model, robot.model.createData()
+    model = robot.model
     n = len(q)
     nc = sum(c.dim for c in contacts)
     vel, acc = np.zeros((n, nc)), np.zeros((n, nc))

@@ -52,7 +52,8 @@ def test_info_summarizes_a_saved_solution(saved, capsys):
     for k, name in enumerate(sol.robot.actuated_joint_names):
         peak = np.abs(sol.tau[:, k]).max()
         assert re.search(rf"{name}\s+{peak:.2f} / {sol.robot.torque_limit[k]:.1f}", out), name
-    assert "smallest constraint margin per family" in out and "impact landing" in out
+    assert "smallest margin of the NLP's rows per constraint family" in out
+    assert "impact landing" in out
 
 
 @pytest.mark.parametrize("command", ["info", "verify", "plot", "play"])

@@ -25,6 +25,12 @@ from pathlib import Path
 
 from bipedopt import load_solution, optimize_gait, sweep_speeds, verify
 
+try:  # (files of format /1 carry no motion: it is recomputed from their decision vector)
+    from bipedopt.optimize.evaluate import with_motion
+except ImportError:  # (a version before the motion was saved)
+    def with_motion(solution):
+        return solution
+
 SPEEDS = {"flat-foot": (0.2, 0.3, 0.45, 0.6, 0.7, 0.8, 0.9, 1.0),
           "heel-toe": (0.2, 0.35, 0.5, 0.6, 0.75, 0.9, 0.95, 1.1)}
 SWEEP = {"flat-foot": (0.6, 0.65, 0.7, 0.75, 0.8), "heel-toe": (0.8, 0.85, 0.9, 0.95, 1.0)}
@@ -57,7 +63,7 @@ def record() -> dict:
                                                   **{f: float(getattr(p, f)) for f in FIELDS}}
         print(f"sweep {gait}: {len(res.points)} points", flush=True)
     for path in sorted(DATA.glob("*.npz")):
-        report = verify(load_solution(path))
+        report = verify(with_motion(load_solution(path)))
         out[f"verify {path.name}"] = {"status": "passed" if report.passed else "failed",
                                       "checks": {c.name: float(c.value)
                                                  for c in report.checks.values()}}

@@ -37,10 +37,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def _load(path: str):
     """Load a saved solution; any unreadable file becomes a one-line :class:`ParameterError`."""
+    from bipedopt.optimize.evaluate import with_motion
     from bipedopt.solution import load_solution
 
     try:
-        return load_solution(path)
+        return with_motion(load_solution(path))  # (format /1 files: the motion from x)
     except BipedOptError as err:
         if "\n" not in str(err).strip():
             raise

@@ -219,3 +219,24 @@ def test_console_entry_point_on_a_saved_solution(saved):
                             capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     assert "peak |torque| per joint" in result.stdout
+
+
+def test_a_file_without_motion_is_verified_on_the_motion_of_its_decision_vector(saved, tmp_path,
+                                                                                 capsys):
+    """Files of format /1 carry x but no motion: it is recomputed from x through the NLP.
+
+    Reference: the motion and claims the solution was saved with, to the last bit.
+    """
+    from bipedopt.optimize.evaluate import with_motion
+
+    sol = load_solution(saved)
+    path = dataclasses.replace(sol, motion=None, nlp_samples=()).save(tmp_path / "old.npz")
+    bare = load_solution(path)
+    assert bare.motion is None
+    back = with_motion(bare)
+    for a, b in zip(sol.motion.params, back.motion.params, strict=True):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(sol.nlp_samples, back.nlp_samples, strict=True):
+        np.testing.assert_array_equal(a.torque, b.torque)
+    assert main(["verify", str(path), "--samples", "200"]) == 3  # the guess is no optimum
+    assert "verification on 200 samples: FAILED" in capsys.readouterr().out

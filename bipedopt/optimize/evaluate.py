@@ -9,6 +9,8 @@ certification checks against the model. Nothing else of the NLP reaches a soluti
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from bipedopt.gait.motion import GaitMotion, PhaseSamples, swap_paper
@@ -37,6 +39,22 @@ def claims_of(problem, x, v: float) -> tuple[PhaseSamples, ...]:
         for i, lay in enumerate(problem.phases))
 
 
+def with_motion(solution):
+    """``solution`` with its motion and the NLP's claims recomputed from its decision vector.
+
+    For files of format ``bipedopt.GaitSolution/1``, which carry the decision vector but no
+    motion: the solution's NLP (:func:`~bipedopt.optimize.cache.problem_of`) maps ``x`` to
+    both. A solution that has its motion is returned as it is.
+    """
+    if solution.motion is not None:
+        return solution
+    from bipedopt.optimize.cache import problem_of
+
+    problem, x = problem_of(solution)
+    return dataclasses.replace(solution, x=x, motion=motion_of(problem, x, solution.speed),
+                               nlp_samples=claims_of(problem, x, solution.speed))
+
+
 def phase_motion(problem, x, v: float, i: int, tau: np.ndarray):
     """q, v, a (N x 9, Pinocchio) of phase ``i`` at normalised times ``tau``."""
     return motion_of(problem, x, v).phase_motion(i, tau)
@@ -53,4 +71,4 @@ def transition_impacts(problem, x, v: float) -> list[dict]:
 
 
 __all__ = ["claims_of", "dense_samples", "motion_of", "phase_motion", "phase_numbers",
-           "swap_paper", "transition_impacts"]
+           "swap_paper", "transition_impacts", "with_motion"]

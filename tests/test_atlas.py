@@ -1,0 +1,71 @@
+"""The gait atlas: its entries, neighbours, files and robot identity."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from solutions import guess_solution
+
+from bipedopt.exceptions import ParameterError
+from bipedopt.optimize.atlas import Atlas, robot_key
+
+
+def _entries(speeds=(0.5, 0.6, 0.7), gait="heel-toe"):
+    base = guess_solution(gait, 0.9)
+    return [dataclasses.replace(base, speed=v, status="optimal", cost=100 + v) for v in speeds]
+
+
+def test_neighbours_are_the_nearest_entries_on_either_side_within_reach(hydroid):
+    atlas = Atlas.from_solutions(_entries())
+    assert [s.speed for s in atlas.neighbours("heel-toe", 0.64, hydroid)] == [0.6, 0.7]
+    assert [s.speed for s in atlas.neighbours("heel-toe", 0.6, hydroid)] == [0.6, 0.7]
+    assert [s.speed for s in atlas.neighbours("heel-toe", 0.75, hydroid)] == [0.7]
+    assert atlas.neighbours("heel-toe", 0.95, hydroid) == []  # beyond REACH
+    assert atlas.neighbours("flat-foot", 0.6, hydroid) == []  # no entry of that gait
+    assert atlas.neighbours("heel-toe", 0.6, hydroid, knots=(5, 3)) == []  # other knots
+    assert atlas.neighbours("heel-toe", 0.6, hydroid, distribution="paper") == []
+
+
+def test_another_robot_gets_no_neighbours(hydroid):
+    from bipedopt.robot.biped import Biped
+    from bipedopt.robot.hydroid import HydroidParameters, JointLimits
+
+    atlas = Atlas.from_solutions(_entries())
+    assert robot_key(hydroid) == atlas.robot
+    stronger = Biped.hydroid(HydroidParameters(knee=JointLimits(12.0, 10.0, 100.0)))
+    assert robot_key(stronger) != atlas.robot  # the limits are part of the identity
+    assert atlas.neighbours("heel-toe", 0.6, stronger) == []
+
+
+def test_failed_solutions_are_left_out_and_an_empty_atlas_is_an_error():
+    entries = _entries()
+    failed = dataclasses.replace(entries[0], speed=0.55, status="failed")
+    atlas = Atlas.from_solutions([*entries, failed])
+    assert [s.speed for s in atlas.entries["heel-toe"]] == [0.5, 0.6, 0.7]
+    with pytest.raises(ParameterError, match="at least one optimal or infeasible"):
+        Atlas.from_solutions([failed])
+
+
+def test_save_load_round_trip_keeps_each_entry(tmp_path, hydroid):
+    atlas = Atlas.from_solutions(_entries() + _entries((0.4,), "flat-foot"))
+    back = Atlas.load(atlas.save(tmp_path / "atlas"))
+    assert back.robot == atlas.robot
+    for gait, sols in atlas.entries.items():
+        assert [s.speed for s in back.entries[gait]] == [s.speed for s in sols]
+        for a, b in zip(sols, back.entries[gait], strict=True):
+            np.testing.assert_array_equal(a.x, b.x)
+            assert a.cost == b.cost and a.knots == b.knots
+    with pytest.raises(ParameterError, match="atlas.json"):
+        Atlas.load(tmp_path / "nowhere")
+
+
+def test_an_atlas_from_a_sweep_store_keeps_the_best_record_per_speed(tmp_path):
+    store = tmp_path / "sweep.csv"
+    folder = tmp_path / "sweep.csv.solutions"
+    folder.mkdir()
+    worse, better = _entries((0.6,)) * 2
+    worse = dataclasses.replace(worse, cost=500.0)
+    worse.save(folder / "heel-toe_0.600000.npz")
+    better.save(folder / "heel-toe_0.600000polish.npz")
+    atlas = Atlas.from_store(store)
+    assert [s.cost for s in atlas.entries["heel-toe"]] == [better.cost]

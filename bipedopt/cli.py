@@ -19,6 +19,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from bipedopt import __version__
 from bipedopt.exceptions import BipedOptError, ParameterError
@@ -282,6 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot(commands, solution)
     _add_play(commands, solution)
     _add_sweep(commands)
+    _add_atlas(commands)
     _add_compile(commands)
     return parser
 
@@ -415,6 +417,49 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
                     "cold once (30)")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
+
+
+def _add_atlas(commands: argparse._SubParsersAction) -> None:
+    """``atlas``: the built-in robot's gait atlas, from a relaxed sweep."""
+    at = commands.add_parser(
+        "atlas", help="build the gait atlas (certified gaits on a speed grid) from a sweep",
+        description="Sweep both gaits of the built-in Hydroid over a grid of speeds "
+        "(continuation, relaxation to a fixed point), keep the certified solutions as an "
+        "atlas and write it to --out (default: the package's own, which optimize_gait "
+        "starts from).",
+    )
+    at.add_argument("--step", type=float, default=0.05, help="speed step [m/s] (0.05)")
+    at.add_argument("--from", dest="start", type=float, default=0.1, help="lowest speed (0.1)")
+    at.add_argument("--to", type=float, default=1.2, help="highest speed [m/s] (1.2)")
+    at.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
+    at.add_argument("--sweep", default=None,
+                    help="keep the sweep's CSV and solutions here (default: a temporary file)")
+    at.set_defaults(func=_cmd_atlas)
+
+
+def _cmd_atlas(args: argparse.Namespace) -> int:
+    """Sweep both gaits on a grid, keep the certified solutions as the atlas, write it."""
+    import tempfile
+
+    import numpy as np
+
+    from bipedopt.optimize.atlas import BUILTIN, Atlas
+    from bipedopt.optimize.sweep import sweep_gaits
+
+    if not args.step > 0 or not args.to >= args.start > 0:
+        raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
+                            f"{args.step}: need 0 < from <= to and step > 0")
+    speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
+    with tempfile.TemporaryDirectory(prefix="bipedopt-atlas-") as tmp:
+        out = Path(args.sweep) if args.sweep else Path(tmp) / "sweep.csv"
+        sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=args.jobs, out=out,
+                    resolution=0)
+        atlas = Atlas.from_store(out)
+    folder = atlas.save(args.out or BUILTIN)
+    counts = ", ".join(f"{g} {len(s)}" for g, s in atlas.entries.items())
+    print(f"atlas of {counts} solutions in {folder}")
+    return 0
 
 
 def _add_compile(commands: argparse._SubParsersAction) -> None:

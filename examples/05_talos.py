@@ -1,8 +1,10 @@
 """Talos reduced to its sagittal plane: optimize a flat-foot gait at 0.5 m/s and show it.
 
 Run: ``python examples/05_talos.py [--speed 0.5] [--gait flat-foot] [--html talos.html]``
-(about 3 minutes on 2 cores). ``--quick``: no optimization -- the certified solution
-saved in docs/data/talos_flat_foot_0.5.npz is loaded and written as a page.
+(flat-foot: under a minute on 2 cores). ``--quick``: no optimization -- the certified
+solution saved in docs/data/talos_flat_foot_0.5.npz is loaded and written as a page.
+``python examples/05_talos.py --out docs/data/talos_flat_foot_0.5.npz`` regenerates
+that file with the installed solver.
 """
 
 import argparse
@@ -12,6 +14,20 @@ from bipedopt import load_solution, optimize_gait
 from bipedopt.robot import load_example
 
 SAVED = Path(__file__).resolve().parent.parent / "docs" / "data" / "talos_flat_foot_0.5.npz"
+
+
+def start(gait: str):
+    """The start of the solve: the saved certified gait of ``gait``, else the built-in guess.
+
+    A certified gait of the same robot and gait is a neighbour warm start (as a sweep's
+    chains use): the cost solve at the printed limits begins next to an optimum, with
+    its multipliers, and takes a few iterations. From the built-in guess, a kinematic
+    reference step, IPOPT reaches the same Talos flat-foot optimum only after more
+    iterations than a cost solve may take (``bipedopt.optimize.ipopt.COST_ITERATIONS``),
+    so ``optimize_gait`` from it ends ``"failed"``.
+    """
+    saved = load_solution(SAVED)
+    return saved if saved.gait == gait else None
 
 
 def main() -> None:
@@ -31,7 +47,8 @@ def main() -> None:
     if args.quick:
         sol = load_solution(SAVED)
     else:
-        sol = optimize_gait(args.speed, args.gait, robot=talos)
+        sol = optimize_gait(args.speed, args.gait, robot=talos,
+                            initial_guess=start(args.gait))
         print(f"saved {sol.save(args.out)}")
     print(sol)
     print(f"cost {sol.cost:.1f}, d {sol.step_length:.3f} m, T_DS {sol.ds_duration:.3f} s, "

@@ -588,3 +588,26 @@ def test_saved_talos_gait_reloads_and_passes_verify():
     assert sol.robot.total_mass == pytest.approx(90.272192, abs=1e-6)
     report = verify(sol, n=1000)
     assert report.passed, str(report)
+
+
+@pytest.mark.slow
+def test_talos_example_full_run_gives_a_certified_flat_foot_gait(tmp_path):
+    """``python examples/05_talos.py`` (full form): optimal flat-foot at 0.5 m/s, verified."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from bipedopt import load_solution, verify
+
+    script = Path(__file__).resolve().parent.parent / "examples" / "05_talos.py"
+    result = subprocess.run([sys.executable, str(script), "--out", "talos.npz", "--html",
+                             "talos.html"], cwd=tmp_path, capture_output=True, text=True,
+                            timeout=900, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    sol = load_solution(tmp_path / "talos.npz")
+    print(sol, sol.stats["stages"])
+    assert (sol.gait, sol.speed, sol.status) == ("flat-foot", 0.5, "optimal"), sol.message
+    assert sol.robot.name == "talos_sagittal"
+    report = verify(sol)
+    assert report.passed, str(report)
+    assert (tmp_path / "talos.html").is_file()

@@ -170,12 +170,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                             f"{args.step}: need 0 < from <= to and step > 0")
     speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
-          "progress": not args.quiet, "polish": args.polish,
+          "progress": not args.quiet, "relax": args.relax,
           "chain_length": args.chain_length}
     results = sweep_gaits(args.gait, speeds, jobs=args.jobs, **kw)
     for res in results:
         ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
-        print(f"{res.gait}: feasible {ranges}")
+        print(f"{res.gait}: feasible {ranges}{_relaxation_note(res)}")
         for end in res.binding_at_ends():
             print(f"  {end['end']} end {end['speed']:.4f} m/s: {', '.join(end['families']) or '-'}")
         if res.missing:
@@ -184,6 +184,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         plot_sweeps(results, path=args.plot)
         print(f"figure {args.plot}")
     return 0
+
+
+def _relaxation_note(res) -> str:
+    """``" (relaxed in N rounds)"`` for a relaxed sweep result, else nothing."""
+    if res.relaxation_rounds is None:
+        return ""
+    n = res.relaxation_rounds
+    stop = "" if res.relaxed_to_fixed_point is not False else ", stopped before a fixed point"
+    return f" (relaxed in {n} round{'' if n == 1 else 's'}{stop})"
 
 
 def _cmd_compile(args: argparse.Namespace) -> int:
@@ -390,9 +399,10 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     """``sweep``: speed sweeps of one or more gaits (Fig. 8)."""
     sw = commands.add_parser(
         "sweep", help="sweep walking speeds: feasible ranges and the Fig. 8 plot",
-        description="Solve each gait over a range of speeds by continuation, bisect the ends "
-        "of the feasible ranges, append every finished point to --out (re-running with "
-        "the same --out resumes), and draw the paper's Fig. 8.",
+        description="Solve each gait over a range of speeds by continuation, relax the "
+        "records to a fixed point (every speed solved again from its optimal neighbours), "
+        "bisect the ends of the feasible ranges, append every finished point to --out "
+        "(re-running with the same --out resumes), and draw the paper's Fig. 8.",
     )
     sw.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
                     help="gaits to sweep (default: both)")
@@ -405,10 +415,12 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.add_argument("--jobs", type=int, default=1, help="worker processes")
     sw.add_argument("--out", default=None, help="CSV of the points (resumable)")
     sw.add_argument("--plot", default=None, help="write the Fig. 8 plot to this file")
-    sw.add_argument("--polish", action="store_true",
-                    help="continue across chain boundaries, and from gaits cold restarts found, "
-                    "both ways while that finds cheaper gaits (removes jumps between "
-                    "independently seeded chains and branches)")
+    sw.add_argument("--no-relax", dest="relax", action="store_false",
+                    help="keep the chains' records: do not solve every speed again from its "
+                    "optimal neighbours until none improves by more than 0.1 %% (relaxation, "
+                    "on by default: it removes jumps between independently seeded chains and "
+                    "branches) before the range ends are bisected")
+    sw.add_argument("--polish", dest="relax", action="store_true", help=argparse.SUPPRESS)
     sw.add_argument("--chain-length", type=_positive_int, default=30, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
                     "cold once (30)")

@@ -6,6 +6,7 @@ that saving and warm-start loading go through the real code. One slow test runs 
 real solver on three speeds.
 """
 
+import csv
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -17,7 +18,7 @@ import pytest
 
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.gait.transcription import Knots
-from bipedopt.optimize.sweep import SweepPoint, SweepResult, plot_sweeps, sweep_speeds
+from bipedopt.optimize.sweep import Origin, SweepPoint, SweepResult, plot_sweeps, sweep_speeds
 from bipedopt.solution import GaitSolution
 
 LOW, HIGH = 0.315, 0.782  # [m/s] the stand-in's feasible range
@@ -100,7 +101,7 @@ def test_a_range_end_is_bisected_once_the_chains_around_it_are_done():
               0.4: "infeasible", 0.45: "infeasible", 0.5: "optimal", 0.55: "optimal"}
 
     def records(done):
-        return [SweepPoint(v, status[v], 1.0, 0.3, 0.1, 0.9, [], "up", 0.1, 1)
+        return [SweepPoint(v, status[v], 1.0, 0.3, 0.1, 0.9, [], Origin.WARM, 0.1, 1)
                 for i in done for v in chains[i]]
 
     started: set = set()
@@ -181,16 +182,17 @@ def test_near_infeasible_speeds_are_restarted_and_say_so(call_log, monkeypatch):
     by_speed = {round(p.speed, 6): p for p in res.points}
     for v in outside:
         p = by_speed[round(v, 6)]
-        assert p.source.endswith("(restart tried)" if v in first_out else "(retry tried)")
-        # the first: warm (from the last optimal gait) + cold; the next: warm + retry
-        assert p.iterations == 2
+        # the first: warm + cold; the next: warm + retry from the walk's last optimal gait
+        assert p.origin is Origin.WARM and p.restarts == (1 if v in first_out else 0)
+        assert p.attempts == 2 and p.iterations == 2
+        assert p.start == pytest.approx(v + (0.05 if v < 0.55 else -0.05))  # its neighbour
 
 
 def test_a_bisection_restarts_cold_cost_first_then_limit_scale_first(call_log, monkeypatch):
     """At an infeasible bisection speed: the cost first (no fallback: the warm attempt gave
     λ*), then λ* first; neither with the fallback homotopy."""
     res, options = _near_sweep(monkeypatch, resolution=0.02)
-    bisected = {round(p.speed, 6) for p in res.points if p.source.startswith("bisect")}
+    bisected = {round(p.speed, 6) for p in res.points if p.origin is Origin.BISECTION}
     infeasible = sorted(v for v in bisected if not LOW <= v <= HIGH)
     assert infeasible == [0.3125, 0.7875]  # outside the stand-in's range [0.315, 0.782]
     for v in infeasible:
@@ -198,7 +200,8 @@ def test_a_bisection_restarts_cold_cost_first_then_limit_scale_first(call_log, m
         assert [o.scale_first for o in cold] == [False, True]
         assert not cold[0].fallback and all(o.homotopy == () for o in cold)
         point = next(p for p in res.points if round(p.speed, 6) == v)
-        assert point.source == "bisect (restart tried)" and point.iterations == 3
+        assert point.origin is Origin.BISECTION and point.iterations == 3
+        assert (point.attempts, point.restarts) == (3, 2)
 
 
 def test_cold_restarts_toward_a_range_need_a_lower_limit_scale(call_log, monkeypatch):
@@ -222,9 +225,10 @@ def test_failed_speeds_are_always_restarted(call_log, monkeypatch):
     res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver,
                        progress=False, chain_length=len(SPEEDS))
     by_speed = {round(p.speed, 6): p for p in res.points}
-    assert by_speed[0.5].status == "failed" and by_speed[0.5].source.endswith("(restart tried)")
+    assert by_speed[0.5].status == "failed" and by_speed[0.5].origin is Origin.WARM
+    assert by_speed[0.5].restarts == 1
     for v in (0.45, 0.6):  # seeded at 0.55: 0.45 comes after 0.5 in the walk down
-        assert by_speed[v].status == "optimal" and by_speed[v].source == "restart"
+        assert by_speed[v].status == "optimal" and by_speed[v].origin is Origin.RESTART
 
 
 def test_a_failed_seed_is_solved_again_from_its_neighbours(tmp_path, call_log, monkeypatch):
@@ -235,7 +239,7 @@ def test_a_failed_seed_is_solved_again_from_its_neighbours(tmp_path, call_log, m
     res = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver, out=out,
                        progress=False, chain_length=len(SPEEDS))
     seed = next(p for p in res.points if abs(p.speed - 0.55) < 1e-9)
-    assert seed.status == "optimal" and seed.source == "seed retry"
+    assert seed.status == "optimal" and seed.origin is Origin.SEED_RETRY
     n = len(_calls(call_log))
     again = sweep_speeds("flat-foot", SPEEDS, resolution=None, solver=fake_solver, out=out,
                          progress=False, chain_length=len(SPEEDS))
@@ -380,11 +384,59 @@ def test_feasible_intervals_on_synthetic_data():
 
 
 def test_csv_and_json_round_trip(tmp_path):
+    relaxed = replace(_point(0.35, "optimal"), origin=Origin.RELAX, start=0.3,
+                      start_cost=1.0000000000000002, relax_round=2)
+    restarted = replace(_point(0.4, "infeasible"), origin=Origin.WARM, start=0.35,
+                        attempts=3, restarts=1)
     res = SweepResult("flat-foot", {"ss": 4, "ds": 2},
-                      [_point(0.3, "optimal"), _point(0.4, "infeasible")])
+                      [_point(0.3, "optimal"), relaxed, restarted], relaxation_rounds=2,
+                      relaxed_to_fixed_point=True)
     for path in (res.to_csv(tmp_path / "s.csv"), res.to_json(tmp_path / "s.json")):
         back = SweepResult.load(path)
         assert back.points == res.points
+        assert back.relaxation_rounds == 2  # (a CSV: its last relaxation round)
+    assert SweepResult.load(tmp_path / "s.json").relaxed_to_fixed_point is True
+    with open(tmp_path / "s.csv") as f:  # the source column says it in words
+        sources = [r["source"] for r in csv.DictReader(f)]
+    assert sources == ["seed", "relax 2 from 0.300000", "warm from 0.350000 (3 attempts, 1 cold)"]
+
+
+OLD_CSV = """\
+gait,speed,status,cost,step_length,ds_duration,limit_scale,binding,source,seconds,iterations
+heel-toe,0.3,optimal,1.01,0.36,0.1,0.9,,seed,2.0,30
+heel-toe,0.35,optimal,1.0025,0.37,0.1,0.9,,up,1.0,5
+heel-toe,0.4,infeasible,1.5,0.38,0.1,1.05,torque,up (restart tried),3.0,9
+heel-toe,0.45,optimal,1.0025,0.39,0.1,0.9,,restart,4.0,12
+heel-toe,0.5,optimal,1.01,0.4,0.1,0.9,,polish1 0.450000 (back),1.0,4
+heel-toe,0.25,failed,1.02,0.35,0.1,0.9,,down (retry tried),2.0,8
+heel-toe,0.55,optimal,1.0225,0.41,0.1,0.9,,seed retry,1.0,4
+heel-toe,0.3125,infeasible,1.0,0.36,0.1,1.01,torque,bisect (restart tried),3.0,9
+"""
+
+
+def test_a_csv_without_the_typed_columns_loads_from_its_source_words(tmp_path):
+    path = tmp_path / "old.csv"
+    path.write_text(OLD_CSV)
+    res = SweepResult.load(path)
+    got = {round(p.speed, 6): (p.origin, p.attempts, p.restarts, p.start, p.relax_round)
+           for p in res.points}
+    assert got == {0.3: (Origin.SEED, 1, 0, None, 0), 0.35: (Origin.WARM, 1, 0, None, 0),
+                   0.4: (Origin.WARM, 2, 1, None, 0), 0.45: (Origin.RESTART, 1, 0, None, 0),
+                   0.5: (Origin.RELAX, 1, 0, 0.45, 1), 0.25: (Origin.WARM, 2, 0, None, 0),
+                   0.55: (Origin.SEED_RETRY, 1, 0, None, 0),
+                   0.3125: (Origin.BISECTION, 2, 1, None, 0)}
+    assert res.relaxation_rounds == 1
+    assert res.feasible_intervals() == [(0.3, 0.3), (0.35, 0.35), (0.45, 0.55)]
+    # a sweep's store opening it rewrites it with the typed columns, the records kept
+    from bipedopt.optimize.sweep import COLUMNS
+    from bipedopt.optimize.sweep.store import _Store
+
+    _Store(path, "heel-toe")
+    assert path.read_text().splitlines()[0] == ",".join(["gait", *COLUMNS])
+    assert SweepResult.load(path).points == res.points
+    path.write_text(OLD_CSV.replace("seed retry", "guessed"))
+    with pytest.raises(ParameterError, match=r"source = 'guessed' is invalid.*'seed retry'"):
+        SweepResult.load(path)
 
 
 def test_plot_sweeps_draws_one_line_per_gait(tmp_path):
@@ -474,7 +526,7 @@ def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options
 def test_failed_speeds_are_holes_not_range_ends():
     res = sweep_speeds("heel-toe", SPEEDS, resolution=0.01, solver=holey_solver,
                        progress=False, chain_length=6)
-    bisected = [p.speed for p in res.points if p.source == "bisect"]
+    bisected = [p.speed for p in res.points if p.origin is Origin.BISECTION]
     assert bisected and all(v < 0.35 or v > 0.75 for v in bisected)  # only the outer ends
     ends = [e for e in res.binding_at_ends() if e["failed"]]
     assert ends and all(e["failed"] == [pytest.approx(0.5)] for e in ends)
@@ -499,7 +551,13 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
         assert pool.feasible_intervals() == seq.feasible_intervals() != []
         np.testing.assert_array_equal(pool.speeds, seq.speeds)
         np.testing.assert_array_equal(pool.cost, seq.cost)
-    assert capsys.readouterr().out.count("feasible") == 4
+    out = capsys.readouterr().out
+    assert out.count("feasible") == 4 and out.count("(relaxed in 1 round)") == 4
+    assert main([*args, "--gait", "heel-toe", "--no-relax", "--out",
+                 str(tmp_path / "plain.csv")]) == 0
+    assert "relaxed" not in capsys.readouterr().out
+    plain = SweepResult.load(tmp_path / "plain.csv")
+    assert plain.relaxation_rounds is None and plain.feasible_intervals() != []
 
 
 def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
@@ -520,107 +578,179 @@ def _branches(res):
     return np.round((res.ds_duration[ok] - 0.1) / 0.1).astype(int)
 
 
-def test_polish_crosses_chain_boundaries_to_the_cheaper_branch(tmp_path, call_log):
-    plain = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
-                         progress=False, chain_length=5)
-    assert set(_branches(plain)) == {0, 1}  # the chain seeded above 0.5 is on branch 1
+def _improvable(res, solver) -> list[float]:
+    """The speeds of ``res`` that a warm solve from an optimal neighbour's record improves:
+    optimal where the record is not, or cheaper by more than 0.1 %.
+
+    The stand-ins read only a guess's speed, cost, status and branch (ds_duration).
+    """
+    from types import SimpleNamespace
+
+    out = []
+    for k, p in enumerate(res.points):
+        for n in res.points[max(k - 1, 0):k] + res.points[k + 1:k + 2]:
+            if n.status != "optimal":
+                continue
+            guess = SimpleNamespace(speed=n.speed, cost=n.cost, status=n.status,
+                                    ds_duration=n.ds_duration)
+            sol = solver(p.speed, "heel-toe", initial_guess=guess)
+            if sol.status == "optimal" and (p.status != "optimal" or
+                                            sol.cost < p.cost - 1e-3 * abs(p.cost)):
+                out.append(p.speed)
+    return out
+
+
+def _records(res) -> list[SweepPoint]:
+    """The points of ``res`` but their seconds (wall time)."""
+    return [replace(p, seconds=0.0) for p in res.points]
+
+
+def test_relaxation_pulls_a_costlier_chain_to_the_cheaper_branch(tmp_path, call_log):
+    """Chains of 5 speeds seeded at 0.3 (branch 0), 0.55 and 0.8 m/s (branch 1): without
+    relaxation 0.45-0.75 m/s stay on the costlier branch. Relaxed, every speed is on
+    branch 0 and none can be improved from a neighbour; round 1 crosses the first chain
+    boundary and walks on to 0.65 m/s (up to the next walk's first pair), round 2 the
+    rest, round 3 finds nothing more."""
+    kw = {"resolution": 0, "solver": branch_solver, "progress": False, "chain_length": 5}
+    plain = sweep_speeds("heel-toe", SPEEDS, relax=False, **kw)
+    assert set(_branches(plain)) == {0, 1} and _improvable(plain, branch_solver)
+    assert plain.relaxation_rounds is None
     out = tmp_path / "sweep.csv"
-    polished = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
-                            progress=False, chain_length=5, polish=True, out=out)
-    assert set(_branches(polished)) == {0}
-    ok = polished.status == "optimal"
-    np.testing.assert_allclose(polished.cost[ok], (polished.speeds[ok] - 0.4) ** 2 + 1.0)
-    assert plain.feasible_intervals() == polished.feasible_intervals()
+    relaxed = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert set(_branches(relaxed)) == {0}
+    ok = relaxed.status == "optimal"
+    np.testing.assert_allclose(relaxed.cost[ok], (relaxed.speeds[ok] - 0.4) ** 2 + 1.0)
+    assert plain.feasible_intervals() == relaxed.feasible_intervals()
+    assert _improvable(relaxed, branch_solver) == []  # neighbour-consistent
+    assert relaxed.relaxation_rounds == 3 and relaxed.relaxed_to_fixed_point
+    assert {p.relax_round for p in relaxed.points if p.origin is Origin.RELAX} == {1, 2}
+    assert SweepResult.load(out).relaxation_rounds == 3
     # one record per speed in the result; re-running the same out solves nothing
-    assert len(polished.speeds) == len(set(np.round(polished.speeds, 9)))
-    n_calls = len(_calls(call_log))
-    again = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=branch_solver,
-                         progress=False, chain_length=5, polish=True, out=out)
-    assert len(_calls(call_log)) == n_calls
-    np.testing.assert_array_equal(again.cost, polished.cost)
-
-
-def branch_solver_failing_at_0p5(v, gait, *, robot=None, knots=None, initial_guess=None,
-                                 options=None):
-    """:func:`branch_solver`, but coming up to 0.5 m/s on branch 0 fails (not certified)."""
-    sol = branch_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
-    if initial_guess is not None and abs(v - 0.5) < 1e-9 and initial_guess.speed < v \
-            and round((initial_guess.ds_duration - 0.1) / 0.1) == 0:
-        sol.status = "failed"
-    return sol
-
-
-def test_polish_passes_one_failed_speed_and_solves_it_again_from_beyond(tmp_path, call_log):
-    """The walk up from 0.4 m/s fails at 0.5 on the cheaper branch: it goes on from that
-    gait, finds 0.55-0.65 cheaper, and solves 0.5 again from 0.55 (optimal there). Without
-    the pass, 0.5-0.9 stay on the costlier branch; re-running the same out solves nothing."""
-    kw = {"resolution": 0, "solver": branch_solver_failing_at_0p5, "progress": False,
-          "chain_length": 5, "polish": True}
-    out = tmp_path / "sweep.csv"
-    polished = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
-    assert set(_branches(polished)) == {0}
-    assert polished.status[np.isclose(polished.speeds, 0.5)] == ["optimal"]
-    sources = [p.source for p in polished.points if abs(p.speed - 0.5) < 1e-9]
-    assert sources == ["polish1 0.400000 (back)"]
+    assert len(relaxed.speeds) == len(set(np.round(relaxed.speeds, 9)))
     n_calls = len(_calls(call_log))
     again = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
     assert len(_calls(call_log)) == n_calls
-    np.testing.assert_array_equal(again.cost, polished.cost)
-    # resumption right after the pass: the same records, nothing solved twice
-    rows = out.read_text().splitlines()
-    cut = next(i for i, r in enumerate(rows) if "(failed, passed)" in r) + 1
-    partial = tmp_path / "partial.csv"
-    partial.write_text("\n".join(rows[:cut]) + "\n")
-    import shutil
-
-    shutil.copytree(str(out) + ".solutions", str(partial) + ".solutions")
-    resumed = sweep_speeds("heel-toe", SPEEDS, out=partial, **kw)
-    np.testing.assert_array_equal(resumed.cost, polished.cost)
-    assert len(partial.read_text().splitlines()) == len(rows)
+    assert again.points == relaxed.points and again.relaxation_rounds == 3
 
 
-def test_polish_walks_back_from_a_restart_that_found_a_cheaper_branch(tmp_path, call_log,
-                                                                     monkeypatch):
+def test_relaxation_resumes_where_it_was_interrupted(tmp_path, monkeypatch):
+    """Killed during the relaxation and re-run, the sweep ends on the same records, and
+    the two runs solve each speed as often as one run (but for the interrupted solve)."""
+    from collections import Counter
+
+    def counts(log):
+        return Counter(round(float(c.split()[0]), 6) for c in _calls(log))
+
+    kw = {"resolution": 0, "solver": branch_solver, "progress": False, "chain_length": 5}
+    ref_log, run_log = tmp_path / "ref.txt", tmp_path / "run.txt"
+    monkeypatch.setenv(CALLS, str(ref_log))
+    sweep_speeds("heel-toe", SPEEDS, relax=False, **kw)
+    chain_calls = len(_calls(ref_log))
+    ref_log.unlink()
+    reference = sweep_speeds("heel-toe", SPEEDS, **kw)
+    monkeypatch.setenv(CALLS, str(run_log))
+    monkeypatch.setenv("BIPEDOPT_TEST_STOP_AFTER", str(chain_calls + 8))  # in round 1
+    out = tmp_path / "sweep.csv"
+    partial = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert partial.relaxation_rounds is None
+    assert any(p.origin is Origin.RELAX for p in SweepResult.load(out).points)
+    monkeypatch.delenv("BIPEDOPT_TEST_STOP_AFTER")
+    resumed = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert _records(resumed) == _records(reference)
+    assert resumed.relaxation_rounds == reference.relaxation_rounds
+    extra = counts(run_log) - counts(ref_log)
+    assert sum(extra.values()) == 1 and not (counts(ref_log) - counts(run_log))
+
+
+def flip_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+    """The stand-in, except that 0.45 m/s is optimal only warm from a slower gait: cold or
+    from a faster one it is just infeasible (λ* 1.05)."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if abs(v - 0.45) < 1e-9 and not (initial_guess is not None and initial_guess.speed < v):
+        sol.status, sol.limit_scale, sol.violated = "infeasible", 1.05, ["torque"]
+    return sol
+
+
+def test_relaxation_makes_a_speed_optimal_from_its_optimal_neighbour():
+    """One chain seeded at 0.55 m/s reaches 0.45 from above: infeasible, also after its
+    cold restart, which splits the range in two. Relaxed, 0.45 is solved from 0.40 and
+    is optimal; the range is one interval and only its outer ends are bisected."""
+    kw = {"resolution": 0.01, "solver": flip_solver, "progress": False,
+          "chain_length": len(SPEEDS)}
+    plain = sweep_speeds("heel-toe", SPEEDS, relax=False, **kw)
+    hole = next(p for p in plain.points if abs(p.speed - 0.45) < 1e-9)
+    assert hole.status == "infeasible" and hole.restarts == 1
+    assert len(plain.feasible_intervals()) == 2
+    relaxed = sweep_speeds("heel-toe", SPEEDS, **kw)
+    fixed = next(p for p in relaxed.points if abs(p.speed - 0.45) < 1e-9)
+    assert fixed.status == "optimal" and fixed.origin is Origin.RELAX
+    assert fixed.start == pytest.approx(0.4) and fixed.relax_round == 1
+    (lo, hi), = relaxed.feasible_intervals()
+    assert LOW <= lo <= LOW + 0.01 and HIGH - 0.01 <= hi <= HIGH
+    bisected = [p.speed for p in relaxed.points if p.origin is Origin.BISECTION]
+    assert bisected and all(v < 0.35 or v > 0.75 for v in bisected)
+    grid = SweepResult("heel-toe", None, [p for p in relaxed.points
+                                          if np.isclose(SPEEDS, p.speed).any()])
+    assert _improvable(grid, flip_solver) == []
+    assert relaxed.relaxation_rounds == 2 and relaxed.relaxed_to_fixed_point
+
+
+def drifting_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+    """The stand-in, except that a warm solve always costs 0.01 less than its start."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if initial_guess is not None:
+        sol.cost = initial_guess.cost - 0.01
+    return sol
+
+
+def test_relaxation_stops_at_its_round_limit_and_says_so():
+    """A record is replaced only by a better one, so the relaxation cannot cycle; it ends
+    unless some warm solve keeps finding cheaper gaits forever, as this stand-in does.
+    The rounds stop at MAX_ROUNDS (10) with a warning, and the result says so."""
+    from bipedopt.optimize.sweep.relax import MAX_ROUNDS
+
+    speeds = [0.4, 0.45, 0.5, 0.55, 0.6]
+    with pytest.warns(RuntimeWarning, match=r"stopped after 10 rounds.*\(no fixed point\)"):
+        res = sweep_speeds("heel-toe", speeds, resolution=0, solver=drifting_solver,
+                           progress=False, chain_length=5)
+    assert MAX_ROUNDS == 10 and res.relaxation_rounds == 10
+    assert res.relaxed_to_fixed_point is False
+    assert max(p.relax_round for p in res.points) == 10
+
+
+def test_relaxation_walks_on_from_a_restart_that_found_a_cheaper_branch(tmp_path, call_log,
+                                                                       monkeypatch):
     """One chain, seeded cold at 0.55 m/s on the costlier branch 1; the walk down fails
     warm at 0.35 and the cold restart there lands on branch 0. Without a chain boundary,
-    only the polish walk from that restart brings 0.40-0.90 m/s to branch 0 (the walk
-    down from it finds nothing cheaper and stops at once)."""
+    only the relaxation from that restart brings 0.40-0.75 m/s to branch 0."""
     monkeypatch.setenv("BIPEDOPT_TEST_FLAKY", "0.33 0.37")  # warm solves fail at 0.35
     kw = {"resolution": 0, "solver": branch_solver, "progress": False,
           "chain_length": len(SPEEDS)}
-    plain = sweep_speeds("heel-toe", SPEEDS, **kw)
+    plain = sweep_speeds("heel-toe", SPEEDS, relax=False, **kw)
     restart = next(p for p in plain.points if abs(p.speed - 0.35) < 1e-9)
-    assert restart.source == "restart" and restart.status == "optimal"
+    assert restart.origin is Origin.RESTART and restart.status == "optimal"
     assert set(_branches(plain)) == {0, 1}
     out = tmp_path / "sweep.csv"
-    polished = sweep_speeds("heel-toe", SPEEDS, out=out, polish=True, **kw)
-    assert set(_branches(polished)) == {0}
-    ok = polished.status == "optimal"
-    np.testing.assert_allclose(polished.cost[ok], (polished.speeds[ok] - 0.4) ** 2 + 1.0)
-    assert {p.source for p in polished.points if p.speed > 0.37 and p.status == "optimal"} \
-        == {"polish1 0.350000"}
-    import csv
-
-    with open(out) as f:  # every record (a SweepResult keeps each speed's best)
-        down = [(round(float(r["speed"]), 6), r["source"]) for r in csv.DictReader(f)
-                if float(r["speed"]) < 0.34 and r["source"].startswith("polish")]
-    assert down == [(0.3, "polish1 0.350000 (no gain)")]
+    relaxed = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
+    assert set(_branches(relaxed)) == {0}
+    ok = relaxed.status == "optimal"
+    np.testing.assert_allclose(relaxed.cost[ok], (relaxed.speeds[ok] - 0.4) ** 2 + 1.0)
+    assert {p.origin for p in relaxed.points if p.speed > 0.37 and p.status == "optimal"} \
+        == {Origin.RELAX}
     n_calls = len(_calls(call_log))
-    again = sweep_speeds("heel-toe", SPEEDS, out=out, polish=True, **kw)
+    again = sweep_speeds("heel-toe", SPEEDS, out=out, **kw)
     assert len(_calls(call_log)) == n_calls
-    np.testing.assert_array_equal(again.cost, polished.cost)
+    np.testing.assert_array_equal(again.cost, relaxed.cost)
 
 
 @pytest.mark.slow
-def test_polish_gives_the_same_result_with_a_process_pool():
-    kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5,
-          "polish": True}
+def test_relaxation_gives_the_same_result_with_a_process_pool():
+    kw = {"resolution": 0.01, "solver": branch_solver, "progress": False, "chain_length": 5}
     here = sweep_speeds("heel-toe", SPEEDS, **kw)
     with ProcessPoolExecutor(max_workers=2) as pool:
         there = sweep_speeds("heel-toe", SPEEDS, executor=pool, **kw)
-    np.testing.assert_array_equal(here.speeds, there.speeds)
-    np.testing.assert_array_equal(here.cost, there.cost)
-    np.testing.assert_array_equal(here.status, there.status)
+    assert _records(here) == _records(there)
+    assert here.relaxation_rounds == there.relaxation_rounds == 3
 
 
 def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):

@@ -1,18 +1,17 @@
-"""The sweep's strategy: continuation chains, restarts, polish and bisection of range ends.
+"""The sweep's strategy: continuation chains, restarts, relaxation and bisection of range ends.
 
 :func:`sweep_speeds` cuts the speed list into chains (:func:`_run_chain`: the middle
 speed cold, then warm up and down from it, restarting a speed that fails from its
-neighbour), optionally polishes across the chains' boundaries (:func:`_run_polish`) and
-bisects every boundary between a feasible and an infeasible speed
-(:func:`_run_bisection`). Each of these is a work unit, a module-level function that a
-process pool pickles by reference; the units depend on the speed list only, so the
-result is the same on any executor.
+neighbour), relaxes the records to a fixed point by solving every speed again from its
+optimal neighbours (:mod:`~bipedopt.optimize.sweep.relax`) and bisects every boundary
+between a feasible and an infeasible speed (:func:`_run_bisection`). Each of these is a
+work unit, a module-level function that a process pool pickles by reference; the units
+depend on the speed list only, so the result is the same on any executor.
 """
 
 from __future__ import annotations
 
 import math
-import shutil
 import sys
 import tempfile
 import time
@@ -26,11 +25,13 @@ from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.optimize.solve import SolveOptions
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
+from bipedopt.optimize.sweep.relax import relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
+    Origin,
     SweepPoint,
     SweepResult,
-    _binding,
     _knots_dict,
+    _solve_point,
     _unique,
 )
 from bipedopt.optimize.sweep.store import _Store
@@ -38,29 +39,10 @@ from bipedopt.optimize.sweep.store import _Store
 # -- one speed ------------------------------------------------------------------------------
 
 
-def _solve_point(gait, speed, guess, knots, robot, source, solver, options=None):
-    """Solve one speed from ``guess`` (None: the built-in guess); ``(point, sol)``."""
-    t = time.perf_counter()
-    kw = {} if options is None else {"options": options}
-    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess, **kw)
-    point = SweepPoint(speed=float(speed), status=sol.status, cost=float(sol.cost),
-                       step_length=float(sol.step_length), ds_duration=float(sol.ds_duration),
-                       limit_scale=float(sol.limit_scale), binding=_binding(sol), source=source,
-                       seconds=time.perf_counter() - t, iterations=int(sol.stats["iterations"]))
-    return point, sol
-
-
 RESTART_SCALE = 1.1
 """A warm-started speed found infeasible with λ* <= this (or failed) is restarted from
 the built-in guess before it is declared infeasible; beyond it (λ* well above 1, deep
 in an infeasible range) the continuation's answer stands."""
-
-
-RESTART_TRIED = " (restart tried)"
-"""Appended to the source of a record whose cold restart found nothing better."""
-RETRY_TRIED = " (retry tried)"
-"""Appended to the source of a record whose retry from the walk's last optimal gait (and
-no cold restart) found nothing better."""
 
 
 def _wants_restart(point: SweepPoint) -> bool:
@@ -100,10 +82,14 @@ class _Walk:
             self.failed_below - RESTART_GAIN
 
     def update(self, point: SweepPoint, sol) -> None:
-        """Take the walk's next record (and its solution)."""
+        """Take the walk's next record (and its solution).
+
+        ``failed_below`` takes the λ* of an infeasible warm record (the continuation's
+        own, :attr:`Origin.WARM`) whose cold restart found nothing better.
+        """
         if point.status == "optimal":
             self.optimal, self.failed_below = sol, math.inf
-        elif point.status == "infeasible" and point.source.endswith(RESTART_TRIED):
+        elif point.status == "infeasible" and point.origin is Origin.WARM and point.restarts:
             self.failed_below = min(self.failed_below, point.limit_scale)
 
 
@@ -115,7 +101,7 @@ A walk's restart asks whether a speed its warm attempt found infeasible is feasi
 another start -- λ* answers that; a bisection places a range end and tries both."""
 
 
-def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store, walk=None):
+def _solve_with_restarts(gait, speed, guess, knots, robot, origin, solver, store, walk=None):
     """Solve warm from ``guess``; if that is not optimal, try again before giving up.
 
     Unless the warm result is deep in an infeasible range (λ* > :data:`RESTART_SCALE`)
@@ -126,7 +112,7 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
     nothing, λ* first (:data:`COLD_RESTARTS`). The record's seconds and iterations
     count every attempt; it is appended to ``store``. Returns ``(point, sol)``.
     """
-    point, sol = _solve_point(gait, speed, guess, knots, robot, source, solver)
+    point, sol = _solve_point(gait, speed, guess, knots, robot, origin, solver)
     if guess is not None and _wants_restart(point):
         tries = _restart_tries(point, guess, walk)
         point, sol = _try_again(gait, speed, point, sol, tries, knots, robot, solver)
@@ -135,17 +121,17 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, source, solver, store
 
 
 def _restart_tries(point: SweepPoint, guess, walk: _Walk | None) -> list[tuple]:
-    """The attempts after the warm ``point``, in order: ``(source, start, options)``."""
+    """The attempts after the warm ``point``, in order: ``(origin, start, options)``."""
     tries = []
     if walk is not None and walk.optimal is not None and walk.optimal is not guess:
-        tries.append(("retry", walk.optimal, SolveOptions(scale_first=True)))
+        tries.append((Origin.RETRY, walk.optimal, SolveOptions(scale_first=True)))
     if walk is None or walk.cold_allowed(point):
         # never optimize_gait's fallback homotopy (the costliest path of a solve); the
         # cost-first restart falls back to λ* only when the warm attempt did not give it
         restarts = {"cost": SolveOptions(homotopy=(),
                                          fallback=not math.isfinite(point.limit_scale)),
                     "scale": SolveOptions(homotopy=(), scale_first=True)}
-        tries += [("restart", None, restarts[kind])
+        tries += [(Origin.RESTART, None, restarts[kind])
                   for kind in COLD_RESTARTS["walk" if walk is not None else "bisect"]]
     return tries
 
@@ -154,21 +140,22 @@ def _try_again(gait, speed, point, sol, tries, knots, robot, solver):
     """Run ``tries`` after the warm ``(point, sol)`` until one is optimal.
 
     A try replaces the record if it is optimal, or infeasible where the warm solve
-    failed. The kept record says when the tries found nothing better
-    (:data:`RESTART_TRIED`, :data:`RETRY_TRIED`) and counts every attempt's effort.
+    failed. The kept record counts every attempt (its effort, how many, how many cold)
+    and names the warm start's gait as its start (the neighbour the speed was tried from).
     """
     first, attempts = point, [point]
-    for src, start, options in tries:
-        p2, s2 = _solve_point(gait, speed, start, knots, robot, src, solver, options)
+    for origin, start, options in tries:
+        p2, s2 = _solve_point(gait, speed, start, knots, robot, origin, solver, options)
         attempts.append(p2)
         if p2.status == "optimal" or (point.status == "failed" and p2.status == "infeasible"):
             point, sol = p2, s2
         if point.status == "optimal":
             break
-    if point is first and tries:
-        point.source += RESTART_TRIED if tries[-1][0] == "restart" else RETRY_TRIED
-    point.seconds = sum(p.seconds for p in attempts)
-    point.iterations = sum(p.iterations for p in attempts)
+    point = replace(point, start=first.start, start_cost=first.start_cost,
+                    attempts=len(attempts),
+                    restarts=sum(p.origin is Origin.RESTART for p in attempts),
+                    seconds=sum(p.seconds for p in attempts),
+                    iterations=sum(p.iterations for p in attempts))
     return point, sol
 
 
@@ -177,11 +164,6 @@ def _try_again(gait, speed, point, sol, tries, knots, robot, solver):
 _CONTINUE = ("optimal", "infeasible")
 """Statuses whose solution warm-starts the next speed of a chain (an infeasible one
 carries its gait at λ*, from which the next λ* is found quickly)."""
-
-
-SEED_RETRY = "seed retry"
-"""Source of the records of a failed chain seed solved again, warm from the first
-speeds its walks solved."""
 
 
 def _run_chain(gait, speeds, knots, robot, out, solver):
@@ -193,10 +175,10 @@ def _run_chain(gait, speeds, knots, robot, out, solver):
     """
     chain = _Chain(gait, knots, robot, out, solver)
     mid = len(speeds) // 2
-    points, _, seed_sol = chain.walk([speeds[mid]], "seed", None)
+    points, _, seed_sol = chain.walk([speeds[mid]], Origin.SEED, None)
     neighbours = []  # the optimal solutions of each walk's first speed
-    for source, run in (("up", speeds[mid + 1:]), ("down", speeds[:mid][::-1])):
-        walked, sols, _ = chain.walk(run, source, seed_sol)
+    for run in (speeds[mid + 1:], speeds[:mid][::-1]):
+        walked, sols, _ = chain.walk(run, Origin.WARM, seed_sol)
         points += walked
         if walked and walked[0].status == "optimal" and sols[0] is not None:
             neighbours.append(sols[0])
@@ -213,7 +195,7 @@ class _Chain:
         self.store = _Store(out, gait)
         self.done = self.store.done()
 
-    def walk(self, run, source: str, start) -> tuple[list[SweepPoint], list, object]:
+    def walk(self, run, origin: Origin, start) -> tuple[list[SweepPoint], list, object]:
         """Solve the speeds ``run`` in order, the first warm from ``start``.
 
         Returns the records, their solutions (None where none continues) and the solution
@@ -222,12 +204,12 @@ class _Chain:
         state = _Walk(optimal=start if getattr(start, "status", "") == "optimal" else None)
         last, points, sols = start, [], []
         for v in run:
-            point, sol, last = self.step(float(v), last, source, state)
+            point, sol, last = self.step(float(v), last, origin, state)
             points.append(point)
             sols.append(sol)
         return points, sols, last
 
-    def step(self, v: float, last, source: str, walk: _Walk) -> tuple:
+    def step(self, v: float, last, origin: Origin, walk: _Walk) -> tuple:
         """One speed of a walk: its stored record if there is one, else solved from ``last``.
 
         Returns ``(point, sol, last)``, ``last`` the solution the next speed starts from.
@@ -238,8 +220,9 @@ class _Chain:
             if sol is not None:
                 last = sol
         else:
+            origin = origin if last is not None else Origin.SEED  # (after a failed seed)
             point, sol = _solve_with_restarts(self.gait, v, last, self.knots, self.robot,
-                                              source, self.solver, self.store, walk)
+                                              origin, self.solver, self.store, walk)
             if point.status in _CONTINUE:
                 last = sol
         walk.update(point, sol)
@@ -251,185 +234,19 @@ class _Chain:
         The kept record (the optimal one, else the last try's) counts every try; none
         when the seed was retried before (resumption).
         """
-        if round(v_seed, 9) in self.store.sources(SEED_RETRY):
+        if any(p.origin is Origin.SEED_RETRY and round(p.speed, 9) == round(v_seed, 9)
+               for p in self.store.records()):
             return []
         seconds, iterations = 0.0, 0
-        for start in neighbours:
+        for k, start in enumerate(neighbours, 1):
             point, sol = _solve_point(self.gait, v_seed, start, self.knots, self.robot,
-                                      SEED_RETRY, self.solver)
+                                      Origin.SEED_RETRY, self.solver)
             seconds, iterations = seconds + point.seconds, iterations + point.iterations
             if point.status == "optimal" or start is neighbours[-1]:
-                point.seconds, point.iterations = seconds, iterations
+                point.seconds, point.iterations, point.attempts = seconds, iterations, k
                 self.store.append(point, sol)  # (a failed last try too: not redone on resuming)
                 return [point]
         return []
-
-
-# -- polish ---------------------------------------------------------------------------------
-
-NO_GAIN, PASSED, BACK, BACK_NO_GAIN = (" (no gain)", " (failed, passed)", " (back)",
-                                       " (back, no gain)")
-"""Suffixes of polish records: not cheaper (the walk ends there); failed (not certified)
-and passed: the next speed is solved warm from that failed gait, and if it is cheaper the
-failed speed is solved again from it (:data:`BACK` if that is cheaper, else
-:data:`BACK_NO_GAIN`). A certification failure can be local to one speed: passing it
-lets the walk reach the cheaper branch beyond it instead of leaving the speeds after it
-on the costlier one."""
-
-
-def _cheaper(point: SweepPoint, cost: float) -> bool:
-    """Optimal and cheaper than ``cost`` by more than 1e-6 relative (NaN: any optimum)."""
-    return point.status == "optimal" and not point.cost >= cost - 1e-6 * abs(cost)
-
-
-def _run_polish(gait, start, speeds, costs, knots, robot, out, solver, round_=1):
-    """Work unit: continue from ``start`` into the neighbouring chain while it pays.
-
-    From the chain-phase solution at ``start``, solve ``speeds`` (walking away from
-    ``start``) warm, one after the other, while that finds cheaper optimal gaits than
-    the previous round did (``costs``: its cost per speed, NaN if not optimal). One
-    failed speed is passed (see :data:`PASSED`); a second failure in a row, an
-    infeasible or a costlier result ends the walk. Rows are marked ``"polish<round>
-    <start>"`` (cheaper), ``"... (no gain)"`` or as :data:`PASSED` says; solutions are
-    saved under a name of their own (``.polish<round>-<start>``), so that the units of a
-    round never read each other's results (the same result on any executor); between
-    rounds :func:`_adopt_polish` makes the best ones the speeds' solutions.
-    """
-    walk = _PolishWalk(gait, start, knots, robot, out, solver, round_)
-    for v, cost in zip(speeds, costs, strict=True):
-        if walk.last is None or not walk.step(float(v), cost):
-            break
-    return walk.points
-
-
-class _PolishWalk:
-    """State of one polish unit: the gait it walks on and a failed speed it passed."""
-
-    def __init__(self, gait, start, knots, robot, out, solver, round_):
-        self.gait, self.knots, self.robot, self.solver = gait, knots, robot, solver
-        self.store = _Store(out, gait)
-        self.source, self.tag = f"polish{round_} {start:.6f}", f".polish{round_}-{start:.6f}"
-        self.done = self.store.sources(self.source)  # this unit's records (resumption)
-        self.last = self.store.load_solution(start)
-        self.points: list[SweepPoint] = []
-        self.passed = None  # (speed, cost) of a passed failure, solved again from the next gain
-
-    def step(self, v: float, cost: float) -> bool:
-        """Take speed ``v`` (the previous round's ``cost`` there); False ends the walk."""
-        if round(v, 9) in self.done:
-            gained = self._resume(v, cost, self.done[round(v, 9)][len(self.source):])
-        else:
-            gained = self._solve(v, cost)
-        if gained is None:
-            return False
-        if gained and self.passed is not None:
-            self._solve_passed_again()
-        return True
-
-    def _resume(self, v: float, cost: float, kind: str) -> bool | None:
-        """This unit solved ``v`` before (``kind``: its last record's suffix): a gain?
-
-        None: that record ended the walk.
-        """
-        if kind not in ("", PASSED, BACK, BACK_NO_GAIN):
-            return None
-        self.last = self.store.load_solution(v, self.tag)
-        if kind == PASSED:
-            self.passed = (v, cost)
-        elif kind in (BACK, BACK_NO_GAIN):
-            self.passed = None
-        return kind == ""
-
-    def _solve(self, v: float, cost: float) -> bool | None:
-        """Solve ``v`` warm from the walk's gait: a gain? None: the walk ends here."""
-        point, sol = _solve_point(self.gait, v, self.last, self.knots, self.robot,
-                                  self.source, self.solver)
-        gained = _cheaper(point, cost)
-        if not gained:
-            if point.status != "failed" or self.passed is not None:
-                point.source = self.source + NO_GAIN
-                self._record(point, None)
-                return None
-            point.source += PASSED
-            self.passed = (v, cost)
-        self._record(point, sol)
-        self.last = sol
-        return gained
-
-    def _solve_passed_again(self) -> None:
-        """Solve the passed failed speed again, warm from the gain beyond it."""
-        v, cost = self.passed
-        back, sol = _solve_point(self.gait, v, self.last, self.knots, self.robot,
-                                 self.source, self.solver)
-        ok = _cheaper(back, cost)
-        back.source += BACK if ok else BACK_NO_GAIN
-        self._record(back, sol if ok else None)
-        self.passed = None
-
-    def _record(self, point: SweepPoint, sol) -> None:
-        self.store.append(point, sol, self.tag)
-        self.points.append(point)
-
-
-def _adopt_polish(store: _Store, points: list[SweepPoint]) -> None:
-    """Where a polish unit found a speed's best gait, make it that speed's solution file."""
-    for p in points:
-        if p.source.startswith("polish") and p.status == "optimal" \
-                and not p.source.endswith((NO_GAIN, BACK_NO_GAIN)):
-            which, start = p.source.split()[:2]
-            src = store.solution_path(p.speed, f".{which}-{start}")
-            if src is not None and src.exists():
-                shutil.copyfile(src, store.solution_path(p.speed))
-
-
-POLISH_ROUNDS = 5
-"""Polish rounds at most (a round crosses each chain boundary once each way; the first
-also walks both ways from each restart's gait)."""
-
-
-def _polish_units(g, points, chains, knots, robot, out, solver, round_):
-    """The polish walks of a round (:func:`_polish_walks`), as work units.
-
-    A walk starts where ``points`` hold a gait that continues (:data:`_CONTINUE`); each
-    (start, first speed) once.
-    """
-    by_speed = {round(p.speed, 9): p for p in points}
-    units, seen = [], set()
-    for start, run in _polish_walks(points, chains, round_):
-        p = by_speed.get(round(float(start), 9))
-        key = (round(float(start), 9), round(float(run[0]), 9) if run else None)
-        if run and p is not None and p.status in _CONTINUE and key not in seen:
-            seen.add(key)
-            units.append((_run_polish, (g, float(start), [float(v) for v in run],
-                                        [_optimal_cost(by_speed, v) for v in run], knots,
-                                        robot, out, solver, round_)))
-    return units
-
-
-def _polish_walks(points, chains, round_) -> list[tuple]:
-    """``(start, speeds)`` of a round's walks.
-
-    Across each chain boundary, both ways, and (in the first round) both ways from each
-    optimal gait that a cold restart found inside a walk: a restart can land on another
-    branch than the walk's, a cheaper one that continuation from it extends to the
-    speeds around.
-    """
-    speeds = [float(v) for chain in chains for v in chain]
-    index = {round(v, 9): i for i, v in enumerate(speeds)}
-    walks = [walk for lower, upper in zip(chains, chains[1:], strict=False)
-             for walk in ((lower[-1], list(upper)), (upper[0], list(lower[::-1])))]
-    if round_ == 1:
-        for p in points:
-            k = index.get(round(p.speed, 9))  # (None: a bisection's speed)
-            if p.status == "optimal" and p.source == "restart" and k is not None:
-                walks += [(speeds[k], speeds[k + 1:]), (speeds[k], speeds[:k][::-1])]
-    return walks
-
-
-def _optimal_cost(by_speed: dict, v) -> float:
-    """The cost of the record at ``v`` if it is optimal, else NaN."""
-    p = by_speed.get(round(float(v), 9))
-    return p.cost if p is not None and p.status == "optimal" else math.nan
 
 
 # -- bisection ------------------------------------------------------------------------------
@@ -441,7 +258,7 @@ def _bisection_units(g, points, chains, finished, started, resolution, knots, ro
 
     Range ends are between an optimal and an infeasible speed; a "failed" speed (solver
     or certification failure) is a hole, not an end: it is skipped. ``points`` are the
-    chains' records (and a polish's, not a bisection's), and an end counts once every
+    chains' records (relaxed, or not, never a bisection's), and an end counts once every
     chain holding a speed from one side to the other is ``finished`` (indices into
     ``chains``). The ends returned are added to ``started``.
     """
@@ -466,7 +283,7 @@ def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     good = store.load_solution(lo if lo_ok else hi)
     while hi - lo > resolution + 1e-12:
         mid = round(0.5 * (lo + hi), 9)
-        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, "bisect", solver,
+        point, sol = _solve_with_restarts(gait, mid, good, knots, robot, Origin.BISECTION, solver,
                                           store)
         points.append(point)
         if (point.status == "optimal") == lo_ok:
@@ -513,11 +330,12 @@ def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
 
 
 class _Progress:
-    """The progress line on stderr: points done, feasible, elapsed, estimated time left."""
+    """The progress line on stderr: points done, feasible, the stage, elapsed, time left."""
 
     def __init__(self, total: int, enabled: bool, gait: str):
         self.total, self.enabled, self.gait = total, enabled, gait
         self.start = time.perf_counter()
+        self.stage = ""  # e.g. "relaxation round 2" (the chains: none)
 
     def show(self, points: list[SweepPoint]) -> None:
         """Redraw the line for ``points`` (nothing if disabled)."""
@@ -527,7 +345,8 @@ class _Progress:
         feasible = sum(p.status == "optimal" for p in points)
         elapsed = time.perf_counter() - self.start
         eta = elapsed / n * max(self.total - n, 0) if n else math.nan
-        print(f"\r{self.gait}: {n}/{self.total} points, {feasible} feasible, "
+        stage = f", {self.stage}" if self.stage else ""
+        print(f"\r{self.gait}: {n}/{self.total} points, {feasible} feasible{stage}, "
               f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s   ", end="", file=sys.stderr,
               flush=True)
 
@@ -536,16 +355,16 @@ class _Progress:
 class _Sweep:
     """One gait's sweep: the chains, the records so far, the range ends being bisected.
 
-    The stages (:meth:`run`): the chains, the polish rounds (with ``polish``), then the
+    The stages (:meth:`run`): the chains, the relaxation (with ``relax``), then the
     bisection of every range end not bisected yet. ``points`` holds every record the
-    units returned; ``chain_points`` the chains' (without polish, the records the range
-    ends are found in while the chains run).
+    units returned; ``chain_points`` the chains' (without relaxation, the records the
+    range ends are found in while the chains run).
     """
 
     gait: str
     chains: list[list[float]]
     resolution: float | None
-    polish: bool
+    relax: bool
     executor: Executor | None
     bar: _Progress
     knots: object
@@ -558,6 +377,8 @@ class _Sweep:
     started: set = field(default_factory=set)  # the range ends whose bisection was submitted
     finished: set[int] = field(default_factory=set)  # the chains done
     taken: int = 0  # the points already sorted into chain_points
+    rounds: int | None = None  # the relaxation rounds run
+    fixed_point: bool | None = None  # whether the relaxation ended at its fixed point
 
     def __post_init__(self):
         self.store = _Store(self.out, self.gait)
@@ -565,12 +386,13 @@ class _Sweep:
     def run(self) -> SweepResult:
         """Every stage in turn; the result."""
         self.run_chains()
-        if self.polish:
-            self.run_polish_rounds()
+        if self.relax:
+            self.run_relaxation()
         self.points = _unique(self.points)
-        if self.resolution:  # the range ends not bisected yet (all of them after a polish)
+        if self.resolution:  # the range ends not bisected yet (all of them after relaxing)
             self.bisect_remaining_ends()
-        return SweepResult(self.gait, _knots_dict(self.knots), self.points)
+        return SweepResult(self.gait, _knots_dict(self.knots), self.points,
+                           relaxation_rounds=self.rounds, relaxed_to_fixed_point=self.fixed_point)
 
     def run_chains(self) -> None:
         """Every chain; meanwhile the range ends whose chains are done (:meth:`follow`)."""
@@ -583,39 +405,37 @@ class _Sweep:
     def follow(self, i: int) -> list:
         """The units to run once unit ``i``'s points are in ``points``.
 
-        Without polish the chains' records are final: a range end is bisected as soon as
-        the chains around it have finished, while the others still run.
+        Without relaxation the chains' records are final: a range end is bisected as soon
+        as the chains around it have finished, while the others still run.
         """
         new, self.taken = self.points[self.taken:], len(self.points)
         if i < len(self.chains):
             self.finished.add(i)
             self.chain_points.extend(new)
-        if self.resolution and not self.polish:
+        if self.resolution and not self.relax:
             return self.bisections(self.chain_points, self.finished)
         return []
 
-    def run_polish_rounds(self) -> None:
-        """Polish rounds until one finds no cheaper gait (:data:`POLISH_ROUNDS` at most)."""
-        for round_ in range(1, POLISH_ROUNDS + 1):
-            if not self.polish_round(round_):
-                break
+    def run_relaxation(self) -> None:
+        """Relax the chains' records to their fixed point (:func:`relax_to_fixed_point`)."""
+        grid = [float(v) for chain in self.chains for v in chain]
+        args = (self.knots, self.robot, self.out, self.solver)
+        best, self.rounds, self.fixed_point = relax_to_fixed_point(self.store, grid, args,
+                                                                   self.run_relax_round)
+        self.points = _unique(self.points + best)
+        self.bar.stage = f"relaxed in {self.rounds} round{'' if self.rounds == 1 else 's'}" + \
+            ("" if self.fixed_point else " (no fixed point)")
+        self.bar.show(self.points)
 
-    def polish_round(self, round_: int) -> bool:
-        """One round of polish walks; whether it found a cheaper gait anywhere."""
-        units = _polish_units(self.gait, _unique(self.points), self.chains, self.knots,
-                              self.robot, self.out, self.solver, round_)
-        for batch in _run_units(self.executor, units, self._tick()):
-            self.points = _unique(self.points + batch)
-            self.bar.show(self.points)
-        self.points = _unique(self.points + list(self.store.done().values()))
-        _adopt_polish(self.store, self.points)
-        gains = [src for src in self.store.sources(f"polish{round_} ").values()
-                 if not src.endswith((NO_GAIN, PASSED, BACK_NO_GAIN))]
-        return bool(gains)
+    def run_relax_round(self, units: list, round_: int) -> None:
+        """Run one relaxation round's walks, the progress line naming the round."""
+        self.bar.stage = f"relaxation round {round_}"
+        for _ in _run_units(self.executor, units, self._tick()):
+            self.show_progress()
 
     def bisect_remaining_ends(self) -> None:
-        """Bisect the range ends not bisected while the chains ran."""
-        records = self.points if self.polish else self.chain_points
+        """Bisect the range ends not bisected while the chains ran (on relaxed records)."""
+        records = self.points if self.relax else self.chain_points
         units = self.bisections(records, set(range(len(self.chains))))
         for batch in _run_units(self.executor, units, self._tick()):
             self.points.extend(batch)
@@ -666,7 +486,7 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
                  chain_length: int = 30, jobs: int | None = None, solver=None,
-                 polish: bool = False) -> SweepResult:
+                 relax: bool = True) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -694,11 +514,14 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             inject a cheap one), called as ``solver(v, gait, robot=, knots=,
             initial_guess=)``; restarts also pass ``options=`` (a
             :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
-        polish: after the chains, continue across every chain boundary, and from every
-            optimal gait a cold restart found inside a walk, both ways while that finds
-            cheaper optimal gaits (chains are seeded independently, a restart may land on
-            another branch, and continuation follows one local branch); each speed keeps
-            its best record.
+        relax: after the chains, solve every speed again warm from each optimal
+            neighbour until no speed is improved so by more than 0.1 % (its fixed point,
+            :mod:`~bipedopt.optimize.sweep.relax`; the result's ``relaxation_rounds``
+            says how many rounds that took), then bisect the range ends between the
+            relaxed records. Chains are seeded independently, a restart may land on
+            another branch, and continuation follows one local branch; relaxation makes
+            each speed's answer the best its neighbours lead to. False: the chains'
+            records stand, and each range end is bisected as soon as its chains are done.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
@@ -717,7 +540,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         out = Path(tmp.name) / "sweep.csv"
     own = _local_pool(jobs) if executor is None and jobs and jobs > 1 else None
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
-    sweep = _Sweep(g, chains, resolution, polish, own if own is not None else executor,
+    sweep = _Sweep(g, chains, resolution, relax, own if own is not None else executor,
                    _Progress(len(speeds), progress, g), knots, robot, out, solver)
     try:
         return sweep.run()

@@ -110,7 +110,7 @@ class _PriorityPool(Executor):
 
 
 def _unit_priority(fn) -> int:
-    """Bisections before chains and polish walks (see :class:`_PriorityPool`)."""
+    """Bisections before chains and relaxation walks (see :class:`_PriorityPool`)."""
     return 0 if getattr(fn, "__name__", "") == "_run_bisection" else 1
 
 

@@ -12,7 +12,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
+import time
 from dataclasses import asdict, dataclass, field
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +24,38 @@ from bipedopt.constraints import LIMITS
 from bipedopt.exceptions import ParameterError
 
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
-           "binding", "source", "seconds", "iterations")
+           "binding", "source", "seconds", "iterations", "origin", "start", "start_cost",
+           "attempts", "restarts", "relax_round")
+"""The CSV columns after ``gait``; ``source`` is :attr:`SweepPoint.source` (words written
+from the typed fields after it; a file without them is read from ``source`` alone)."""
 LIMIT_FAMILIES = LIMITS
 """The limit families a sweep reports when they bind (:data:`bipedopt.constraints.LIMITS`)."""
+
+
+class Origin(Enum):
+    """How a sweep point's gait was reached (the start of the solve whose record it keeps)."""
+
+    SEED = "seed"
+    """Cold (the built-in guess): a chain's middle speed, or a walk's first speed when the
+    middle one failed."""
+    WARM = "warm"
+    """Warm from the neighbour ``start`` (a step of a chain's walk)."""
+    RETRY = "retry"
+    """Warm from the walk's last optimal gait, after the neighbour's start found nothing."""
+    RESTART = "restart"
+    """Cold, after the warm start(s) found nothing."""
+    SEED_RETRY = "seed retry"
+    """A chain seed whose cold solve failed, solved again warm from a walk's first speed."""
+    RELAX = "relax"
+    """Warm from the optimal neighbour ``start`` in relaxation round ``relax_round``."""
+    BISECTION = "bisect"
+    """Warm from the gait on one side of a range end being bisected."""
+
+
+_LEGACY = {"seed": Origin.SEED, "up": Origin.WARM, "down": Origin.WARM,
+           "retry": Origin.RETRY, "restart": Origin.RESTART, "seed retry": Origin.SEED_RETRY,
+           "bisect": Origin.BISECTION}
+"""The ``source`` words of a file without the typed columns, by origin."""
 
 
 @dataclass
@@ -38,11 +70,14 @@ class SweepPoint:
         limit_scale: λ* (<= 1 feasible).
         binding: the constraint families that bind (optimal: margin ~ 0) or stay
             violated (infeasible), most relevant first.
-        source: how it was solved (``"seed"``, ``"up"``, ``"down"``, ``"bisect"``;
-            ``"retry"``: warm from the walk's last optimal gait, ``"restart"``: from
-            the built-in guess; ``" (retry tried)"`` or ``" (restart tried)"``
-            appended when those found nothing better).
-        seconds, iterations: solve effort (every attempt: warm and restart).
+        origin: how the kept gait was reached (an :class:`Origin` or its value).
+        seconds, iterations: solve effort (every attempt the record counts).
+        start: the speed [m/s] of the gait the first attempt started from (None: cold).
+        start_cost: that gait's cost when it was optimal, else None. With ``start`` it
+            names the gait: relaxation solves a speed from a neighbour's record once.
+        attempts: the solves this record counts (the warm start, a retry, restarts).
+        restarts: how many of them were cold restarts.
+        relax_round: the relaxation round that solved it (0: before relaxation).
     """
 
     speed: float
@@ -52,24 +87,84 @@ class SweepPoint:
     ds_duration: float
     limit_scale: float
     binding: list[str]
-    source: str
+    origin: Origin
     seconds: float
     iterations: int
+    start: float | None = None
+    start_cost: float | None = None
+    attempts: int = 1
+    restarts: int = 0
+    relax_round: int = 0
+
+    def __post_init__(self):
+        self.origin = Origin(self.origin)
+
+    @property
+    def source(self) -> str:
+        """How it was solved, in words: origin, round, start, attempts (the CSV column)."""
+        words = self.origin.value
+        if self.origin is Origin.RELAX:
+            words += f" {self.relax_round}"
+        if self.start is not None:
+            words += f" from {self.start:.6f}"
+        if self.attempts > 1:
+            words += f" ({self.attempts} attempts, {self.restarts} cold)"
+        return words
 
     def row(self) -> dict:
         """The CSV row."""
         out = asdict(self)
-        out["binding"] = ";".join(self.binding)
+        out.update(binding=";".join(self.binding), origin=self.origin.value,
+                   source=self.source)
+        for name in ("start", "start_cost"):
+            out[name] = "" if out[name] is None else out[name]
         return out
 
     @classmethod
     def from_row(cls, row: dict) -> SweepPoint:
-        """Parse a CSV row."""
+        """Parse a CSV row (one without the typed columns from its ``source`` words).
+
+        Raises:
+            ParameterError: a ``source`` that names no :class:`Origin`.
+        """
+        typed = _typed_fields(row) if row.get("origin") else _legacy_fields(row["source"])
         return cls(speed=float(row["speed"]), status=row["status"], cost=float(row["cost"]),
                    step_length=float(row["step_length"]), ds_duration=float(row["ds_duration"]),
                    limit_scale=float(row["limit_scale"]),
-                   binding=[b for b in row["binding"].split(";") if b], source=row["source"],
-                   seconds=float(row["seconds"]), iterations=int(float(row["iterations"])))
+                   binding=[b for b in row["binding"].split(";") if b],
+                   seconds=float(row["seconds"]), iterations=int(float(row["iterations"])),
+                   **typed)
+
+
+def _optional(text) -> float | None:
+    return None if text in (None, "") else float(text)
+
+
+def _typed_fields(row: dict) -> dict:
+    """The typed fields of a row that has them."""
+    return {"origin": Origin(row["origin"]), "start": _optional(row.get("start")),
+            "start_cost": _optional(row.get("start_cost")),
+            "attempts": int(row.get("attempts") or 1), "restarts": int(row.get("restarts") or 0),
+            "relax_round": int(row.get("relax_round") or 0)}
+
+
+def _legacy_fields(source: str) -> dict:
+    """The typed fields read from the ``source`` words of a file without them.
+
+    ``"seed"``, ``"up"``/``"down"`` (warm), ``"retry"``, ``"restart"``, ``"seed retry"``,
+    ``"bisect"``, each perhaps followed by ``" (retry tried)"`` (two attempts) or
+    ``" (restart tried)"`` (two, one cold); ``"polish<round> <speed>..."`` is a
+    relaxation record of that round, ``start`` the speed its walk started from.
+    """
+    base, _, tried = source.partition(" (")
+    polish = re.fullmatch(r"polish(\d+) (\S+)", base)
+    if polish:
+        return {"origin": Origin.RELAX, "relax_round": int(polish[1]),
+                "start": float(polish[2])}
+    if base not in _LEGACY:
+        raise ParameterError("source", source, f"one of {sorted(_LEGACY)} or 'polish<n> <v>'")
+    restarts = int(tried.startswith("restart tried"))
+    return {"origin": _LEGACY[base], "attempts": 2 if tried else 1, "restarts": restarts}
 
 
 def _binding(sol) -> list[str]:
@@ -83,20 +178,43 @@ def _binding(sol) -> list[str]:
     return tight
 
 
-def _rank(p: SweepPoint) -> tuple[int, float]:
+def _solve_point(gait, speed, guess, knots, robot, origin: Origin, solver, options=None,
+                 relax_round: int = 0):
+    """Solve one speed from ``guess`` (None: the built-in guess); ``(point, sol)``.
+
+    The record names the start: ``guess``'s speed, and its cost if it is optimal.
+    """
+    t = time.perf_counter()
+    kw = {} if options is None else {"options": options}
+    sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess, **kw)
+    start = None if guess is None else float(guess.speed)
+    start_cost = float(guess.cost) if getattr(guess, "status", "") == "optimal" else None
+    point = SweepPoint(speed=float(speed), status=sol.status, cost=float(sol.cost),
+                       step_length=float(sol.step_length), ds_duration=float(sol.ds_duration),
+                       limit_scale=float(sol.limit_scale), binding=_binding(sol), origin=origin,
+                       seconds=time.perf_counter() - t, iterations=int(sol.stats["iterations"]),
+                       start=start, start_cost=start_cost, relax_round=relax_round)
+    return point, sol
+
+
+def _rank(p: SweepPoint) -> tuple:
     """Preference among records of one speed (smaller first).
 
-    Optimal (lower cost first), then infeasible (lower λ* first), then failed.
+    Optimal (lower cost first), then infeasible (lower λ* first), then failed; on a tie
+    the earlier relaxation round, then the lower start speed (cold first), so that the
+    choice does not depend on the order in which parallel units appended their records.
     """
     if p.status == "optimal":
-        return 0, p.cost
-    if p.status == "infeasible":
-        return 1, p.limit_scale if math.isfinite(p.limit_scale) else math.inf
-    return 2, 0.0
+        key = (0, p.cost)
+    elif p.status == "infeasible":
+        key = (1, p.limit_scale if math.isfinite(p.limit_scale) else math.inf)
+    else:
+        key = (2, 0.0)
+    return (*key, p.relax_round, -math.inf if p.start is None else p.start)
 
 
 def _unique(points: list[SweepPoint]) -> list[SweepPoint]:
-    """One record per speed: the best (see :func:`_rank`; the earlier one on a tie)."""
+    """One record per speed: the best (see :func:`_rank`; the earlier one on a full tie)."""
     by_speed: dict[float, SweepPoint] = {}
     for p in points:
         key = round(p.speed, 9)
@@ -130,12 +248,19 @@ class SweepResult:
         knots: knot counts.
         points: the solved speeds.
         missing: speeds that were asked for but not solved (interrupted sweep).
+        relaxation_rounds: the relaxation rounds the sweep ran (None: not relaxed, or
+            unknown; read from a CSV, the last round that has records).
+        relaxed_to_fixed_point: whether the relaxation ended because no speed could be
+            improved from a neighbour (False: it stopped at its round limit; None:
+            unknown).
     """
 
     gait: str
     knots: dict | None
     points: list[SweepPoint] = field(default_factory=list)
     missing: list[float] = field(default_factory=list)
+    relaxation_rounds: int | None = None
+    relaxed_to_fixed_point: bool | None = None
 
     def __post_init__(self):
         self.points = sorted(_unique(self.points), key=lambda p: p.speed)
@@ -232,7 +357,9 @@ class SweepResult:
         path = Path(path)
         path.write_text(json.dumps({
             "gait": self.gait, "knots": self.knots, "points": [p.row() for p in self.points],
-            "missing": self.missing, "feasible_intervals": self.feasible_intervals(),
+            "missing": self.missing, "relaxation_rounds": self.relaxation_rounds,
+            "relaxed_to_fixed_point": self.relaxed_to_fixed_point,
+            "feasible_intervals": self.feasible_intervals(),
             "binding_at_ends": self.binding_at_ends()}, indent=1))
         return path
 
@@ -245,13 +372,16 @@ class SweepResult:
         if path.suffix == ".json":
             data = json.loads(path.read_text())
             return cls(data["gait"], data.get("knots"),
-                       [SweepPoint.from_row(r) for r in data["points"]], data.get("missing", []))
+                       [SweepPoint.from_row(r) for r in data["points"]], data.get("missing", []),
+                       data.get("relaxation_rounds"), data.get("relaxed_to_fixed_point"))
         rows = _read_rows(path)
         gaits = sorted({r["gait"] for r in rows})
         if gait is None and len(gaits) > 1:
             raise ParameterError("gait", None, f"one of {gaits} (the file holds several gaits)")
         name = gait or (gaits[0] if gaits else "")
-        return cls(name, None, [SweepPoint.from_row(r) for r in rows if r["gait"] == name])
+        points = [SweepPoint.from_row(r) for r in rows if r["gait"] == name]
+        rounds = max((p.relax_round for p in points if p.origin is Origin.RELAX), default=None)
+        return cls(name, None, points, relaxation_rounds=rounds)
 
     def plot(self, ax=None, label: str | None = None, color=None):
         """Cost (8) against speed, feasible points filled, the others hollow.

@@ -4,7 +4,8 @@ Every finished point is appended to the CSV as soon as it is solved, under an ex
 lock (work units in several processes append to one file), and its solution is saved in
 ``<out>.solutions/`` (``<gait>_<speed>[tag].npz``). A re-run with the same ``out`` reads
 both back: the stored speeds are not solved again, and their solutions warm-start their
-neighbours.
+neighbours. A file written without the typed columns (:data:`COLUMNS`) is rewritten with
+them when a store opens it, so that the rows appended after it keep their columns.
 """
 
 from __future__ import annotations
@@ -29,24 +30,36 @@ class _Store:
         self.dir = self.path.with_name(self.path.name + ".solutions") if self.path else None
         if self.path is not None:
             self.dir.mkdir(parents=True, exist_ok=True)
-            if not self.path.exists() or self.path.stat().st_size == 0:
-                with self.path.open("w", newline="") as f:
-                    csv.DictWriter(f, fieldnames=["gait", *COLUMNS]).writeheader()
+            self.path.touch()
+            self._write_header()
+
+    def _write_header(self) -> None:
+        """Give an empty file the header, an older one the typed columns (under the lock)."""
+        with self.path.open("r+", newline="") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            header = f.readline()
+            if header.strip() != ",".join(["gait", *COLUMNS]):
+                f.seek(0)
+                rows = list(csv.DictReader(f)) if header else []
+                f.seek(0)
+                f.truncate()
+                writer = csv.DictWriter(f, fieldnames=["gait", *COLUMNS])
+                writer.writeheader()
+                for r in rows:
+                    if r.get("speed"):
+                        writer.writerow({"gait": r["gait"], **SweepPoint.from_row(r).row()})
+            f.flush()
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+    def records(self) -> list[SweepPoint]:
+        """Every stored record of this gait, in file order."""
+        if self.path is None:
+            return []
+        return [SweepPoint.from_row(r) for r in _read_rows(self.path) if r["gait"] == self.gait]
 
     def done(self) -> dict[float, SweepPoint]:
         """Rounded speed -> the best stored record of this gait."""
-        if self.path is None:
-            return {}
-        points = _unique([SweepPoint.from_row(r) for r in _read_rows(self.path)
-                          if r["gait"] == self.gait])
-        return {round(p.speed, 9): p for p in points}
-
-    def sources(self, prefix: str) -> dict[float, str]:
-        """Speed -> source of the rows whose source starts with ``prefix``."""
-        if self.path is None:
-            return {}
-        return {round(float(r["speed"]), 9): r["source"] for r in _read_rows(self.path)
-                if r["gait"] == self.gait and r["source"].startswith(prefix)}
+        return {round(p.speed, 9): p for p in _unique(self.records())}
 
     def solution_path(self, speed: float, tag: str = "") -> Path | None:
         """Where the solution at ``speed`` (of the record kind ``tag``) is saved."""

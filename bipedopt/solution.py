@@ -13,6 +13,7 @@ from bipedopt.exceptions import BipedOptError, ParameterError, SolutionFileError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.gait.motion import GaitMotion, PhaseSamples
 from bipedopt.gait.transcription import Knots, ProblemOptions
+from bipedopt.optimize.starts import StartSpec
 
 STATUSES = ("optimal", "infeasible", "failed")
 FORMAT = "bipedopt.GaitSolution/2"
@@ -35,6 +36,51 @@ class WarmStart:
     lam_g: np.ndarray | None = None
     problem: object = field(default=None, repr=False)
     companion: object = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class LocalOptimum:
+    """One distinct end point of a multi-start solve (``optimize_gait(starts=...)``).
+
+    Two starts reach the same end point when their statuses agree and their costs and
+    step lengths agree within :data:`bipedopt.optimize.strategy.SAME_OPTIMUM` (relative).
+
+    Attributes:
+        start: the start that reached it first, in the order of the starts.
+        found_by: the names of every start that reached it (the first: ``start``'s).
+        status: ``"optimal"``, ``"infeasible"`` (a local minimum of λ* above 1) or
+            ``"failed"`` (where that solve stopped).
+        cost: criterion (8) [N^2.m.s].
+        step_length: d [m].
+        ds_duration: T_DS [s].
+        limit_scale: λ* (NaN if not computed).
+        iterations: IPOPT iterations of the first start's solve.
+        seconds: wall time of the first start's solve [s].
+    """
+
+    start: StartSpec
+    found_by: tuple[str, ...]
+    status: str
+    cost: float
+    step_length: float
+    ds_duration: float
+    limit_scale: float
+    iterations: int
+    seconds: float
+
+    def to_json(self) -> dict:
+        """This record as JSON-ready values (the start as its name and knobs)."""
+        return {"start": {"name": self.start.name, **self.start.knobs()},
+                "found_by": list(self.found_by), "status": self.status, "cost": self.cost,
+                "step_length": self.step_length, "ds_duration": self.ds_duration,
+                "limit_scale": self.limit_scale, "iterations": self.iterations,
+                "seconds": self.seconds}
+
+    @classmethod
+    def from_json(cls, data: dict) -> LocalOptimum:
+        """The record :meth:`to_json` wrote."""
+        return cls(**{**data, "start": StartSpec(**data["start"]),
+                      "found_by": tuple(data["found_by"])})
 
 
 @dataclass
@@ -79,6 +125,9 @@ class GaitSolution:
             (:class:`~bipedopt.gait.motion.PhaseSamples`), checked by certification.
         report: the certification (:class:`~bipedopt.VerificationReport`), if run.
         warm: solver state for warm starts (:class:`WarmStart`), None if not solved.
+        optima: of a multi-start solve (``optimize_gait(starts=...)``), every distinct
+            end point its starts reached (:class:`LocalOptimum`), the best first; empty
+            for a single start.
     """
 
     gait: str
@@ -109,6 +158,7 @@ class GaitSolution:
     nlp_samples: tuple[PhaseSamples, ...] = field(default=(), repr=False, compare=False)
     report: object = field(default=None, repr=False, compare=False)
     warm: WarmStart | None = field(default=None, repr=False, compare=False)
+    optima: tuple[LocalOptimum, ...] = field(default=(), repr=False, compare=False)
 
     @property
     def distribution(self) -> str:
@@ -216,6 +266,7 @@ class GaitSolution:
             "problem_options": dataclasses.asdict(self.problem_options),
             "nlp_sample_keys": [s.key for s in self.nlp_samples],
             "robot": _robot_meta(self.robot),
+            "optima": [o.to_json() for o in self.optima],
         }
         arrays = {"t": self.t, "q": self.q, "v": self.v, "a": self.a, "tau": self.tau,
                   "phase": self.phase.astype(str), "x": self.x,
@@ -304,4 +355,5 @@ def load_solution(path: str | Path) -> GaitSolution:
         a=arrays["a"], tau=arrays["tau"], phase=arrays["phase"], foot_wrench=wrench,
         impulses=impulses, margins=margins, stats=meta["stats"], knots=knots,
         x=arrays["x"], problem_options=problem_options_from(meta), robot=robot,
-        motion=motion, nlp_samples=samples, warm=warm)
+        motion=motion, nlp_samples=samples, warm=warm,
+        optima=tuple(LocalOptimum.from_json(o) for o in meta.get("optima", ())))

@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -53,6 +54,7 @@ from bipedopt.optimize.ipopt import WARM_IPOPT as WARM_IPOPT
 from bipedopt.optimize.ipopt import Result, Solvers
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
 from bipedopt.optimize.refine import transfer, warm_point
+from bipedopt.optimize.starts import StartSpec
 from bipedopt.solution import GaitSolution, WarmStart
 
 _Solvers = Solvers  # (the names under which other modules import them)
@@ -114,7 +116,8 @@ def _check_speed(v) -> float:
 
 def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                   initial_guess=None, distribution: str = "qp",
-                  options: SolveOptions | None = None) -> GaitSolution:
+                  options: SolveOptions | None = None, starts=None,
+                  executor: Executor | None = None) -> GaitSolution:
     """Optimal periodic step of ``gait`` at walking speed ``v``.
 
     Args:
@@ -125,20 +128,39 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         knots: spline knots per phase: None (the paper's), ``Knots(ss, ds)``,
             ``{"ss": n, "ds": m}`` or ``(ss, ds)``.
         initial_guess: a :class:`GaitSolution` (e.g. at a neighbouring speed, same
-            gait and knots, or coarser nested knots) or a decision vector; default:
-            the built-in guess (:mod:`bipedopt.optimize.guess`).
+            gait and knots, or coarser nested knots), a decision vector, or a built-in
+            start (:class:`~bipedopt.optimize.starts.StartSpec`, solved as the built-in
+            guess is); default: the built-in guess (:mod:`bipedopt.optimize.guess`).
         distribution: ``"qp"`` or ``"paper"`` (see :class:`ProblemOptions`).
         options: :class:`SolveOptions`.
+        starts: solve from several built-in starts and keep the best certified gait
+            (:mod:`bipedopt.optimize.strategy`): a count k (the first k of
+            :func:`~bipedopt.optimize.starts.builtin_starts`, 1 .. 16) or a list of
+            :class:`~bipedopt.optimize.starts.StartSpec`. Each start runs this module's
+            strategy (cold); the result is the best (optimal before infeasible before failed;
+            then the lowest cost, or the lowest λ*) and lists every distinct end point
+            in ``optima``. None: the built-in guess alone.
+        executor: a ``concurrent.futures.Executor`` that solves the starts in parallel
+            (only with ``starts``; a process pool needs a picklable ``robot``); None:
+            one after the other in this process.
 
     Returns:
         A :class:`GaitSolution`; an infeasible speed is a result with
         ``status == "infeasible"``, not an exception.
 
     Raises:
-        ParameterError: v is not a finite positive number; bad knots.
+        ParameterError: v is not a finite positive number; bad knots; bad ``starts``
+            (not a count in 1 .. 16 nor a list of StartSpec, or given with
+            ``initial_guess``); an ``executor`` without ``starts``.
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = _check_speed(v)
+    if starts is not None or executor is not None:
+        from bipedopt.optimize.strategy import multi_start
+
+        return multi_start(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
+                           distribution=distribution, options=options, starts=starts,
+                           executor=executor)
     return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
 
@@ -457,10 +479,12 @@ def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOpti
 def _start(problem: GaitProblem, guess, v: float):
     """Initial decision vector, whether it is a warm start, and warm-start multipliers.
 
+    A built-in start (None: the reference, or a :class:`StartSpec`) is not a warm start.
+
     Multipliers are carried only from a solution of this very problem (same rows).
     """
-    if guess is None:
-        return builtin_guess(problem, v), False, None
+    if guess is None or isinstance(guess, StartSpec):  # (a built-in start: solved cold)
+        return builtin_guess(problem, v, guess), False, None
     if isinstance(guess, GaitSolution):
         if guess.lam_g is None or guess.gait != problem.gait.name:  # (transfer says why)
             return np.clip(transfer(guess, problem), problem.lbx, problem.ubx), True, None

@@ -46,16 +46,17 @@ class LocalOptimum:
     step lengths agree within :data:`bipedopt.optimize.strategy.SAME_OPTIMUM` (relative).
 
     Attributes:
-        start: the start that reached it first, in the order of the starts.
-        found_by: the names of every start that reached it (the first: ``start``'s).
+        start: the start whose solve the record keeps: of the starts that reached it,
+            the one with the lowest cost (or λ*), the earliest of equals.
+        found_by: the names of every start that reached it, in the order of the starts.
         status: ``"optimal"``, ``"infeasible"`` (a local minimum of λ* above 1) or
             ``"failed"`` (where that solve stopped).
         cost: criterion (8) [N^2.m.s].
         step_length: d [m].
         ds_duration: T_DS [s].
         limit_scale: λ* (NaN if not computed).
-        iterations: IPOPT iterations of the first start's solve.
-        seconds: wall time of the first start's solve [s].
+        iterations: IPOPT iterations of ``start``'s solve.
+        seconds: wall time of ``start``'s solve [s].
     """
 
     start: StartSpec

@@ -185,13 +185,14 @@ def test_the_best_run_is_optimal_then_cheapest_then_infeasible_by_lambda(guess_s
 def test_distinct_optima_group_within_the_tolerance_in_cost_and_step(guess_solution):
     g = guess_solution
     tol = strategy.SAME_OPTIMUM
-    runs = [_run(g, "a", "optimal", 1000.0), _run(g, "b", "optimal", 1000.0 * (1 + tol / 2)),
+    runs = [_run(g, "a", "optimal", 1000.0), _run(g, "b", "optimal", 1000.0 * (1 - tol / 2)),
             _run(g, "c", "optimal", 1000.0 * (1 + 3 * tol)),
             _run(g, "d", "optimal", 1000.0, d=0.3 * (1 + 3 * tol)),
             _run(g, "e", "infeasible", 1000.0, lam=1.05), _run(g, "f", "optimal", 900.0)]
     optima = strategy.collect_optima(runs)
     assert [o.found_by for o in optima] == [("f",), ("a", "b"), ("d",), ("c",), ("e",)]
-    assert optima[1].cost == 1000.0 and optima[1].start.name == "a"
+    assert optima[1].cost == 1000.0 * (1 - tol / 2) and optima[1].start.name == "b"
+    assert optima[0].start.name == runs[strategy.pick_best(runs)].spec.name
     assert all(o.iterations == 7 and o.seconds == 1.5 for o in optima)
 
 

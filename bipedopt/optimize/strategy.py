@@ -174,7 +174,9 @@ def collect_optima(runs: list[StartRun]) -> tuple[LocalOptimum, ...]:
     """Every distinct end point of ``runs``, the best first.
 
     Runs are grouped in the starts' order: a run joins the first group whose first run
-    it matches (:func:`same_optimum`), whose numbers the record keeps.
+    it matches (:func:`same_optimum`). A group's record keeps the numbers of its best
+    run (:func:`rank`; of equals, the earliest), so that the first record is the
+    solution :func:`pick_best` returns.
     """
     groups: list[list[StartRun]] = []
     for run in runs:
@@ -183,7 +185,7 @@ def collect_optima(runs: list[StartRun]) -> tuple[LocalOptimum, ...]:
             groups.append([run])
         else:
             group.append(run)
-    groups.sort(key=lambda g: rank(g[0].solution))  # (stable: equals keep the start order)
+    groups.sort(key=lambda g: rank(g[pick_best(g)].solution))  # (stable: equals keep order)
     return tuple(_optimum(g) for g in groups)
 
 
@@ -200,14 +202,14 @@ def with_optima(best: StartRun, optima: tuple[LocalOptimum, ...], runs: list[Sta
 
 
 def _optimum(group: list[StartRun]) -> LocalOptimum:
-    first = group[0]
-    sol = first.solution
-    return LocalOptimum(start=first.spec, found_by=tuple(r.spec.name for r in group),
+    best = group[pick_best(group)]
+    sol = best.solution
+    return LocalOptimum(start=best.spec, found_by=tuple(r.spec.name for r in group),
                         status=sol.status, cost=float(sol.cost),
                         step_length=float(sol.step_length),
                         ds_duration=float(sol.ds_duration),
                         limit_scale=float(sol.limit_scale),
-                        iterations=int(sol.stats["iterations"]), seconds=first.seconds)
+                        iterations=int(sol.stats["iterations"]), seconds=best.seconds)
 
 
 def _close(a: float, b: float) -> bool:

@@ -11,11 +11,16 @@ certification check is checked where it says,
 * ``samples``: at the NLP's samples, the dynamics residual of the claimed torques and
   wrenches, and that the claimed double-support wrenches are the distribution QP's;
 * ``grid``: on a grid much finer than the NLP's samples, with the wrenches recomputed
-  (one foot: the base rows; two feet: the QP under the printed limits): the Table IV
+  (one foot: the base rows; two feet: the QP under the Table IV limits): the Table IV
   limits, the URDF joint limits, the contact rows, the closure of the chain, clearance and
   knee flexion;
 * ``events``: at each impact, eqs. (3)-(6), the impulses (30)-(31), touch-down and
   take-off velocities, the next phase's start, and periodicity (eq. 7).
+
+The Table IV limits (torque, velocity, power; in the distribution QP too) are those the
+gait was solved under: the printed limits times a *limit scale* s -- 1 for an optimal
+gait, λ* for an infeasible one (the gait at the smallest feasible scale). The report
+records the scale it checked (:attr:`VerificationReport.limit_scale`).
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ class VerificationReport:
             tolerance, in grid order.
         grid_values: grid family -> its value at every grid sample (``grid_points`` order).
         grid_points: (phase key, tau) of every grid sample.
+        limit_scale: the scale s of the Table IV limits checked (1: the printed limits).
     """
 
     checks: dict[str, Check] = field(default_factory=dict)
@@ -79,6 +85,7 @@ class VerificationReport:
     violations: dict[str, list[tuple[str, float, float]]] = field(default_factory=dict)
     grid_values: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     grid_points: list[tuple[str, float]] = field(default_factory=list, repr=False)
+    limit_scale: float = 1.0
 
     def violation_samples(self, families=SAMPLED, per_phase: int = 4) -> set[tuple[str, float]]:
         """(phase key, tau) of the worst local violations of the failing sampled families.
@@ -115,7 +122,9 @@ class VerificationReport:
                 for c in self.checks.values() if not c.passed]
 
     def __str__(self) -> str:
-        lines = [f"verification on {self.n} samples: {'PASSED' if self.passed else 'FAILED'}"]
+        scaled = "" if self.limit_scale == 1.0 else f" at limit scale {self.limit_scale:.4f}"
+        lines = [f"verification on {self.n} samples{scaled}: "
+                 f"{'PASSED' if self.passed else 'FAILED'}"]
         for c in self.checks.values():
             lines.append(f"  {'ok  ' if c.passed else 'FAIL'} {c.name:<13} {c.value:11.3e} "
                          f"(tol {c.tol:.1e} {c.unit}) {c.where}")
@@ -133,32 +142,57 @@ def _spread(points, count: int) -> list[float]:
     return chosen
 
 
-def verify(solution, n: int = 2000) -> VerificationReport:
+def verify(solution, n: int = 2000, limit_scale: float | None = None) -> VerificationReport:
     """Certify ``solution`` on a grid of about ``n`` samples per step.
 
     Args:
         solution: a :class:`~bipedopt.GaitSolution` (its ``motion``, ``nlp_samples`` and
-            ``problem_options`` are read).
+            ``problem_options`` are read; ``status`` and ``limit_scale`` for the default
+            scale).
         n: number of grid samples (at least 10 x the NLP's constraint samples is
             advised; the default is ~40 x the paper's).
+        limit_scale: the scale s of the Table IV torque, velocity and power limits to
+            check against (the limit families on the grid, the distribution QP on the grid
+            and at the NLP's samples; every other family is unscaled). Default
+            (:func:`judged_scale`): the scale the gait was solved at -- ``solution.limit_scale``
+            (λ*) for an infeasible solution, 1 (the printed limits) otherwise.
 
     Returns:
-        The :class:`VerificationReport`; ``report.passed`` tells whether all holds.
+        The :class:`VerificationReport`; ``report.passed`` tells whether all holds, and
+        ``report.limit_scale`` at which scale.
 
     Raises:
-        ParameterError: the solution carries no motion to certify.
+        ParameterError: the solution carries no motion to certify, or ``limit_scale`` is
+            not a positive number.
     """
     motion = getattr(solution, "motion", None)
     if motion is None:
         raise ParameterError("solution", type(solution).__name__,
                              "a GaitSolution with its motion (from optimize_gait or "
                              "load_solution)")
-    report = VerificationReport(n=n)
-    check_samples(report, motion, solution.nlp_samples, solution.problem_options)
-    check_grid(report, [phase_grid(motion, i, n, solution.problem_options.distribution)
+    s = judged_scale(solution) if limit_scale is None else limit_scale
+    numeric = isinstance(s, int | float | np.number) and not isinstance(s, bool)
+    if not (numeric and np.isfinite(s) and s > 0):
+        raise ParameterError("limit_scale", s, "a finite number > 0 (1: the printed limits)")
+    s = float(s)
+    report = VerificationReport(n=n, limit_scale=s)
+    check_samples(report, motion, solution.nlp_samples, solution.problem_options, s)
+    check_grid(report, [phase_grid(motion, i, n, solution.problem_options.distribution, s)
                         for i in range(len(motion.gait.phases))])
     check_events(report, motion)
     return report
+
+
+def judged_scale(solution) -> float:
+    """The limit scale a solution is judged at by default: the one it was solved at.
+
+    An infeasible solution is the gait at s = λ* (its ``limit_scale``, if finite); an
+    optimal or failed one was solved under the printed limits (s = 1).
+    """
+    s = getattr(solution, "limit_scale", np.nan)
+    if getattr(solution, "status", "") == "infeasible" and np.isfinite(s):
+        return float(s)
+    return 1.0
 
 
 def _worst(report: VerificationReport, fam, values, where, tol: float) -> None:
@@ -175,15 +209,26 @@ def _worst(report: VerificationReport, fam, values, where, tol: float) -> None:
     report.checks[fam.name] = Check(fam.name, float(values[k]), tol, label, fam.unit)
 
 
-def check_samples(report: VerificationReport, motion, claims, options) -> None:
-    """The families checked at the NLP's samples, on what the optimizer claims there."""
+def check_samples(report: VerificationReport, motion, claims, options,
+                  limit_scale: float = 1.0) -> None:
+    """The families checked at the NLP's samples, on what the optimizer claims there.
+
+    The families whose bounds are scaled Table IV limits (``family.scaled``) are judged at
+    ``limit_scale``.
+    """
     for fam in (f for f in FAMILIES if f.check == "samples"):
-        values, where = fam.sample_values(motion, claims, options)
+        scale = {"limit_scale": limit_scale} if fam.scaled else {}
+        values, where = fam.sample_values(motion, claims, options, **scale)
         _worst(report, fam, values, where, fam.tol(motion.robot))
 
 
-def phase_grid(motion, i: int, n: int, distribution: str = "qp") -> PhaseGrid:
-    """Phase ``i`` of ``motion`` on a grid of its share of ``n`` samples per step."""
+def phase_grid(motion, i: int, n: int, distribution: str = "qp",
+               limit_scale: float = 1.0) -> PhaseGrid:
+    """Phase ``i`` of ``motion`` on a grid of its share of ``n`` samples per step.
+
+    The double-support wrenches are the distribution QP's under the Table IV torque and
+    power limits times ``limit_scale``, as :meth:`GaitMotion.samples` computes them.
+    """
     robot = motion.robot
     phase = motion.gait.phases[i]
     m = max(MIN_SAMPLES, int(round(n * motion.durations[i] / motion.T)))
@@ -191,7 +236,8 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp") -> PhaseGrid:
     q, v, a = motion.phase_motion(i, tau)
     contacts = motion.contacts(i)
     C, row_families, _ = distribution_constraints(robot, contacts)
-    ds = motion.distributions(i, q, v, a, distribution, (robot.torque_limit, robot.power_limit))
+    limits = (limit_scale * robot.torque_limit, limit_scale * robot.power_limit)
+    ds = motion.distributions(i, q, v, a, distribution, limits)
     lam = np.array([dd.lam for dd in ds]).reshape(m, C.shape[1])
     anchors = motion.anchors(i)
     feet = [robot.frame_ids[s][p] for s, p in FOOT_POINTS]
@@ -211,7 +257,7 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp") -> PhaseGrid:
         labels=[f"{phase.name} t={t:.4f}s" for t in times], q=q, v=v, a=a,
         torque=np.array([dd.tau for dd in ds]), contact_rows=lam @ C.T,
         row_families=tuple(row_families), failing=[dd.failing for dd in ds], closure=closure,
-        heights=heights)
+        heights=heights, limit_scale=limit_scale)
 
 
 def check_grid(report: VerificationReport, grids: list[PhaseGrid]) -> None:

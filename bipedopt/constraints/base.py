@@ -104,6 +104,9 @@ class PhaseGrid:
             of its velocity and acceleration from zero [m, m/s, m/s^2].
         heights: heel and toe heights (m x 4, ``SIDES`` x heel, toe) [m]; +inf for the
             points on the ground at that sample.
+        limit_scale: the scale s of the Table IV limits the phase is judged against (the
+            distribution's and the limit families'): 1 for the printed limits, λ* for a
+            gait solved at s = λ*.
     """
 
     robot: object
@@ -121,6 +124,7 @@ class PhaseGrid:
     failing: list
     closure: np.ndarray
     heights: np.ndarray
+    limit_scale: float = 1.0
 
     @property
     def joint_velocity(self) -> np.ndarray:
@@ -167,6 +171,8 @@ class ConstraintFamily:
         sampled: a violation between the NLP's samples is fixed by adding samples there.
         group: families whose added samples are chosen together (one wrench's rows).
         limit: a limit of the walking problem, reported when it binds (sweeps, info).
+        scaled: its bounds are Table IV limits times the limit scale s (the NLP's parameter;
+            certification judges a gait at the scale it was solved at).
     """
 
     name: str = ""
@@ -178,6 +184,7 @@ class ConstraintFamily:
     sampled: bool = False
     group: str | None = None
     limit: bool = True
+    scaled: bool = False
 
     def tol(self, robot) -> float:
         """The certification tolerance for ``robot``."""
@@ -218,14 +225,15 @@ class ConstraintFamily:
 class JointLimitFamily(ConstraintFamily):
     """A Table IV limit per actuated joint, ``|value_j| <= limit_j``, certified on the grid.
 
-    The certification value is the largest ``|value_j| / limit_j - 1`` (a fraction of the
-    printed limit); the NLP keeps ``options.limit_margin`` of each limit free at its
-    samples, scaled by the limit scale s.
+    The certification value is the largest ``|value_j| / (s limit_j) - 1`` (a fraction of
+    the limit at the grid's limit scale s, :attr:`PhaseGrid.limit_scale`); the NLP keeps
+    ``options.limit_margin`` of each limit free at its samples, scaled by the same s.
     """
 
     unit = "(fraction of limit)"
     check = "grid"
     sampled = True
+    scaled = True
 
     def limits(self, robot) -> np.ndarray:
         """The printed limit of each actuated joint."""
@@ -252,8 +260,8 @@ class JointLimitFamily(ConstraintFamily):
                 -1.0, 1.0)
 
     def ratios(self, grid: PhaseGrid) -> np.ndarray:
-        """``|value| / limit`` per sample and joint."""
-        return np.abs(self.joint_values(grid)) / self.limits(grid.robot)
+        """``|value| / (s limit)`` per sample and joint (s: the grid's limit scale)."""
+        return np.abs(self.joint_values(grid)) / (grid.limit_scale * self.limits(grid.robot))
 
     def grid_values(self, grid: PhaseGrid) -> np.ndarray:
         """Worst violation per grid sample."""

@@ -24,10 +24,10 @@ class Distribution(ConstraintFamily):
     """The per-sample problem min ΓᵀΓ (eqs. (19), (26) with eq. (29)) gives the NLP's torques.
 
     Checked at the NLP's weighted double-support samples with ProxSuite, under the NLP's
-    limits: Table IV with the NLP's margin, met to the NLP's row tolerance (a gait pressed
-    against a limit leaves the QP a feasible set about that wide), a limit the NLP is within
-    :data:`NEAR_ACTIVE` of held at the NLP's value. Only for ``distribution="qp"``: the
-    paper's closed form is the NLP's own expression.
+    limits: Table IV times the limit scale s with the NLP's margin, met to the NLP's row
+    tolerance (a gait pressed against a limit leaves the QP a feasible set about that wide),
+    a limit the NLP is within :data:`NEAR_ACTIVE` of held at the NLP's value. Only for
+    ``distribution="qp"``: the paper's closed form is the NLP's own expression.
     """
 
     name = "distribution"
@@ -37,15 +37,20 @@ class Distribution(ConstraintFamily):
     kind = "equality"
     check = "samples"
     limit = False
+    scaled = True
 
-    def sample_values(self, motion, claims, options):
-        """Largest torque difference per weighted double-support sample, and its location."""
+    def sample_values(self, motion, claims, options, limit_scale: float = 1.0):
+        """Largest torque difference per weighted double-support sample, and its location.
+
+        ``limit_scale``: the scale s of the limits the NLP was solved at (its limits are
+        ``s (1 - margin)`` times Table IV).
+        """
         robot = motion.robot
         act = robot.actuated_v
         values, where = [], []
         if options.distribution != "qp":
             return values, where
-        keep = (1.0 - options.limit_margin) * (1.0 + ROW_TOLERANCE)
+        keep = limit_scale * (1.0 - options.limit_margin) * (1.0 + ROW_TOLERANCE)
         for i, s in enumerate(claims):
             contacts = motion.contacts(i)
             if len(contacts) < 2:

@@ -79,6 +79,9 @@ class GaitSolution:
             (:class:`~bipedopt.gait.motion.PhaseSamples`), checked by certification.
         report: the certification (:class:`~bipedopt.VerificationReport`), if run.
         warm: solver state for warm starts (:class:`WarmStart`), None if not solved.
+        limit_scale_samples: λ* at the NLP's samples alone; ``limit_scale`` differs from it
+            when certification of the gait at s = λ* added samples (an infeasible speed
+            whose gait at that λ* violates the scaled limits between the samples).
     """
 
     gait: str
@@ -109,6 +112,7 @@ class GaitSolution:
     nlp_samples: tuple[PhaseSamples, ...] = field(default=(), repr=False, compare=False)
     report: object = field(default=None, repr=False, compare=False)
     warm: WarmStart | None = field(default=None, repr=False, compare=False)
+    limit_scale_samples: float = float("nan")
 
     @property
     def distribution(self) -> str:
@@ -207,7 +211,8 @@ class GaitSolution:
             "gait": self.gait, "speed": self.speed, "status": self.status,
             "message": self.message, "cost": self.cost, "step_length": self.step_length,
             "duration": self.duration, "ds_duration": self.ds_duration,
-            "limit_scale": self.limit_scale, "violated": self.violated,
+            "limit_scale": self.limit_scale, "limit_scale_samples": self.limit_scale_samples,
+            "violated": self.violated,
             "impulses": [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
                           for k, v in imp.items()} for imp in self.impulses],
             "margins": self.margins, "stats": self.stats,
@@ -304,4 +309,5 @@ def load_solution(path: str | Path) -> GaitSolution:
         a=arrays["a"], tau=arrays["tau"], phase=arrays["phase"], foot_wrench=wrench,
         impulses=impulses, margins=margins, stats=meta["stats"], knots=knots,
         x=arrays["x"], problem_options=problem_options_from(meta), robot=robot,
-        motion=motion, nlp_samples=samples, warm=warm)
+        motion=motion, nlp_samples=samples, warm=warm,
+        limit_scale_samples=meta.get("limit_scale_samples", meta["limit_scale"]))

@@ -1,7 +1,8 @@
 """Certification at a limit scale: ``verify(solution, limit_scale=s)`` and a certified λ*.
 
-The tests judge the built-in guess (no solver run) at several scales against references
-computed from its dense samples and its NLP claims.
+Fast tests judge the built-in guess (no solver run) at several scales against references
+computed from its dense samples and its NLP claims; the ``slow`` test solves an
+infeasible speed and checks that its λ* holds between the NLP's samples.
 """
 
 import dataclasses
@@ -10,9 +11,10 @@ import numpy as np
 import pytest
 from solutions import guess_solution
 
-from bipedopt import verify
+from bipedopt import optimize_gait, verify
 from bipedopt.constraints.distribution import ROW_TOLERANCE
 from bipedopt.exceptions import ParameterError
+from bipedopt.optimize.cache import problem_of
 
 N = 300  # the guess's dense samples: verify on as many shares their grid
 
@@ -91,3 +93,30 @@ def test_the_distribution_check_uses_the_nlps_limits_at_the_scale(guess):
                     (np.abs(tau * omega) / (keep * robot.power_limit)).max())
     assert verify(guess, n=N, limit_scale=1.01 * s_min).checks["distribution"].passed
     assert not verify(guess, n=N, limit_scale=0.99 * s_min).checks["distribution"].passed
+
+
+# -- an infeasible speed (slow) ----------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_an_infeasible_speeds_limit_scale_holds_between_the_samples():
+    """Flat-foot 0.8 m/s is infeasible; the gait at the λ* of the NLP's samples exceeds
+    the limits at that scale between them (the knee and ankle torques), so certification
+    added samples there and re-solved λ*. Reference: :func:`verify` at the returned λ* on
+    a grid finer than the one used inside, and the NLP's rows at that scale."""
+    v = 0.8
+    sol = optimize_gait(v, "flat-foot")
+    assert sol.status == "infeasible", sol.message
+    assert sol.limit_scale > 1.0 and sol.report.limit_scale == sol.limit_scale
+    assert sol.report.passed, str(sol.report)
+    report = verify(sol, n=3000)
+    assert report.limit_scale == sol.limit_scale and report.passed, str(report)
+    problem = problem_of(sol)[0]
+    assert problem.options.extra_samples  # certification added samples for λ*
+    g = np.array(problem.functions["g"](sol.x, [v, sol.limit_scale])).ravel()
+    assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
+    # both values are reported: the certified one and the NLP samples' one
+    assert 1.0 < sol.limit_scale_samples != sol.limit_scale
+    assert f"λ* = {sol.limit_scale:.4f}" in sol.message
+    assert f"at the NLP's samples alone λ* = {sol.limit_scale_samples:.4f}" in sol.message
+    assert "certified on the dense grid" in sol.message

@@ -420,7 +420,9 @@ def test_near_the_limits_the_limit_scale_comes_first(solved, monkeypatch):
 
     past = optimize_gait(0.97, "heel-toe", initial_guess=scale_first)
     assert past.status == "infeasible" and past.limit_scale > 1.0
-    assert [s["stage"] for s in past.stats["stages"]] == ["limit scale warm"]
+    stages = [s["stage"] for s in past.stats["stages"]]  # (then λ* certified, if need be)
+    assert stages[0] == "limit scale warm"
+    assert all(s.startswith("limit scale +") for s in stages[1:]), stages
     problem = problem_of(past)[0]
     g = np.array(problem.functions["g"](past.x, [0.97, past.limit_scale])).ravel()
     assert np.all(g >= problem.lbg - 1e-6) and np.all(g <= problem.ubg + 1e-6)
@@ -437,7 +439,9 @@ def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     (from the cost stage's last iterate IPOPT reaches 1.492, from the guess 1.509)."""
     v = 1.1
     scale_first = optimize_gait(v, "flat-foot", options=SolveOptions(scale_first=True))
-    assert [s["stage"] for s in scale_first.stats["stages"]] == ["limit scale"]
+    stages = [s["stage"] for s in scale_first.stats["stages"]]  # (then λ* certified)
+    assert stages[0] == "limit scale"
+    assert all(s.startswith("limit scale +") for s in stages[1:]), stages
     default = optimize_gait(v, "flat-foot")
     assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
     for sol in (scale_first, default):

@@ -17,13 +17,17 @@ Table IV limits are multiplied by a *limit scale* s, an NLP parameter:
    (feasible) gait and multipliers. If λ* > 1 the speed is infeasible: the result
    carries λ*, the gait found at s = λ* and the families violated under the printed
    limits.
-4. The result is certified by :func:`bipedopt.verify`; where a sampled family fails
-   between samples, samples are added there and the problem re-solved (warm; the
-   refined NLP's derivatives reuse the first one's per-sample kernels,
+4. The result is certified by :func:`bipedopt.verify`, at the limits it was solved at
+   (the printed ones; λ* times them for an infeasible speed); where a sampled family
+   fails between samples, samples are added there and the problem re-solved -- the cost,
+   or λ* (warm; the refined NLP's derivatives reuse the first one's per-sample kernels,
    :mod:`bipedopt.optimize.kernels`; :mod:`bipedopt.optimize.certify`). Only a passing
-   report gives ``status == "optimal"``. If a re-solve with added samples fails, λ* on
-   that refined NLP tells why: above 1, the speed is infeasible once the constraints
-   hold there too (the result carries that λ* and gait); otherwise ``"failed"``.
+   report gives ``status == "optimal"``; an infeasible speed's λ* is the certified one
+   (``limit_scale_samples`` keeps the NLP-sample value). If a re-solve of the cost with
+   added samples fails, λ* on that refined NLP tells why: above 1, the speed is
+   infeasible once the constraints hold there too (the result carries that λ* and gait,
+   certified in turn); otherwise ``"failed"``. The λ* <= 1 of an optimal gait is that of
+   the certified NLP at its samples, not checked between them.
 
 :class:`GaitSolve` holds one call's state, one method per stage; :meth:`GaitSolve.run`
 makes every decision between them. The IPOPT plumbing is :mod:`bipedopt.optimize.ipopt`.
@@ -43,7 +47,7 @@ from bipedopt.gait.catalog import get_gait
 from bipedopt.optimize.cache import cached_problem, default_robot, problem_of
 from bipedopt.optimize.certify import FINE_SAMPLE_GRID as FINE_SAMPLE_GRID
 from bipedopt.optimize.certify import SAMPLE_GRID as SAMPLE_GRID
-from bipedopt.optimize.certify import Certification, certify, snap
+from bipedopt.optimize.certify import Certification, certify, distributed_at_scale, snap
 from bipedopt.optimize.evaluate import claims_of, motion_of
 from bipedopt.optimize.guess import initial_guess as builtin_guess
 from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
@@ -216,6 +220,8 @@ class GaitSolve:
         # (a speed solved at the printed limits gets λ* after its certification, on the
         # certified problem: one IPOPT solver fewer when certification adds samples)
         sol = self.assemble(best, companion)
+        if sol.status == "infeasible":
+            return self.certified_limit_scale(sol, companion)
         state = (self.problem, companion) if _converged(companion) else None
         if not _converged(best):
             return _finish(sol, companion=state)
@@ -330,9 +336,7 @@ class GaitSolve:
         if _converged(best):
             x, status, message = best.x, "optimal", "solved: " + self.summary()
         elif _converged(companion) and limit_scale > 1.0:
-            x, status = companion.x, "infeasible"
-            message = (f"infeasible under the printed limits: the limits must be scaled by "
-                       f"λ* = {limit_scale:.4f} (gait shown at that scale)")
+            x, status, message = companion.x, "infeasible", _infeasible_message(limit_scale)
         else:
             x = companion.x if _converged(companion) else (
                 best.x if best is not None else self.x0)
@@ -355,9 +359,11 @@ class GaitSolve:
 
         On the certified problem from the certified gait, feasible at the printed limits;
         or, when a re-solve with added samples failed, on that refined problem: its λ*
-        tells a speed infeasible under the added rows (λ* > 1) from a solver failure.
-        Not solved again when the start went through λ* and certification added no
-        samples (``companion``, the λ* solve so far, is on the certified problem).
+        tells a speed infeasible under the added rows (λ* > 1, then certified at that
+        scale: :meth:`certified_limit_scale`) from a solver failure. Not solved again when
+        the start went through λ* and certification added no samples (``companion``, the
+        λ* solve so far, is on the certified problem). A λ* <= 1 holds at the NLP's
+        samples: the gait at that scale is not certified between them.
         """
         unsolved = cert.unsolved if self.options.fallback else None
         final = cert.solution.warm.problem if unsolved is None else unsolved
@@ -371,30 +377,64 @@ class GaitSolve:
         else:  # (feasible but for the added rows)
             res = self.limit_scale(np.clip(transfer(sol, final), final.lbx, final.ubx), 1.0,
                                    on=final, near=True)
-        if res.success:
-            companion = (final, res)
-            if unsolved is not None and res.scale > 1.0:
-                sol, dual, report = self.infeasible_with_samples(cert, final, res), None, None
         self.stats["solve_seconds"] += time.perf_counter() - t_scale
         self.stats["iterations"] = self.iterations()
+        if res.success and unsolved is not None and res.scale > 1.0:
+            return self.infeasible_with_samples(cert, final, res)
+        if res.success:
+            companion = (final, res)
         return _finish(sol, companion=companion, dual=dual, report=report)
 
     def infeasible_with_samples(self, cert: Certification, final: GaitProblem,
                                 res: Result) -> GaitSolution:
-        """The gait at λ* > 1 of the refined problem whose re-solve failed."""
+        """The gait at λ* > 1 of the refined problem whose re-solve failed, certified."""
         was = cert.solution.limit_scale
         before = f"without them λ* was {was:.4f}, and " if math.isfinite(was) else ""
-        message = (f"infeasible under the printed limits: with the samples "
-                   f"certification added, the limits must be scaled by λ* = "
-                   f"{res.scale:.4f} (gait shown at that scale; {before}"
-                   f"certification failed: {'; '.join(cert.report.failures())})")
-        return self.solution(final, res.x, "infeasible", message, res.scale)
+        lead = "with the samples certification added, "
+        notes = (f"{before}certification failed: {'; '.join(cert.report.failures())}",)
+        sol = self.solution(final, res.x, "infeasible",
+                            _infeasible_message(res.scale, lead, notes), res.scale)
+        return self.certified_limit_scale(sol, res, lead, notes)
+
+    def certified_limit_scale(self, sol: GaitSolution, res: Result, lead: str = "",
+                              notes: tuple[str, ...] = ()) -> GaitSolution:
+        """The infeasible ``sol`` (the gait at s = λ* of the λ* solve ``res``), certified.
+
+        Verified at s = λ*; where a sampled family fails between samples, λ* is re-solved
+        with samples added there (:func:`~bipedopt.optimize.certify.certify`), so the
+        result's λ* holds between the samples too. Its ``limit_scale_samples`` is the
+        λ* of ``res`` (at the NLP's samples); a certification that fails is stated in
+        the message and the report, the status stays ``"infeasible"``.
+
+        Args:
+            sol: the solution at s = λ*, status ``"infeasible"``.
+            res: the converged λ* solve it is the gait of.
+            lead: how the message introduces λ* (:func:`_infeasible_message`).
+            notes: what the message adds after λ*, before the certification's note.
+        """
+        t_cert = time.perf_counter()
+        cert = certify(sol, (res.lam_x, res.lam_g), self)
+        self.stats["certify_seconds"] = (self.stats.get("certify_seconds", 0.0)
+                                         + time.perf_counter() - t_cert)
+        final, last = cert.solution, cert.result or res
+        note = _certification_note(res.scale, cert)
+        message = _infeasible_message(final.limit_scale, lead, (*notes, note))
+        return _finish(replace(final, message=message),
+                       companion=(final.warm.problem, last), report=cert.report,
+                       sample_scale=res.scale)
 
     # -- what the stages share ------------------------------------------------------------
 
     def solution(self, problem: GaitProblem, x, status: str, message: str,
                  limit_scale: float) -> GaitSolution:
-        """The solution of ``problem`` at ``x`` (:func:`make_solution`), with :attr:`stats`."""
+        """The solution of ``problem`` at ``x`` (:func:`make_solution`), with :attr:`stats`.
+
+        An infeasible one, the gait at s = λ*, takes the distribution QP's double-support
+        wrenches at that scale (:func:`~bipedopt.optimize.certify.distributed_at_scale`):
+        the λ* solve leaves them anywhere in their feasible set.
+        """
+        if status == "infeasible":
+            x = distributed_at_scale(problem, x, self.v, limit_scale)
         return make_solution(problem, x, self.v, status, message, limit_scale, self.stats,
                              self.options.samples)
 
@@ -417,7 +457,28 @@ def _converged(res: Result | None) -> bool:
     return res is not None and res.success
 
 
-def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None) -> GaitSolution:
+def _infeasible_message(scale: float, lead: str = "", notes: tuple[str, ...] = ()) -> str:
+    """The message of an infeasible result: λ* (introduced by ``lead``) and ``notes``."""
+    detail = "; ".join(("gait shown at that scale", *notes))
+    return (f"infeasible under the printed limits: {lead}the limits must be scaled by "
+            f"λ* = {scale:.4f} ({detail})")
+
+
+def _certification_note(sample_scale: float, cert: Certification) -> str:
+    """What the certification of the gait at λ* found, for the message."""
+    samples = ("" if cert.result is None else
+               f" (at the NLP's samples alone λ* = {sample_scale:.4f}; samples added where "
+               f"that gait failed between them)")
+    if cert.report.passed:
+        return "certified on the dense grid at that scale" + samples
+    unsolved = ("; re-solving λ* with the samples it added failed"
+                if cert.unsolved is not None else "")
+    return (f"λ* holds at the NLP's samples only{samples}: certification at that scale "
+            f"failed: {'; '.join(cert.report.failures())}{unsolved}")
+
+
+def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None,
+            sample_scale: float | None = None) -> GaitSolution:
     """The final solution: ``sol`` with the solver's state and the certification.
 
     Args:
@@ -425,19 +486,24 @@ def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None) -> Gai
         companion: the last converged λ* solve, ``(problem, Result)``: a warm start of
             the next speed's λ*; the solution's ``limit_scale`` is its λ*.
         dual: the multipliers ``(lam_x, lam_g)`` at ``sol.x``, for a warm start.
-        report: the certification of ``sol``; if it failed, the status is ``"failed"``
-            (only a passing report gives ``"optimal"``) and the message says why.
+        report: the certification of ``sol``; if an optimal solution's failed, the status
+            is ``"failed"`` (only a passing report gives ``"optimal"``) and the message
+            says why; an infeasible solution's message says so itself.
+        sample_scale: λ* at the NLP's samples before certification added samples for it
+            (``limit_scale_samples``; default: the companion's λ*).
     """
     changes: dict = {}
     if report is not None:
         changes["report"] = report
-        if not report.passed:
+        if not report.passed and sol.status == "optimal":
             changes["status"] = "failed"
             changes["message"] = (sol.message + "; certification failed: "
                                   + "; ".join(report.failures()))
     lam_x, lam_g = dual if dual is not None else (sol.lam_x, sol.lam_g)
     if companion is not None:
         changes["limit_scale"] = companion[1].scale
+        changes["limit_scale_samples"] = (companion[1].scale if sample_scale is None
+                                          else sample_scale)
     changes["warm"] = WarmStart(lam_x, lam_g, sol.warm.problem,
                                 companion if companion is not None else sol.companion)
     return replace(sol, **changes)

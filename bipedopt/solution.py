@@ -129,6 +129,9 @@ class GaitSolution:
         optima: of a multi-start solve (``optimize_gait(starts=...)``), every distinct
             end point its starts reached (:class:`LocalOptimum`), the best first; empty
             for a single start.
+        limit_scale_samples: λ* at the NLP's samples alone; ``limit_scale`` differs from it
+            when certification of the gait at s = λ* added samples (an infeasible speed
+            whose gait at that λ* violates the scaled limits between the samples).
     """
 
     gait: str
@@ -160,6 +163,7 @@ class GaitSolution:
     report: object = field(default=None, repr=False, compare=False)
     warm: WarmStart | None = field(default=None, repr=False, compare=False)
     optima: tuple[LocalOptimum, ...] = field(default=(), repr=False, compare=False)
+    limit_scale_samples: float = float("nan")
 
     @property
     def distribution(self) -> str:
@@ -258,7 +262,8 @@ class GaitSolution:
             "gait": self.gait, "speed": self.speed, "status": self.status,
             "message": self.message, "cost": self.cost, "step_length": self.step_length,
             "duration": self.duration, "ds_duration": self.ds_duration,
-            "limit_scale": self.limit_scale, "violated": self.violated,
+            "limit_scale": self.limit_scale, "limit_scale_samples": self.limit_scale_samples,
+            "violated": self.violated,
             "impulses": [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
                           for k, v in imp.items()} for imp in self.impulses],
             "margins": self.margins, "stats": self.stats,
@@ -357,4 +362,5 @@ def load_solution(path: str | Path) -> GaitSolution:
         impulses=impulses, margins=margins, stats=meta["stats"], knots=knots,
         x=arrays["x"], problem_options=problem_options_from(meta), robot=robot,
         motion=motion, nlp_samples=samples, warm=warm,
-        optima=tuple(LocalOptimum.from_json(o) for o in meta.get("optima", ())))
+        optima=tuple(LocalOptimum.from_json(o) for o in meta.get("optima", ())),
+        limit_scale_samples=meta.get("limit_scale_samples", meta["limit_scale"]))

@@ -33,7 +33,7 @@ def main() -> None:
     for gait in args.gait:
         for v in speeds:
             t = time.perf_counter()
-            sol = optimize_gait(float(v), gait)
+            sol = optimize_gait(float(v), gait, atlas=False)
             stages = " ".join(f"{s['stage']}:{s['iterations']}" for s in sol.stats["stages"])
             print(f"{gait:<10} {v:5.2f} {sol.status:<10} {sol.cost:8.1f} λ*={sol.limit_scale:6.3f} "
                   f"{time.perf_counter() - t:5.1f} s  {stages}", flush=True)

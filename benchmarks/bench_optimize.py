@@ -225,7 +225,7 @@ def main() -> None:
             kernels_module._KERNELS.clear()
             compiled_module._LOADED.clear()
             t = time.perf_counter()
-            cold = optimize_gait(v, gait)
+            cold = optimize_gait(v, gait, atlas=False)
             t_cold = time.perf_counter() - t
             kern = kernels_module._KERNELS.values()
             label = "virtual machine" if mode == "0" else \

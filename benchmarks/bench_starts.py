@@ -25,7 +25,7 @@ SPEEDS = {"heel-toe": (0.8, 0.4), "flat-foot": (0.4, 0.65)}  # [m/s] (--quick: t
 def run(v: float, gait: str, starts: int, executor=None):
     """One multi-start solve and its wall time [s]."""
     t = time.perf_counter()
-    sol = optimize_gait(v, gait, starts=starts, executor=executor)
+    sol = optimize_gait(v, gait, starts=starts, executor=executor, atlas=False)
     return sol, time.perf_counter() - t
 
 

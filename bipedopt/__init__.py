@@ -7,7 +7,8 @@ for Two Optimal Periodic Walking Gaits of a Planar Biped Robot*, Robotica 2021.
 from importlib.metadata import PackageNotFoundError, version
 
 from bipedopt.optimize.problem import Knots, ProblemOptions, build_problem
-from bipedopt.optimize.solve import SolveOptions, optimize_gait
+from bipedopt.optimize.solve import SolveOptions
+from bipedopt.optimize.strategy import optimize_gait
 from bipedopt.optimize.sweep import SweepResult, plot_sweeps, sweep_gaits, sweep_speeds
 from bipedopt.robot.biped import Biped, BipedSpec, LegSpec
 from bipedopt.robot.hydroid import HydroidParameters

@@ -105,7 +105,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     """Optimize one gait at one speed on the Hydroid, print the result, optionally save it."""
     import logging
 
-    from bipedopt.optimize.solve import optimize_gait
+    from bipedopt.optimize.strategy import optimize_gait
 
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from solutions import guess_solution
 
-import bipedopt.optimize.solve
+import bipedopt.optimize.strategy
 from bipedopt import load_solution
 from bipedopt.cli import main
 from bipedopt.viz import MeshcatPlayer
@@ -169,7 +169,7 @@ def test_optimize_writes_solution_page_and_figures(monkeypatch, tmp_path, capsys
         sol = guess_solution()
         return dataclasses.replace(sol, stats={**sol.stats, "solve_seconds": 0.0})
 
-    monkeypatch.setattr(bipedopt.optimize.solve, "optimize_gait", fake_optimize_gait)
+    monkeypatch.setattr(bipedopt.optimize.strategy, "optimize_gait", fake_optimize_gait)
     out, page, figs = tmp_path / "s.npz", tmp_path / "s.html", tmp_path / "figs"
     code = main(["optimize", "--speed", "0.9", "--gait", "heel-toe", "--quiet", "--out",
                  str(out), "--html", str(page), "--steps", "2", "--figures", str(figs)])

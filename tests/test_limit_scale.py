@@ -50,11 +50,16 @@ def test_limit_families_are_fractions_of_the_scaled_limits(guess, s):
 
 
 def test_scale_one_is_the_printed_limits_and_the_default(guess):
-    """A solution not infeasible is judged at the printed limits, bit for bit."""
+    """A solution not infeasible is judged at the printed limits.
+
+    To ProxSuite's last bits: its vectorised arithmetic depends on where its arrays lie in
+    memory, so two verifications of one gait differ there where a QP has active rows.
+    """
     default, one = verify(guess, n=N), verify(guess, n=N, limit_scale=1.0)
     assert default.limit_scale == one.limit_scale == 1.0
-    assert {k: c.value for k, c in default.checks.items()} == \
-        {k: c.value for k, c in one.checks.items()}
+    assert default.checks.keys() == one.checks.keys()
+    for name, check in default.checks.items():
+        assert check.value == pytest.approx(one.checks[name].value, rel=1e-12, abs=1e-12), name
     assert str(default).startswith(f"verification on {N} samples: ")
 
 
@@ -105,7 +110,7 @@ def test_an_infeasible_speeds_limit_scale_holds_between_the_samples():
     added samples there and re-solved λ*. Reference: :func:`verify` at the returned λ* on
     a grid finer than the one used inside, and the NLP's rows at that scale."""
     v = 0.8
-    sol = optimize_gait(v, "flat-foot")
+    sol = optimize_gait(v, "flat-foot", atlas=False)  # (the cold path)
     assert sol.status == "infeasible", sol.message
     assert sol.limit_scale > 1.0 and sol.report.limit_scale == sol.limit_scale
     assert sol.report.passed, str(sol.report)

@@ -201,7 +201,7 @@ def test_paper_and_qp_modes_agree_where_no_double_support_inequality_is_active(g
 
 @pytest.fixture(scope="module")
 def solved():
-    return optimize_gait(V, "heel-toe")
+    return optimize_gait(V, "heel-toe", atlas=False)  # (the cold path)
 
 
 @pytest.mark.slow
@@ -438,11 +438,12 @@ def test_scale_first_from_the_builtin_guess_skips_the_cost_past_the_range():
     the speed infeasible too. Their λ* need not agree: the λ* problem has local minima
     (from the cost stage's last iterate IPOPT reaches 1.492, from the guess 1.509)."""
     v = 1.1
-    scale_first = optimize_gait(v, "flat-foot", options=SolveOptions(scale_first=True))
+    scale_first = optimize_gait(v, "flat-foot", options=SolveOptions(scale_first=True),
+                                atlas=False)
     stages = [s["stage"] for s in scale_first.stats["stages"]]  # (then λ* certified)
     assert stages[0] == "limit scale"
     assert all(s.startswith("limit scale +") for s in stages[1:]), stages
-    default = optimize_gait(v, "flat-foot")
+    default = optimize_gait(v, "flat-foot", atlas=False)
     assert [s["stage"] for s in default.stats["stages"]][0] == "cost@1"
     for sol in (scale_first, default):
         assert sol.status == "infeasible" and sol.limit_scale > 1.0
@@ -475,7 +476,8 @@ def test_a_failed_certification_re_solve_is_told_infeasible_by_its_limit_scale()
     (> 1) says why: the speed is infeasible once the torques hold between the samples.
     Reference: the sweep's bisection finds 0.73 infeasible (λ* 1.005) and 0.725 optimal
     (λ* 0.999)."""
-    sol = optimize_gait(0.73, "flat-foot", options=SolveOptions(homotopy=(), scale_first=True))
+    sol = optimize_gait(0.73, "flat-foot", options=SolveOptions(homotopy=(), scale_first=True),
+                        atlas=False)
     assert sol.status == "infeasible", sol.message
     assert 1.0 < sol.limit_scale < 1.02
     assert "with the samples certification added" in sol.message
@@ -491,7 +493,7 @@ def test_cold_fallback_finds_the_feasible_gait_at_0p38():
     cap; λ* from where it stopped (not from the guess, which ended at a local λ* of 2.35
     and reported the speed infeasible) is below 1, and the certified optimum follows.
     Reference: the sweep's neighbours 0.37-0.39 m/s are optimal with λ* ≈ 0.70-0.75."""
-    sol = optimize_gait(0.38, "heel-toe")
+    sol = optimize_gait(0.38, "heel-toe", atlas=False)
     assert sol.status == "optimal", sol.message
     assert sol.report.passed and sol.limit_scale < 1.0
 

@@ -147,7 +147,7 @@ def test_starts_conflicts_and_bad_knobs_are_parameter_errors():
     with pytest.raises(ParameterError, match=r"starts = 2 is invalid.*without initial_guess"):
         optimize_gait(0.5, starts=2, initial_guess=np.zeros(3))
     with pytest.raises(ParameterError, match=r"executor = .* given only with starts="):
-        optimize_gait(0.5, executor=object())
+        optimize_gait(0.5, executor=object(), atlas=False)
     with pytest.raises(ParameterError, match=r"executor = .* concurrent\.futures\.Executor"):
         optimize_gait(0.5, starts=2, executor=object())
     with pytest.raises(ParameterError, match=r"StartSpec\.step = -1\.0 is invalid"):
@@ -218,11 +218,11 @@ def test_unnamed_starts_are_named_by_their_place():
 def test_two_starts_return_the_better_single_start_and_list_both():
     v, gait = 0.6, "flat-foot"
     specs = builtin_starts(2)
-    alone = [optimize_gait(v, gait),  # the first start: the cold path itself
+    alone = [optimize_gait(v, gait, atlas=False),  # the first start: the cold path itself
              strategy.solve_start_detached(v, gait, None, None, "qp", None, specs[1])]
     back = pickle.loads(pickle.dumps(alone[1]))  # what an executor sends back
     assert back.cost == alone[1].cost and back.x.tobytes() == alone[1].x.tobytes()
-    sol = optimize_gait(v, gait, starts=2)
+    sol = optimize_gait(v, gait, starts=2, atlas=False)
     best = min(alone, key=strategy.rank)
     assert sol.status == best.status and sol.cost == best.cost
     assert sol.x.tobytes() == best.x.tobytes()

@@ -761,7 +761,7 @@ def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):
     from bipedopt.optimize.sweep import _default_solver
 
     calls = []
-    monkeypatch.setattr(solve, "optimize_gait", lambda v, gait, **kw: calls.append(kw))
+    monkeypatch.setattr(solve, "solve_from", lambda v, gait, **kw: calls.append(kw))
     run = _default_solver()
     run(0.5, "heel-toe", knots=None, initial_guess=None)
     run(0.5, "heel-toe", initial_guess=None, options=SolveOptions(scale_first=True))

@@ -38,7 +38,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -109,7 +108,8 @@ NEAR_LIMIT = 0.97
 solves λ* first: past the range end the cost is not solved at all."""
 
 
-def _check_speed(v) -> float:
+def check_speed(v) -> float:
+    """``v`` as a float, or a :class:`ParameterError` saying why it is no walking speed."""
     if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
         raise ParameterError("v", v, "a walking speed in m/s (a number > 0)")
     if not math.isfinite(v) or v <= 0:
@@ -118,11 +118,13 @@ def _check_speed(v) -> float:
     return float(v)
 
 
-def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
-                  initial_guess=None, distribution: str = "qp",
-                  options: SolveOptions | None = None, starts=None,
-                  executor: Executor | None = None) -> GaitSolution:
-    """Optimal periodic step of ``gait`` at walking speed ``v``.
+def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
+               initial_guess=None, distribution: str = "qp",
+               options: SolveOptions | None = None) -> GaitSolution:
+    """The optimal periodic step of ``gait`` at ``v`` from one start (:class:`GaitSolve`).
+
+    :func:`bipedopt.optimize_gait` (:mod:`bipedopt.optimize.strategy`) chooses the starts;
+    a sweep solves each speed from one start (its neighbour's gait, or the built-in guess).
 
     Args:
         v: walking speed, the hip's mean forward speed [m/s].
@@ -137,34 +139,16 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
             guess is); default: the built-in guess (:mod:`bipedopt.optimize.guess`).
         distribution: ``"qp"`` or ``"paper"`` (see :class:`ProblemOptions`).
         options: :class:`SolveOptions`.
-        starts: solve from several built-in starts and keep the best certified gait
-            (:mod:`bipedopt.optimize.strategy`): a count k (the first k of
-            :func:`~bipedopt.optimize.starts.builtin_starts`, 1 .. 16) or a list of
-            :class:`~bipedopt.optimize.starts.StartSpec`. Each start runs this module's
-            strategy (cold); the result is the best (optimal before infeasible before failed;
-            then the lowest cost, or the lowest λ*) and lists every distinct end point
-            in ``optima``. None: the built-in guess alone.
-        executor: a ``concurrent.futures.Executor`` that solves the starts in parallel
-            (only with ``starts``; a process pool needs a picklable ``robot``); None:
-            one after the other in this process.
 
     Returns:
         A :class:`GaitSolution`; an infeasible speed is a result with
         ``status == "infeasible"``, not an exception.
 
     Raises:
-        ParameterError: v is not a finite positive number; bad knots; bad ``starts``
-            (not a count in 1 .. 16 nor a list of StartSpec, or given with
-            ``initial_guess``); an ``executor`` without ``starts``.
+        ParameterError: v is not a finite positive number; bad knots.
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
-    v = _check_speed(v)
-    if starts is not None or executor is not None:
-        from bipedopt.optimize.strategy import multi_start
-
-        return multi_start(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
-                           distribution=distribution, options=options, starts=starts,
-                           executor=executor)
+    v = check_speed(v)
     return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
 

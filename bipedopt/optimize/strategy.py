@@ -1,14 +1,22 @@
-"""Multi-start solve: one speed from several built-in starts, the best certified gait kept.
+"""`optimize_gait`: where the solves of one speed begin, and which answer is kept.
 
 The NLP of a gait at a speed has several local optima, and IPOPT finds the one whose
-basin holds its start. ``optimize_gait(v, starts=k)`` therefore solves from a family of
-starts that span the gait's structural choices (:mod:`bipedopt.optimize.starts`) and
-keeps the best result. Its stages, one function each:
+basin holds its start. So the answer at a speed is the best of a few solves, each the
+single-start pipeline (:class:`~bipedopt.optimize.solve.GaitSolve`: cost, λ*,
+certification) from one start:
 
-1. :func:`generate_starts`: the starts asked for (a count of built-in ones or specs);
-2. :func:`solve_starts`: each start through the single-start pipeline
-   (:class:`~bipedopt.optimize.solve.GaitSolve`: cost, λ*, certification), here one
-   after the other or in parallel on an executor;
+* the atlas's neighbours (:mod:`bipedopt.optimize.atlas`): the certified gaits of a relaxed
+  sweep nearest below and above the speed, warm starts on the branch the sweep found --
+  the default on the Hydroid, whose atlas ships with the package, so that the default
+  call and the sweep give the same answer;
+* the built-in starts asked for (``starts=k``, :mod:`bipedopt.optimize.starts`), cold, which
+  span the gait's structural choices; with neither, the built-in guess alone.
+
+Its stages, one function each:
+
+1. :func:`atlas_starts` and :func:`generate_starts`: the starts;
+2. :func:`solve_starts`: each start's solve, here one after the other or in parallel on
+   an executor;
 3. :func:`pick_best`: optimal beats infeasible beats failed; among optimal gaits the
    lowest cost, among infeasible ones the lowest λ*; ties go to the earlier start;
 4. :func:`collect_optima`: every distinct end point
@@ -31,8 +39,10 @@ from dataclasses import dataclass, replace
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
+from bipedopt.gait.transcription import Knots, ProblemOptions
+from bipedopt.optimize.atlas import Atlas
 from bipedopt.optimize.cache import default_robot
-from bipedopt.optimize.solve import GaitSolve
+from bipedopt.optimize.solve import GaitSolve, SolveOptions, check_speed, solve_from
 from bipedopt.optimize.starts import StartSpec, resolve_starts
 from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
 
@@ -59,37 +69,114 @@ class StartRun:
     seconds: float
 
 
+def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
+                  initial_guess=None, distribution: str = "qp",
+                  options: SolveOptions | None = None, starts=None,
+                  executor: Executor | None = None, atlas=None) -> GaitSolution:
+    """Optimal periodic step of ``gait`` at walking speed ``v``.
+
+    Args:
+        v: walking speed, the hip's mean forward speed [m/s].
+        gait: ``"heel-toe"`` (gait 2, alias ``"gait2"``) or ``"flat-foot"`` (gait 1,
+            ``"gait1"``).
+        robot: a :class:`bipedopt.Biped` (default: the planar Hydroid).
+        knots: spline knots per phase: None (the paper's), ``Knots(ss, ds)``,
+            ``{"ss": n, "ds": m}`` or ``(ss, ds)``.
+        initial_guess: a :class:`GaitSolution` (e.g. at a neighbouring speed, same
+            gait and knots, or coarser nested knots), a decision vector, or a built-in
+            start (:class:`~bipedopt.optimize.starts.StartSpec`); then that one start is
+            solved (no atlas, no other starts).
+        distribution: ``"qp"`` or ``"paper"`` (see :class:`ProblemOptions`).
+        options: :class:`~bipedopt.optimize.solve.SolveOptions` of every start's solve.
+        starts: also solve from built-in starts, cold: a count k (the first k of
+            :func:`~bipedopt.optimize.starts.builtin_starts`, 1 .. 16) or a list of
+            :class:`~bipedopt.optimize.starts.StartSpec`. None: none, unless no atlas
+            entry is near (then the built-in guess).
+        executor: a ``concurrent.futures.Executor`` that solves the starts in parallel
+            (a process pool needs a picklable ``robot``); None: one after the other here.
+        atlas: an :class:`~bipedopt.optimize.atlas.Atlas` whose neighbours of ``v`` are
+            solved from too; None: the shipped one (the Hydroid's, with the default
+            transcription); False: no atlas.
+
+    Returns:
+        The best start's :class:`GaitSolution` (optimal before infeasible before failed;
+        then the lowest cost, or the lowest λ*); with more than one start, ``optima``
+        lists every distinct end point and ``stats["starts"]`` the starts' count and time.
+        An infeasible speed is a result with ``status == "infeasible"``, not an exception.
+
+    Raises:
+        ParameterError: v is not a finite positive number; bad knots; bad ``starts``
+            (not a count in 1 .. 16 nor a list of StartSpec, or given with
+            ``initial_guess``); an ``executor`` that is none; a bad ``atlas``.
+        ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
+    """
+    v = check_speed(v)
+    g = get_gait(gait)
+    near = atlas_starts(v, g, robot, knots, distribution, options, initial_guess, atlas)
+    if starts is None and not near:
+        if executor is not None:
+            raise ParameterError("executor", executor, "given only with starts= or an atlas "
+                                 "near v (the starts it solves in parallel)")
+        return solve_from(v, g, robot=robot, knots=knots, initial_guess=initial_guess,
+                          distribution=distribution, options=options)
+    specs = [] if starts is None else generate_starts(starts, initial_guess, executor)
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise ParameterError("executor", executor, "a concurrent.futures.Executor")
+    t0 = time.perf_counter()
+    runs = [*solve_neighbours(v, g.name, robot, knots, distribution, options, near, executor),
+            *solve_starts(v, g.name, robot, knots, distribution, options, specs, executor)]
+    best = pick_best(runs)
+    return with_optima(runs[best], collect_optima(runs), runs, time.perf_counter() - t0)
+
+
 def multi_start(v: float, gait, *, robot=None, knots=None, initial_guess=None,
                 distribution: str = "qp", options=None, starts=None,
                 executor: Executor | None = None) -> GaitSolution:
-    """``optimize_gait(v, gait, starts=..., executor=...)``: the best of several starts.
+    """``optimize_gait(v, gait, starts=..., executor=..., atlas=False)``: built-in starts only."""
+    return optimize_gait(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
+                         distribution=distribution, options=options, starts=starts,
+                         executor=executor, atlas=False)
 
-    Args:
-        v: walking speed [m/s] (checked by the caller).
-        gait: the gait (a name or :class:`~bipedopt.gait.catalog.Gait`).
-        robot: a :class:`bipedopt.Biped` (default: the Hydroid); picklable for a
-            process pool.
-        knots: spline knots per phase, as :func:`optimize_gait` takes them.
-        distribution: ``"qp"`` or ``"paper"``.
-        options: :class:`~bipedopt.optimize.solve.SolveOptions` of every start's solve.
-        initial_guess: must be None (a multi-start solve begins at built-in starts).
-        starts: a count of built-in starts (1 .. 16) or a list of :class:`StartSpec`.
-        executor: a ``concurrent.futures.Executor`` for the starts, or None (here).
 
-    Returns:
-        The best start's :class:`GaitSolution` with ``optima`` (every distinct end
-        point, the best first) and ``stats["starts"]`` (count, wall time, iterations).
+def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initial_guess,
+                 atlas) -> list[GaitSolution]:
+    """The atlas entries a solve at ``v`` starts from (none if they cannot start it).
+
+    An atlas starts a solve of its own robot, gait, knots and distribution, with the
+    default transcription (the atlas's gaits are of that NLP; any other transcription
+    option asks for another NLP), and only when no ``initial_guess`` is given.
 
     Raises:
-        ParameterError: bad ``starts``, ``starts`` with ``initial_guess``, an
-            ``executor`` without ``starts`` or without ``submit``.
+        ParameterError: ``atlas`` is not an Atlas, None or False.
     """
-    specs = generate_starts(starts, initial_guess, executor)
-    t0 = time.perf_counter()
-    runs = solve_starts(v, get_gait(gait).name, robot, knots, distribution, options, specs,
-                        executor)
-    best = pick_best(runs)
-    return with_optima(runs[best], collect_optima(runs), runs, time.perf_counter() - t0)
+    if atlas is False or initial_guess is not None:
+        return []
+    if atlas is not None and not isinstance(atlas, Atlas):
+        raise ParameterError("atlas", atlas, "an Atlas, None (the shipped one) or False")
+    if atlas is None:
+        atlas = Atlas.builtin()
+        if atlas is None:
+            return []
+    problem = (options or SolveOptions()).problem
+    if replace(problem, extra_samples=()) != ProblemOptions(distribution=problem.distribution):
+        return []
+    return atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
+                            distribution)
+
+
+def solve_neighbours(v: float, gait: str, robot, knots, distribution: str, options,
+                     near: list[GaitSolution], executor: Executor | None) -> list[StartRun]:
+    """Solve warm from each atlas entry in ``near`` (:func:`solve_start`), in order."""
+    specs = [StartSpec(name=f"atlas {s.speed:.3f} m/s") for s in near]
+    args = (v, gait, robot, knots, distribution, options)
+    if executor is None:
+        solutions = [solve_start(*args, s) for s in near]
+    else:
+        futures = [executor.submit(solve_start_detached, *args, s) for s in near]
+        here = robot or default_robot()
+        solutions = [replace(f.result(), robot=here) for f in futures]
+    return [StartRun(spec, sol, _seconds(sol)) for spec, sol in zip(specs, solutions,
+                                                                     strict=True)]
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:
@@ -135,20 +222,20 @@ def solve_starts(v: float, gait: str, robot, knots, distribution: str, options,
 
 
 def solve_start(v: float, gait: str, robot, knots, distribution: str, options,
-                spec: StartSpec) -> GaitSolution:
-    """The single-start pipeline from ``spec`` (its built-in guess, solved cold)."""
-    return GaitSolve(v, gait, robot, knots, spec, distribution, options).run()
+                start) -> GaitSolution:
+    """The single-start pipeline from ``start``: a StartSpec (cold) or a solution (warm)."""
+    return GaitSolve(v, gait, robot, knots, start, distribution, options).run()
 
 
 def solve_start_detached(v: float, gait: str, robot, knots, distribution: str, options,
-                         spec: StartSpec) -> GaitSolution:
+                         start) -> GaitSolution:
     """:func:`solve_start` as an executor's work unit: the solution without solver state.
 
     The problem and the λ* solve hold CasADi objects, which do not pickle; the
     multipliers stay (a warm start rebuilds the problem,
     :func:`bipedopt.optimize.cache.problem_of`).
     """
-    sol = solve_start(v, gait, robot, knots, distribution, options, spec)
+    sol = solve_start(v, gait, robot, knots, distribution, options, start)
     return replace(sol, warm=WarmStart(sol.lam_x, sol.lam_g))
 
 

@@ -317,13 +317,13 @@ def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
     default transcription. Multipliers are carried between the two by row labels (the
     lifted rows start at 0).
     """
-    from bipedopt.optimize.solve import optimize_gait
+    from bipedopt.optimize.solve import solve_from
 
     if initial_guess is not None:
         options = options or SolveOptions()
         options = replace(options, problem=replace(options.problem, lift_dynamics=True))
     kw = {} if options is None else {"options": options}
-    return optimize_gait(v, gait, initial_guess=initial_guess, **kw, **kwargs)
+    return solve_from(v, gait, initial_guess=initial_guess, **kw, **kwargs)
 
 
 # -- the sweep ------------------------------------------------------------------------------

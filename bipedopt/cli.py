@@ -435,18 +435,22 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
     """``atlas``: the built-in robot's gait atlas, from a relaxed sweep."""
     at = commands.add_parser(
         "atlas", help="build the gait atlas (certified gaits on a speed grid) from a sweep",
-        description="Sweep both gaits of the built-in Hydroid over a grid of speeds "
-        "(continuation, relaxation to a fixed point), keep the certified solutions as an "
-        "atlas and write it to --out (default: the package's own, which optimize_gait "
-        "starts from).",
+        description="Sweep both gaits of the built-in Hydroid over a range of speeds "
+        "(continuation, relaxation to a fixed point, range ends bisected), keep the "
+        "certified solutions on a coarser grid as an atlas and write it to --out "
+        "(default: the package's own, which optimize_gait starts from).",
     )
-    at.add_argument("--step", type=float, default=0.05, help="speed step [m/s] (0.05)")
+    at.add_argument("--step", type=float, default=0.01,
+                    help="speed step of the sweep [m/s] (0.01: four chains a gait, relaxed)")
     at.add_argument("--from", dest="start", type=float, default=0.1, help="lowest speed (0.1)")
     at.add_argument("--to", type=float, default=1.2, help="highest speed [m/s] (1.2)")
     at.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
+    at.add_argument("--grid", type=float, default=0.05,
+                    help="keep the solutions at multiples of this speed [m/s] (0.05)")
     at.add_argument("--sweep", default=None,
-                    help="keep the sweep's CSV and solutions here (default: a temporary file)")
+                    help="the sweep's CSV (its solutions beside it, in CSV.solutions/): "
+                    "resumed or reused if it exists (default: a temporary file)")
     at.set_defaults(func=_cmd_atlas)
 
 
@@ -466,8 +470,8 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="bipedopt-atlas-") as tmp:
         out = Path(args.sweep) if args.sweep else Path(tmp) / "sweep.csv"
         sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=args.jobs, out=out,
-                    resolution=0)
-        atlas = Atlas.from_store(out)
+                    resolution=0.005, progress=False)
+        atlas = Atlas.from_store(out, grid=args.grid)
     folder = atlas.save(args.out or BUILTIN)
     counts = ", ".join(f"{g} {len(s)}" for g, s in atlas.entries.items())
     print(f"atlas of {counts} solutions in {folder}")

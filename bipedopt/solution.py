@@ -281,7 +281,7 @@ class GaitSolution:
                   **(self.motion.arrays() if self.motion is not None else {}),
                   **{k: v for i, s in enumerate(self.nlp_samples) for k, v in s.arrays(i).items()}}
         with path.open("wb") as f:
-            np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+            np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
 

@@ -67,7 +67,7 @@ class Atlas:
         return cls(keys.pop(), {g: tuple(v) for g, v in entries.items()})
 
     @classmethod
-    def from_store(cls, csv_path, gaits=None) -> Atlas:
+    def from_store(cls, csv_path, gaits=None, grid: float | None = None) -> Atlas:
         """The atlas of a sweep's store: the solutions kept beside its CSV file(s).
 
         Args:
@@ -75,6 +75,8 @@ class Atlas:
                 file per gait with :func:`~bipedopt.optimize.sweep.sweep_gaits`: give
                 each, or a list).
             gaits: keep only these gaits (default: all found).
+            grid: keep only the speeds on this grid [m/s] (multiples of it), e.g. every
+                0.05 m/s of a sweep at 0.01 (default: every speed).
         """
         paths = [csv_path] if isinstance(csv_path, str | Path) else list(csv_path)
         files = [f for p in paths for f in sorted(Path(f"{p}.solutions").glob("*.npz"))]
@@ -86,7 +88,8 @@ class Atlas:
         for f in files:
             sol = load_solution(f)
             key = (sol.gait, round(sol.speed, 9))
-            if (wanted is None or sol.gait in wanted) and _better(sol, best.get(key)):
+            on_grid = grid is None or abs(sol.speed / grid - round(sol.speed / grid)) < 1e-6
+            if on_grid and (wanted is None or sol.gait in wanted) and _better(sol, best.get(key)):
                 best[key] = sol
         return cls.from_solutions(best.values())
 

@@ -129,15 +129,6 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     return with_optima(runs[best], collect_optima(runs), runs, time.perf_counter() - t0)
 
 
-def multi_start(v: float, gait, *, robot=None, knots=None, initial_guess=None,
-                distribution: str = "qp", options=None, starts=None,
-                executor: Executor | None = None) -> GaitSolution:
-    """``optimize_gait(v, gait, starts=..., executor=..., atlas=False)``: built-in starts only."""
-    return optimize_gait(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
-                         distribution=distribution, options=options, starts=starts,
-                         executor=executor, atlas=False)
-
-
 def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initial_guess,
                  atlas) -> list[GaitSolution]:
     """The atlas entries a solve at ``v`` starts from (none if they cannot start it).
@@ -186,7 +177,7 @@ def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec
     so that :attr:`LocalOptimum.found_by` tells the starts apart.
 
     Raises:
-        ParameterError: see :func:`multi_start`.
+        ParameterError: see :func:`optimize_gait`.
     """
     if starts is None:
         raise ParameterError("executor", executor, "given only with starts= (the starts it "

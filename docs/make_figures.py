@@ -3,7 +3,7 @@
 Run from anywhere: ``python docs/make_figures.py [--no-solve] [--solution SOL.npz]
 [--out DIR]``. The steps:
 
-1. solve both gaits at 0.9 m/s from the built-in guess (``optimize_gait(0.9, gait)``)
+1. solve both gaits at 0.9 m/s from the built-in guess (``optimize_gait(0.9, gait, atlas=False)``)
    and save them to docs/data/flat_foot_0.9.npz and docs/data/heel_toe_0.9.npz, the
    files of the 0.9 m/s table of docs/results.md (``python docs/solution_summary.py``);
    ``--no-solve`` keeps the saved files;
@@ -37,7 +37,7 @@ def solution_path(gait: str) -> Path:
 def solve_and_save() -> None:
     """Solve each gait at ``SPEED`` from the built-in guess and save it."""
     for gait in GAITS:
-        sol = optimize_gait(SPEED, gait)
+        sol = optimize_gait(SPEED, gait, atlas=False)  # (the cold path: the built-in guess)
         print(f"{sol}: saved {sol.save(solution_path(gait))}", flush=True)
 
 

@@ -69,3 +69,13 @@ def test_an_atlas_from_a_sweep_store_keeps_the_best_record_per_speed(tmp_path):
     better.save(folder / "heel-toe_0.600000polish.npz")
     atlas = Atlas.from_store(store)
     assert [s.cost for s in atlas.entries["heel-toe"]] == [better.cost]
+
+
+def test_an_unreadable_shipped_atlas_is_a_warning_and_no_atlas(tmp_path, monkeypatch):
+    from bipedopt.optimize import atlas as module
+
+    (tmp_path / "atlas.json").write_text('{"robot": "x", "entries": {"heel-toe": ["a.npz"]}}')
+    monkeypatch.setattr(module, "BUILTIN", tmp_path)
+    monkeypatch.setattr(module, "_BUILTIN", {})
+    with pytest.warns(RuntimeWarning, match="cannot be read"):
+        assert Atlas.builtin() is None

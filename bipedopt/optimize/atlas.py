@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from bipedopt.exceptions import ParameterError
+from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.solution import GaitSolution, load_solution
 
@@ -143,14 +144,29 @@ class Atlas:
     @classmethod
     def builtin(cls) -> Atlas | None:
         """The Hydroid's atlas shipped with the package (None if it is not installed)."""
-        if not (BUILTIN / "atlas.json").is_file():
-            return None
         if "atlas" not in _BUILTIN:
-            _BUILTIN["atlas"] = cls.load(BUILTIN)
+            _BUILTIN["atlas"] = _load_builtin(cls)
         return _BUILTIN["atlas"]
 
 
-_BUILTIN: dict[str, Atlas] = {}
+_BUILTIN: dict[str, Atlas | None] = {}
+
+
+def _load_builtin(cls) -> Atlas | None:
+    """The shipped atlas, or None with one warning if it is missing or unreadable.
+
+    The atlas only chooses where solves begin: without it they begin at the built-in
+    guess, and every answer is still certified.
+    """
+    if not (BUILTIN / "atlas.json").is_file():
+        return None
+    try:
+        return cls.load(BUILTIN)
+    except (BipedOptError, OSError, ValueError, KeyError) as err:
+        warnings.warn(f"the shipped gait atlas in {BUILTIN} cannot be read ({err}); solves "
+                      "start from the built-in guess (`bipedopt atlas` rebuilds it)",
+                      RuntimeWarning, stacklevel=3)
+        return None
 
 
 def _rank(sol: GaitSolution | None) -> tuple:

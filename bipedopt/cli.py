@@ -163,14 +163,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """Sweep speeds for one or more gaits; write the CSV, the table and the Fig. 8 plot."""
-    import numpy as np
-
     from bipedopt.optimize.sweep import plot_sweeps, sweep_gaits
 
-    if not args.step > 0 or not args.to >= args.start > 0:
-        raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
-                            f"{args.step}: need 0 < from <= to and step > 0")
-    speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
+    speeds = _speeds(args)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
           "progress": not args.quiet, "relax": args.relax,
           "chain_length": args.chain_length}
@@ -409,9 +404,7 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     )
     sw.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
                     help="gaits to sweep (default: both)")
-    sw.add_argument("--from", dest="start", type=float, default=0.1, help="lowest speed [m/s]")
-    sw.add_argument("--to", type=float, default=1.2, help="highest speed [m/s]")
-    sw.add_argument("--step", type=float, default=0.05, help="speed step [m/s]")
+    _speed_range(sw, step=0.05)
     sw.add_argument("--resolution", type=float, default=0.005,
                     help="bisect range ends to this width [m/s] (0: no bisection)")
     sw.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
@@ -431,6 +424,24 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.set_defaults(func=_cmd_sweep)
 
 
+def _speeds(args: argparse.Namespace):
+    """The speeds of ``--from``, ``--to`` and ``--step`` (a clear error if they make none)."""
+    import numpy as np
+
+    if not args.step > 0 or not args.to >= args.start > 0:
+        raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
+                            f"{args.step}: need 0 < from <= to and step > 0")
+    return np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
+
+
+def _speed_range(parser: argparse.ArgumentParser, step: float) -> None:
+    """The ``--from``, ``--to`` and ``--step`` arguments of a command over speeds."""
+    parser.add_argument("--from", dest="start", type=float, default=0.1,
+                        help="lowest speed [m/s] (0.1)")
+    parser.add_argument("--to", type=float, default=1.2, help="highest speed [m/s] (1.2)")
+    parser.add_argument("--step", type=float, default=step, help=f"speed step [m/s] ({step})")
+
+
 def _add_atlas(commands: argparse._SubParsersAction) -> None:
     """``atlas``: the built-in robot's gait atlas, from a relaxed sweep."""
     at = commands.add_parser(
@@ -440,10 +451,7 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
         "certified solutions on a coarser grid as an atlas and write it to --out "
         "(default: the package's own, which optimize_gait starts from).",
     )
-    at.add_argument("--step", type=float, default=0.01,
-                    help="speed step of the sweep [m/s] (0.01: four chains a gait, relaxed)")
-    at.add_argument("--from", dest="start", type=float, default=0.1, help="lowest speed (0.1)")
-    at.add_argument("--to", type=float, default=1.2, help="highest speed [m/s] (1.2)")
+    _speed_range(at, step=0.01)
     at.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
     at.add_argument("--grid", type=float, default=0.05,
@@ -458,15 +466,10 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     """Sweep both gaits on a grid, keep the certified solutions as the atlas, write it."""
     import tempfile
 
-    import numpy as np
-
     from bipedopt.optimize.atlas import BUILTIN, Atlas
     from bipedopt.optimize.sweep import sweep_gaits
 
-    if not args.step > 0 or not args.to >= args.start > 0:
-        raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
-                            f"{args.step}: need 0 < from <= to and step > 0")
-    speeds = np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
+    speeds = _speeds(args)
     with tempfile.TemporaryDirectory(prefix="bipedopt-atlas-") as tmp:
         out = Path(args.sweep) if args.sweep else Path(tmp) / "sweep.csv"
         sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=args.jobs, out=out,

@@ -123,8 +123,9 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError("executor", executor, "a concurrent.futures.Executor")
     t0 = time.perf_counter()
-    runs = [*solve_neighbours(v, g.name, robot, knots, distribution, options, near, executor),
-            *solve_starts(v, g.name, robot, knots, distribution, options, specs, executor)]
+    starts_ = [*((StartSpec(name=f"atlas {s.speed:.3f} m/s"), s) for s in near),
+               *((spec, spec) for spec in specs)]
+    runs = solve_starts(v, g.name, robot, knots, distribution, options, starts_, executor)
     best = pick_best(runs)
     return with_optima(runs[best], collect_optima(runs), runs, time.perf_counter() - t0)
 
@@ -155,21 +156,6 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
                             distribution)
 
 
-def solve_neighbours(v: float, gait: str, robot, knots, distribution: str, options,
-                     near: list[GaitSolution], executor: Executor | None) -> list[StartRun]:
-    """Solve warm from each atlas entry in ``near`` (:func:`solve_start`), in order."""
-    specs = [StartSpec(name=f"atlas {s.speed:.3f} m/s") for s in near]
-    args = (v, gait, robot, knots, distribution, options)
-    if executor is None:
-        solutions = [solve_start(*args, s) for s in near]
-    else:
-        futures = [executor.submit(solve_start_detached, *args, s) for s in near]
-        here = robot or default_robot()
-        solutions = [replace(f.result(), robot=here) for f in futures]
-    return [StartRun(spec, sol, _seconds(sol)) for spec, sol in zip(specs, solutions,
-                                                                     strict=True)]
-
-
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:
     """The starts of a multi-start solve (:func:`~bipedopt.optimize.starts.resolve_starts`).
 
@@ -194,22 +180,25 @@ def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec
 
 
 def solve_starts(v: float, gait: str, robot, knots, distribution: str, options,
-                 specs: list[StartSpec], executor: Executor | None) -> list[StartRun]:
-    """Solve every start (:func:`solve_start`), in the starts' order.
+                 starts: list[tuple[StartSpec, object]],
+                 executor: Executor | None) -> list[StartRun]:
+    """Solve from every start (:func:`solve_start`), in the starts' order.
 
-    On an executor the units run in parallel (:func:`solve_start_detached`); their
-    solutions come back without solver state and are given the caller's robot, whose
-    built problems this process keeps (:func:`bipedopt.optimize.cache.problem_of`).
+    Each start is a pair (its spec, what the solve begins at: the spec itself, cold, or a
+    solution, warm). On an executor the units run in parallel
+    (:func:`solve_start_detached`); their solutions come back without solver state and
+    are given the caller's robot, whose built problems this process keeps
+    (:func:`bipedopt.optimize.cache.problem_of`).
     """
     args = (v, gait, robot, knots, distribution, options)
     if executor is None:
-        solutions = [solve_start(*args, spec) for spec in specs]
+        solutions = [solve_start(*args, start) for _, start in starts]
     else:
-        futures = [executor.submit(solve_start_detached, *args, spec) for spec in specs]
+        futures = [executor.submit(solve_start_detached, *args, start) for _, start in starts]
         here = robot or default_robot()
         solutions = [replace(f.result(), robot=here) for f in futures]
-    return [StartRun(spec, sol, _seconds(sol)) for spec, sol in zip(specs, solutions,
-                                                                     strict=True)]
+    return [StartRun(spec, sol, _seconds(sol)) for (spec, _), sol in zip(starts, solutions,
+                                                                          strict=True)]
 
 
 def solve_start(v: float, gait: str, robot, knots, distribution: str, options,

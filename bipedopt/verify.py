@@ -73,8 +73,6 @@ class VerificationReport:
     Attributes:
         checks: family name -> its check.
         n: grid size asked for.
-        violations: grid family -> (phase key, tau, value) of every grid sample past its
-            tolerance, in grid order.
         grid_values: grid family -> its value at every grid sample (``grid_points`` order).
         grid_points: (phase key, tau) of every grid sample.
         limit_scale: the scale s of the Table IV limits checked (1: the printed limits).
@@ -82,10 +80,16 @@ class VerificationReport:
 
     checks: dict[str, Check] = field(default_factory=dict)
     n: int = 0
-    violations: dict[str, list[tuple[str, float, float]]] = field(default_factory=dict)
     grid_values: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     grid_points: list[tuple[str, float]] = field(default_factory=list, repr=False)
     limit_scale: float = 1.0
+
+    @property
+    def violations(self) -> dict[str, list[tuple[str, float, float]]]:
+        """Grid family -> (phase key, tau, value) of every grid sample past its tolerance."""
+        return {name: [(*self.grid_points[j], float(values[j]))
+                       for j in np.flatnonzero(values > self.checks[name].tol)]
+                for name, values in self.grid_values.items()}
 
     def violation_samples(self, families=SAMPLED, per_phase: int = 4) -> set[tuple[str, float]]:
         """(phase key, tau) of the worst local violations of the failing sampled families.
@@ -277,8 +281,6 @@ def check_grid(report: VerificationReport, grids: list[PhaseGrid]) -> None:
 
         _worst(report, fam, values, where, tol)
         report.grid_values[fam.name] = values
-        report.violations[fam.name] = [(*report.grid_points[j], float(values[j]))
-                                       for j in np.flatnonzero(values > tol)]
 
 
 def check_events(report: VerificationReport, motion) -> None:

@@ -257,7 +257,6 @@ class _Builder:
         self.xs: list[ca.SX] = []
         self.lbx: list[float] = []
         self.ubx: list[float] = []
-        self.x0_hint: list[float] = []
         self.g: list[ca.SX] = []
         self.rows: list[Row] = []
         self.ng = 0

@@ -1,13 +1,16 @@
 """Quality of the answers: every path to a speed's answer against the best known.
 
 Run:  python benchmarks/bench_quality.py [--jobs 2] [--sweep sweep.csv] [--quick]
-          [--starts 1 4 16] [--seeds 0 1 2] [--no-robustness]
+          [--starts 1 4 16] [--derive 4] [--seeds 0 1 2]
+          [--time-workers 0.55] [--no-robustness]
 
 At twelve speeds per gait it solves
 
 * ``optimize_gait(v, gait)``: the default call (on the Hydroid: from the shipped atlas);
 * ``optimize_gait(v, gait, starts=k, atlas=False)`` for each k of ``--starts``: the
-  built-in starts alone (k = 1 is the single built-in guess);
+  built-in starts alone (k = 1 is the single built-in guess); each k of ``--derive`` is
+  read off the optima of the largest k solved (the first k starts' best: the starts'
+  solves do not depend on each other), which saves its solves but not its time;
 
 and reads the sweep's record at each speed (``--sweep``: a CSV of ``bipedopt sweep``;
 default: the sweep is run here, both gaits at step 0.01 with its ends bisected). The best
@@ -67,19 +70,44 @@ def _answer(status: str, cost: float, scale: float, seconds: float) -> dict:
             "seconds": float(seconds)}
 
 
-def run_calls(speeds, label: str, executor, **kwargs) -> dict:
-    """``optimize_gait(v, gait, **kwargs)`` at every speed: path label -> (gait, v) -> answer."""
-    out = {}
+def run_calls(speeds, label: str, executor, derive=(), **kwargs) -> dict:
+    """``optimize_gait(v, gait, **kwargs)`` at every speed: path label -> (gait, v) -> answer.
+
+    Returns ``{label: answers}``; with ``starts=n`` and ``derive`` (counts k < n) also
+    ``{"starts=k": answers}``, the answer ``optimize_gait(starts=k)`` gives, read off the
+    optima of the n starts (:func:`derived_answer`; no time of its own).
+    """
+    out: dict[str, dict] = {label: {}, **{f"starts={k}": {} for k in derive}}
     for gait, vs in speeds.items():
         for v in vs:
             t = time.perf_counter()
             sol = optimize_gait(v, gait, executor=executor, **kwargs) if executor else \
                 optimize_gait(v, gait, **kwargs)
-            out[gait, v] = _answer(sol.status, sol.cost, sol.limit_scale,
-                                   time.perf_counter() - t)
+            a = out[label][gait, v] = _answer(sol.status, sol.cost, sol.limit_scale,
+                                              time.perf_counter() - t)
             print(f"  {label:<12} {gait:<10} {v:5.2f} {sol.status:<10} {sol.cost:9.1f} "
-                  f"λ*={sol.limit_scale:6.3f} {out[gait, v]['seconds']:6.1f} s", flush=True)
+                  f"λ*={sol.limit_scale:6.3f} {a['seconds']:6.1f} s", flush=True)
+            for k in derive:
+                out[f"starts={k}"][gait, v] = derived_answer(sol, k)
     return out
+
+
+def derived_answer(sol, k: int) -> dict:
+    """The answer of the first ``k`` built-in starts, from a multi-start ``sol``'s optima.
+
+    Each optimum lists the starts that reached it (``found_by``); the first k starts'
+    best optimum (optimal before infeasible before failed, then cost or λ*) is what
+    ``optimize_gait(starts=k)`` returns, as the starts' solves do not depend on each other.
+    Its time is NaN (not measured).
+    """
+    from bipedopt.optimize.starts import builtin_starts
+
+    names = {spec.name for spec in builtin_starts(k)}
+    reached = [o for o in sol.optima if names.intersection(o.found_by)]
+    order = {"optimal": 0, "infeasible": 1}
+    best = min(reached, key=lambda o: (order.get(o.status, 2),
+                                       o.cost if o.status == "optimal" else o.limit_scale))
+    return _answer(best.status, best.cost, best.limit_scale, math.nan)
 
 
 def run_sweep(jobs: int, solver=None, step: float = 0.01) -> tuple[dict, list, float]:
@@ -147,9 +175,11 @@ def report(paths: dict, speeds: dict) -> list[str]:
         rs = [regret(paths[n][k], best[k]) for k in best if k in paths[n]]
         if not rs:
             continue
-        secs = [paths[n][k]["seconds"] for k in best if k in paths[n]]
+        secs = [paths[n][k]["seconds"] for k in best if k in paths[n]
+                if math.isfinite(paths[n][k]["seconds"])]
         worst = max(rs)
-        print(f"{n:<12} worst regret {100 * worst:+.2f} %, median {statistics.median(secs):.2f} s, "
+        median = f"{statistics.median(secs):.2f} s" if secs else "untimed"
+        print(f"{n:<12} worst regret {100 * worst:+.2f} %, median {median}, "
               f"status disagreements {sum(not math.isfinite(r) for r in rs)}")
         if n in TARGETS and worst > TARGETS[n]:
             missed.append(f"{n}: worst regret {100 * worst:.2f} % > {100 * TARGETS[n]:.1f} %")
@@ -192,12 +222,30 @@ def robustness(jobs: int, seeds) -> list[str]:
     return missed
 
 
+def time_workers(v: float, jobs: int, gait: str = "heel-toe") -> None:
+    """``optimize_gait(v, starts=16, atlas=False)`` here (one worker) and on ``jobs`` workers."""
+    for workers in (1, jobs):
+        t = time.perf_counter()
+        if workers == 1:
+            sol = optimize_gait(v, gait, starts=16, atlas=False)
+        else:
+            with ProcessPoolExecutor(workers) as pool:
+                sol = optimize_gait(v, gait, starts=16, atlas=False, executor=pool)
+        print(f"starts=16 {gait} {v:.2f} on {workers} worker{'s' if workers > 1 else ''}: "
+              f"{time.perf_counter() - t:.1f} s ({sol.status}, {sol.cost:.1f})", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--sweep", help="a sweep CSV to read instead of sweeping here")
     parser.add_argument("--starts", type=int, nargs="*", default=[1, 4, 16])
+    parser.add_argument("--derive", type=int, nargs="*", default=[4],
+                        help="start counts read off the largest count's optima instead of "
+                        "solved (untimed)")
     parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--time-workers", type=float, default=None, metavar="V",
+                        help="also time starts=16 at heel-toe V m/s on one and on --jobs workers")
     parser.add_argument("--no-robustness", action="store_true")
     parser.add_argument("--quick", action="store_true", help="three speeds per gait")
     args = parser.parse_args()
@@ -213,12 +261,16 @@ def main() -> None:
         print(f"sweep (step 0.01, ends bisected, relaxed): {wall:.0f} s", flush=True)
     paths["sweep"] = {k: a for k, a in paths["sweep"].items()
                       if k[1] in speeds.get(k[0], ())}
-    paths["default"] = run_calls(speeds, "default", None)
+    paths.update(run_calls(speeds, "default", None))
+    timed = sorted(set(args.starts) - set(args.derive))
     with ProcessPoolExecutor(args.jobs) as pool:
-        for k in args.starts:
-            paths[f"starts={k}"] = run_calls(speeds, f"starts={k}", pool if k > 1 else None,
-                                             starts=k, atlas=False)
+        for k in timed:
+            derive = [d for d in args.derive if d < k] if k == timed[-1] else []
+            paths.update(run_calls(speeds, f"starts={k}", pool if k > 1 else None, derive,
+                                   starts=k, atlas=False))
     missed = report(paths, speeds)
+    if args.time_workers:
+        time_workers(args.time_workers, args.jobs)
     if not args.no_robustness:
         missed += robustness(args.jobs, args.seeds)
     print(f"\n{time.perf_counter() - t_all:.0f} s in all; "

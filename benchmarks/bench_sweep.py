@@ -1,7 +1,7 @@
 """Benchmark the two-gait speed sweep (paper Fig. 8) and its growth with the speed count.
 
 Run:  python benchmarks/bench_sweep.py [--from 0.1] [--to 1.2] [--step 0.01] [--jobs 2]
-          [--chain-length 30] [--out points.csv] [--no-relax]
+          [--chain-length 10] [--out points.csv] [--no-relax]
       python benchmarks/bench_sweep.py --growth      # one gait, the range at 4x and 2x
                                                       # the step: N and 2N speeds
 
@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from bipedopt.optimize.sweep import sweep_gaits
+from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH
 
 
-def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = 30,
+def run(gaits, speeds, jobs: int, resolution: float, chain_length: int = CHAIN_LENGTH,
         out=None, relax: bool = True) -> float:
     """Sweep ``gaits`` as ``bipedopt sweep --jobs`` does: one process pool for all."""
     t = time.perf_counter()
@@ -43,7 +44,7 @@ def main() -> None:
     parser.add_argument("--step", type=float, default=0.01)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--resolution", type=float, default=0.005)
-    parser.add_argument("--chain-length", type=int, default=30,
+    parser.add_argument("--chain-length", type=int, default=CHAIN_LENGTH,
                         help="speeds per continuation chain (the work unit)")
     parser.add_argument("--out", default=None,
                         help="keep the points in this CSV (a fresh file: no resumption)")

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from bipedopt import __version__
 from bipedopt.exceptions import BipedOptError, ParameterError
+from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -417,9 +418,9 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
                     "on by default: it removes jumps between independently seeded chains and "
                     "branches) before the range ends are bisected")
     sw.add_argument("--polish", dest="relax", action="store_true", help=argparse.SUPPRESS)
-    sw.add_argument("--chain-length", type=_positive_int, default=30, metavar="N",
+    sw.add_argument("--chain-length", type=_positive_int, default=CHAIN_LENGTH, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
-                    "cold once (30)")
+                    f"cold once ({CHAIN_LENGTH})")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
 

@@ -20,6 +20,25 @@ FORMAT = "bipedopt.GaitSolution/2"
 """The file format :meth:`GaitSolution.save` writes (``/1`` files carry no motion)."""
 
 
+@dataclass(frozen=True)
+class ScalePoint:
+    """A converged λ* solve on a solution's own NLP: its primal-dual point.
+
+    Saved with the solution, so that the λ* solve of a neighbouring speed starts warm
+    from it in any later process (the NLP is rebuilt from the solution's options).
+
+    Attributes:
+        x: the decision vector at s = λ*.
+        lam_x, lam_g: its multipliers of the variable bounds and constraint rows.
+        scale: λ*.
+    """
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    scale: float
+
+
 @dataclass
 class WarmStart:
     """Solver state from which a later solve can start.
@@ -30,12 +49,15 @@ class WarmStart:
         problem: the NLP ``x`` belongs to (this process only; not saved).
         companion: the λ* solve (problem, primal-dual result) from which the next
             speed's λ* is warm-started (this process only; not saved).
+        scale_point: the companion's point when its problem is the solution's own
+            (saved with the solution; None if there is none).
     """
 
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     problem: object = field(default=None, repr=False)
     companion: object = field(default=None, repr=False)
+    scale_point: ScalePoint | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -277,12 +299,30 @@ class GaitSolution:
         arrays = {"t": self.t, "q": self.q, "v": self.v, "a": self.a, "tau": self.tau,
                   "phase": self.phase.astype(str), "x": self.x,
                   **({"lam_x": self.lam_x, "lam_g": self.lam_g} if self.lam_g is not None else {}),
+                  **_scale_point_arrays(self.warm),
                   **{f"foot_wrench_{s}": w for s, w in self.foot_wrench.items()},
                   **(self.motion.arrays() if self.motion is not None else {}),
                   **{k: v for i, s in enumerate(self.nlp_samples) for k, v in s.arrays(i).items()}}
         with path.open("wb") as f:
             np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
         return path
+
+
+def _scale_point_arrays(warm: WarmStart | None) -> dict[str, np.ndarray]:
+    """The arrays a saved file keeps of a :class:`ScalePoint` (none without one)."""
+    point = None if warm is None else warm.scale_point
+    if point is None:
+        return {}
+    return {"scale_x": point.x, "scale_lam_x": point.lam_x, "scale_lam_g": point.lam_g,
+            "scale_value": np.array(point.scale)}
+
+
+def _scale_point_from(arrays: dict) -> ScalePoint | None:
+    """The :class:`ScalePoint` of a file's arrays, if it has one."""
+    if "scale_lam_g" not in arrays:
+        return None
+    return ScalePoint(arrays["scale_x"], arrays["scale_lam_x"], arrays["scale_lam_g"],
+                      float(arrays["scale_value"]))
 
 
 def _robot_meta(robot) -> dict:
@@ -352,7 +392,8 @@ def load_solution(path: str | Path) -> GaitSolution:
               if "motion_numbers" in arrays else None)
     samples = tuple(PhaseSamples.from_arrays(key, i, arrays)
                     for i, key in enumerate(meta.get("nlp_sample_keys", ())))
-    warm = WarmStart(arrays["lam_x"], arrays["lam_g"]) if "lam_g" in arrays else None
+    warm = (WarmStart(arrays["lam_x"], arrays["lam_g"], scale_point=_scale_point_from(arrays))
+            if "lam_g" in arrays else None)
     return GaitSolution(
         gait=meta["gait"], speed=meta["speed"], status=meta["status"], message=meta["message"],
         cost=meta["cost"], step_length=meta["step_length"], duration=meta["duration"],

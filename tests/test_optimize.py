@@ -516,3 +516,28 @@ def test_a_sweeps_warm_solve_on_the_lifted_dynamics_finds_the_same_optimum(solve
     assert lifted.cost == pytest.approx(base.cost, rel=1e-7)
     assert lifted.limit_scale == pytest.approx(base.limit_scale, rel=1e-7)
     assert lifted.step_length == pytest.approx(base.step_length, abs=1e-7)
+
+
+@pytest.mark.slow
+def test_a_saved_solution_starts_the_next_lambda_star_warm_from_its_own(solved, tmp_path):
+    """λ* of an optimum is saved with it (its :class:`ScalePoint`): a later process's
+    neighbouring speed starts its λ* solve warm from that point. References: the λ* the
+    in-process solution carries (the same numbers after the round trip), the λ* of the
+    neighbour solved warm from the in-process solution (the same local minimum), and
+    the λ* solve's own KKT point (it converges where it starts: few iterations)."""
+    from bipedopt.optimize.cache import companion_of
+
+    assert solved.warm.scale_point is not None
+    assert solved.warm.scale_point.scale == solved.limit_scale
+    back = load_solution(solved.save(tmp_path / "sol.npz"))
+    point = back.warm.scale_point
+    np.testing.assert_array_equal(point.x, solved.warm.scale_point.x)
+    np.testing.assert_array_equal(point.lam_g, solved.warm.scale_point.lam_g)
+    problem, res = companion_of(back)  # rebuilt on the file's NLP
+    assert (problem.nx, problem.ng) == (point.x.size, point.lam_g.size)
+    here = optimize_gait(0.895, "heel-toe", initial_guess=solved)
+    later = optimize_gait(0.895, "heel-toe", initial_guess=back)
+    stages = [s["stage"] for s in later.stats["stages"]]
+    assert "limit scale warm" in stages, stages
+    assert later.limit_scale == pytest.approx(here.limit_scale, rel=1e-6)
+    assert later.cost == pytest.approx(here.cost, rel=1e-7)

@@ -14,7 +14,9 @@ import numpy as np
 
 from bipedopt.gait.catalog import get_gait
 from bipedopt.gait.transcription import Knots, ProblemOptions
+from bipedopt.optimize.ipopt import Result
 from bipedopt.optimize.problem import GaitProblem, build_problem
+from bipedopt.solution import WarmStart
 
 _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 6
@@ -61,6 +63,27 @@ def problem_of(solution) -> tuple[GaitProblem, np.ndarray]:
     problem = cached_problem(solution.robot, solution.gait, solution.knots,
                              solution.problem_options.distribution, solution.problem_options)
     return problem, _insert_dependent(problem, np.asarray(solution.x), solution.speed)
+
+
+def companion_of(solution):
+    """A solution's λ* solve, ``(problem, Result)``, from which a neighbour's λ* starts warm.
+
+    The one of this process when the solution carries it; else, from a saved
+    :class:`~bipedopt.solution.ScalePoint`, that point on the solution's rebuilt NLP
+    (:func:`problem_of`); None if the solution has neither, or the point does not fit.
+    """
+    if solution is None or not isinstance(getattr(solution, "warm", None), WarmStart):
+        return None
+    warm = solution.warm
+    if warm.companion is not None or warm.scale_point is None:
+        return warm.companion
+    problem, _ = problem_of(solution)
+    point = warm.scale_point
+    if point.x.shape != (problem.nx,) or point.lam_g.shape != (problem.ng,):
+        return None
+    stats = {"success": True, "return_status": "saved", "iter_count": 0}
+    return problem, Result(np.asarray(point.x), point.scale, point.scale,
+                           np.asarray(point.lam_x), np.asarray(point.lam_g), stats)
 
 
 def _insert_dependent(problem, x: np.ndarray, v: float) -> np.ndarray:

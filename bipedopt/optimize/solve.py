@@ -44,7 +44,8 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.cache import cached_problem, default_robot, problem_of
+from bipedopt.optimize.atlas import robot_key
+from bipedopt.optimize.cache import cached_problem, companion_of, default_robot, problem_of
 from bipedopt.optimize.certify import FINE_SAMPLE_GRID as FINE_SAMPLE_GRID
 from bipedopt.optimize.certify import SAMPLE_GRID as SAMPLE_GRID
 from bipedopt.optimize.certify import Certification, certify, distributed_at_scale, snap
@@ -58,7 +59,7 @@ from bipedopt.optimize.ipopt import Result, Solvers
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
 from bipedopt.optimize.refine import transfer, warm_point
 from bipedopt.optimize.starts import StartSpec
-from bipedopt.solution import GaitSolution, WarmStart
+from bipedopt.solution import GaitSolution, ScalePoint, WarmStart
 
 _Solvers = Solvers  # (the names under which other modules import them)
 _snap = snap
@@ -186,7 +187,7 @@ class GaitSolve:
         problem_options = replace(self.options.problem, distribution=distribution)
         self.robot = robot or default_robot()
         self.knots, self.distribution = Knots.parse(knots, self.gait), distribution
-        self.guess = initial_guess
+        self.guess = initial_guess = _on_robot(initial_guess, self.robot)
         problem_options = _inherit_samples(problem_options, initial_guess, self.gait,
                                            self.knots)
         t0 = time.perf_counter()
@@ -318,7 +319,7 @@ class GaitSolve:
         λ* above a scale at which the gait is known feasible (``feasible_at``) is a
         local minimum: then None too (λ* starts again from that gait).
         """
-        prev = getattr(self.guess, "companion", None)
+        prev = companion_of(self.guess)
         if not (self.warm and prev is not None and prev[0].robot is on.robot
                 and prev[0].gait.name == on.gait.name and prev[0].knots == on.knots):
             return None
@@ -510,9 +511,35 @@ def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None,
         changes["limit_scale"] = companion[1].scale
         changes["limit_scale_samples"] = (companion[1].scale if sample_scale is None
                                           else sample_scale)
-    changes["warm"] = WarmStart(lam_x, lam_g, sol.warm.problem,
-                                companion if companion is not None else sol.companion)
+    companion = companion if companion is not None else sol.companion
+    changes["warm"] = WarmStart(lam_x, lam_g, sol.warm.problem, companion,
+                                scale_point_of(companion, sol.warm.problem))
     return replace(sol, **changes)
+
+
+def scale_point_of(companion, problem) -> ScalePoint | None:
+    """The saved form of ``companion`` (a λ* solve) if it is on ``problem``, else None.
+
+    A saved solution rebuilds its own NLP only (:func:`problem_of`): a λ* point on
+    another NLP (an unsolved refinement) could not be mapped back to it.
+    """
+    if companion is None or companion[0] is not problem or not companion[1].success:
+        return None
+    res = companion[1]
+    return ScalePoint(res.x, res.lam_x, res.lam_g, float(res.scale))
+
+
+def _on_robot(guess, robot):
+    """``guess`` on ``robot`` itself when it is a solution of an equal robot.
+
+    A loaded solution carries its own instance of its robot; the NLPs this process
+    keeps are per robot instance (:func:`cached_problem`). Given an equal robot's
+    (:func:`~bipedopt.optimize.atlas.robot_key`: same model, limits and friction), its
+    NLP and its λ* solve are the ones this solve builds, and are not built twice.
+    """
+    if not isinstance(guess, GaitSolution) or guess.robot is robot or guess.robot is None:
+        return guess
+    return replace(guess, robot=robot) if robot_key(guess.robot) == robot_key(robot) else guess
 
 
 def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOptions:

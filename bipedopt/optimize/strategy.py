@@ -120,6 +120,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         return solve_from(v, g, robot=robot, knots=knots, initial_guess=initial_guess,
                           distribution=distribution, options=options)
     specs = [] if starts is None else generate_starts(starts, initial_guess, executor)
+    options = with_atlas_samples(options, near)
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError("executor", executor, "a concurrent.futures.Executor")
     t0 = time.perf_counter()
@@ -154,6 +155,22 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
         return []
     return atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
                             distribution)
+
+
+def with_atlas_samples(options: SolveOptions | None, near: list[GaitSolution]):
+    """``options`` whose NLP holds the samples certification added to every atlas start.
+
+    A warm start brings its own added samples (where its certification found the
+    constraints failing between the NLP's samples); the speed between two atlas entries
+    needs them on both sides as likely. With the union, every start of the call solves
+    one NLP, built once, and their end points compete on equal terms.
+    """
+    if not near:
+        return options
+    options = options or SolveOptions()
+    added = [tuple(p) for sol in near for p in sol.problem_options.extra_samples]
+    extra = tuple(dict.fromkeys((*options.problem.extra_samples, *added)))
+    return replace(options, problem=replace(options.problem, extra_samples=extra))
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:
@@ -212,11 +229,12 @@ def solve_start_detached(v: float, gait: str, robot, knots, distribution: str, o
     """:func:`solve_start` as an executor's work unit: the solution without solver state.
 
     The problem and the λ* solve hold CasADi objects, which do not pickle; the
-    multipliers stay (a warm start rebuilds the problem,
-    :func:`bipedopt.optimize.cache.problem_of`).
+    multipliers and the λ* point stay (a warm start rebuilds the problem,
+    :func:`bipedopt.optimize.cache.problem_of` and
+    :func:`~bipedopt.optimize.cache.companion_of`).
     """
     sol = solve_start(v, gait, robot, knots, distribution, options, start)
-    return replace(sol, warm=WarmStart(sol.lam_x, sol.lam_g))
+    return replace(sol, warm=WarmStart(sol.lam_x, sol.lam_g, scale_point=sol.warm.scale_point))
 
 
 def rank(sol: GaitSolution) -> tuple[int, float]:

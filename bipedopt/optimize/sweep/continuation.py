@@ -39,6 +39,14 @@ from bipedopt.optimize.sweep.store import _Store
 # -- one speed ------------------------------------------------------------------------------
 
 
+CHAIN_LENGTH = 10
+"""Speeds per continuation chain by default. Each chain is seeded cold at its middle
+speed, and continuation follows the branch its seed landed on: the NLP is multi-modal,
+and a warm start from a neighbour can land on a costlier optimum than a seed nearby
+found. Short chains give relaxation many seeds' branches to choose the best from; at
+step 0.01 m/s from 0.10 this seeds every 0.1 m/s, at 0.15, 0.25, ..., a superset of the
+seeds of chains three times as long (0.25, 0.55, 0.85, ...)."""
+
 RESTART_SCALE = 1.1
 """A warm-started speed found infeasible with λ* <= this (or failed) is restarted from
 the built-in guess before it is declared infeasible; beyond it (λ* well above 1, deep
@@ -485,7 +493,7 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
-                 chain_length: int = 30, jobs: int | None = None, solver=None,
+                 chain_length: int = CHAIN_LENGTH, jobs: int | None = None, solver=None,
                  relax: bool = True) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
@@ -503,11 +511,11 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         out: CSV file: every finished point is appended as it finishes; a re-run
             with the same file skips them (resumption).
         progress: print a progress line on stderr.
-        chain_length: speeds per continuation chain (work unit). Each chain starts
-            cold once (the built-in guess: the cost of many warm solves) and then warm;
-            the default gives 0.10-1.20 m/s at step 0.01 four chains per gait. Fewer,
-            longer chains are faster but explore fewer local optima: the problem is
-            multi-modal, and a chain follows the branch of its seed.
+        chain_length: speeds per continuation chain (work unit, default
+            :data:`CHAIN_LENGTH`). Each chain starts cold once (the built-in guess: the
+            cost of several warm solves) and then warm. The problem is multi-modal and a
+            chain follows the branch of its seed: fewer, longer chains are faster but
+            explore fewer local optima.
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`solve_gait`:
             :func:`bipedopt.optimize_gait`, warm starts on the lifted dynamics; tests

@@ -55,3 +55,56 @@ def test_an_unreachable_target_is_not_reported_reached(bench):
                                target=0.4, cost_tol=1e-3)
     assert run["reached"] is None
     assert run["best"] == pytest.approx(0.5, rel=1e-6)
+
+
+def _load(name):
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_agreement_reports_status_and_cost_disagreements_away_from_range_ends():
+    """A sweep optimal on [0.10, 0.14], infeasible from 0.15: the default answers are
+    made to agree at 0.10, differ by 0.5 % at 0.11 (within 1 %), by 2 % at 0.12, and in
+    status at 0.14 (next to the end: excused) and at 0.17 (not excused)."""
+    from bipedopt.optimize.sweep import SweepResult
+    from bipedopt.optimize.sweep.result import Origin, SweepPoint
+
+    bench = _load("bench_agreement")
+    speeds = [0.10, 0.11, 0.12, 0.13, 0.14, 0.15, 0.16, 0.17]
+    points = [SweepPoint(v, "optimal" if v < 0.145 else "infeasible", 100.0, 0.3, 0.1,
+                         0.9 if v < 0.145 else 1.1, [], Origin.WARM, 1.0, 10) for v in speeds]
+    sweep = SweepResult("heel-toe", {}, points)
+    answers = {("heel-toe", v): {"status": p.status, "cost": p.cost,
+                                 "limit_scale": p.limit_scale, "seconds": 1.0}
+               for v, p in zip(speeds, points, strict=True)}
+    answers["heel-toe", 0.11]["cost"] = 100.5
+    answers["heel-toe", 0.12]["cost"] = 102.0
+    answers["heel-toe", 0.14]["status"] = "infeasible"
+    answers["heel-toe", 0.17]["status"] = "optimal"
+    lines, rows = bench.compare("heel-toe", sweep, answers)
+    assert len(rows) == len(speeds)
+    assert len(lines) == 2, lines
+    assert lines[0].startswith("heel-toe 0.120: cost 102.0 vs sweep 100.0 (+2.00 %)")
+    assert lines[1].startswith("heel-toe 0.170: default optimal")
+
+
+def test_a_smaller_start_count_is_read_off_the_optima_of_the_first_starts():
+    """The optima of 16 starts: the first 4 starts' best is the one a 4-start solve
+    returns (an optimum found only by later starts does not count)."""
+    from bipedopt.optimize.starts import builtin_starts
+    from bipedopt.solution import LocalOptimum
+
+    bench = _load("bench_quality")
+    names = [s.name for s in builtin_starts(16)]
+    spec = builtin_starts(1)[0]
+    optima = (LocalOptimum(spec, (names[9],), "optimal", 90.0, 0.3, 0.1, 0.8, 10, 1.0),
+              LocalOptimum(spec, (names[2], names[12]), "optimal", 95.0, 0.3, 0.1, 0.8, 10, 1.0),
+              LocalOptimum(spec, (names[0],), "infeasible", 120.0, 0.3, 0.1, 1.2, 10, 1.0))
+    sol = SimpleNamespace(optima=optima)
+    assert bench.derived_answer(sol, 4)["cost"] == 95.0
+    assert bench.derived_answer(sol, 16)["cost"] == 90.0
+    one = bench.derived_answer(sol, 1)
+    assert (one["status"], one["limit_scale"]) == ("infeasible", 1.2)

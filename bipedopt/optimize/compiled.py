@@ -11,9 +11,18 @@ whether a kernel is compiled yet changes how fast a solve is, never its result (
 The first process to meet a kernel writes it (serialized) to the cache, takes a lock
 file and starts one detached, niced process (``python -m
 bipedopt.optimize.compiled``) that differentiates, generates C and compiles its new
-kernels one after another, on one core: it outlives the process that started it, and a
-half-written library is never loaded (each is moved into place when complete; a
-failed compilation leaves a ``.failed`` marker and is not retried).
+kernels one after another, on one core: it outlives the process that started it. A
+failed compilation leaves a ``.failed`` marker and is not retried.
+
+The cache is an accelerator only: it never decides whether a solve runs, nor its result.
+Each library is built in a private folder and renamed into place when complete, and the
+kernel's record (``<name>.done``, written and renamed last) holds each library's size
+and SHA-256; a library is loaded (``dlopen``) only if it matches its record, since
+loading a damaged one can kill the process (a truncated library is a ``SIGBUS``). Any
+fault of the cache -- missing, read-only, not a folder, a damaged library or record --
+leaves the kernel on CasADi's virtual machine (the same results), with one warning per
+cache folder and process (the ``bipedopt`` logger) naming the folder. A damaged record
+is removed, so that a later solve compiles the kernel again.
 
 Environment:
     ``BIPEDOPT_CACHE``: the cache directory (default ``$XDG_CACHE_HOME/bipedopt`` or
@@ -48,6 +57,7 @@ STALE_LOCK = 900.0
 ATTRIBUTES = ("hess", "jac", "grad")
 
 _LOADED: dict[str, ca.Function] = {}
+_WARNED: set[str] = set()
 
 
 def cache_dir() -> Path:
@@ -64,9 +74,10 @@ def enabled() -> bool:
     return os.environ.get("BIPEDOPT_COMPILE", "1") != "0"
 
 
-FORMAT = 1
-"""Version of what a compiled kernel holds (:func:`differentiate`'s Functions): part of
-each kernel's name, so that a change to them makes new names."""
+FORMAT = 2
+"""Version of what a compiled kernel holds (:func:`differentiate`'s Functions) and of its
+record (each library's size and hash): part of each kernel's name, so that a change to
+either makes new names."""
 
 
 def differentiate(signature: str) -> dict[str, ca.Function | None]:
@@ -108,39 +119,122 @@ def kernel_name(signature: str) -> str:
     return "k" + hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def _external(lib: str, function: str) -> ca.Function | None:
-    if lib not in _LOADED:
-        path = cache_dir() / f"{lib}.so"
-        try:
-            _LOADED[lib] = ca.external(function, str(path))
-        except RuntimeError as err:  # (missing, another platform's, or damaged)
-            log.warning("cannot load the compiled kernel %s (%s): using CasADi's virtual "
-                        "machine", path, err)
+def cache_fault(folder: Path, what: str) -> None:
+    """Report a fault of the cache ``folder``: a warning the first time per folder, then info.
+
+    Every fault leaves the kernels concerned on CasADi's virtual machine: the same
+    results, more slowly.
+    """
+    message = "kernel cache %s: %s; kernels run on CasADi's virtual machine (same results)"
+    if str(folder) in _WARNED:
+        log.info(message, folder, what)
+        return
+    _WARNED.add(str(folder))
+    log.warning(message, folder, what)
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_record(folder: Path, name: str) -> dict[str, tuple[str, ...]] | None:
+    """Kernel ``name``'s record: attribute -> (status, [size, sha256]), or None.
+
+    None when there is none (not compiled yet) or it is damaged (a cache fault; the
+    record is removed so that the kernel is compiled again). A record has one line per
+    attribute of :data:`ATTRIBUTES`: ``<attr> so <size> <sha256>`` (a library),
+    ``<attr> none`` (no such Function) or ``<attr> vm`` (left to the virtual machine).
+    """
+    path = folder / f"{name}.done"
+    try:
+        lines = path.read_text(encoding="ascii").splitlines()
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as err:
+        cache_fault(folder, f"cannot read {path.name} ({err})")
+        return None
+    record = {}
+    for line in lines:
+        attr, *rest = line.split() or [""]
+        well_formed = rest in (["none"], ["vm"]) or (
+            len(rest) == 3 and rest[0] == "so" and rest[1].isdigit() and len(rest[2]) == 64)
+        if attr not in ATTRIBUTES or attr in record or not well_formed:
+            return _damaged(folder, name, f"{path.name} is garbled (line {line[:60]!r})")
+        record[attr] = tuple(rest)
+    if set(record) != set(ATTRIBUTES):
+        return _damaged(folder, name, f"{path.name} lacks {sorted(set(ATTRIBUTES) - set(record))}")
+    return record
+
+
+def _damaged(folder: Path, name: str, what: str) -> None:
+    """A fault of kernel ``name``'s files: reported, its record removed (if it can be)."""
+    cache_fault(folder, what)
+    try:
+        (folder / f"{name}.done").unlink(missing_ok=True)
+    except OSError:
+        pass  # (a read-only cache: the kernel stays on the virtual machine)
+
+
+def _verified(folder: Path, name: str, lib: str, size: str, digest: str) -> bool:
+    """Whether library ``lib`` of kernel ``name`` has the recorded size and SHA-256.
+
+    A missing or different library is damage (:func:`_damaged`: compiled again later).
+    """
+    try:
+        data = (folder / f"{lib}.so").read_bytes()
+    except FileNotFoundError:
+        _damaged(folder, name, f"{lib}.so is missing")
+        return False
+    except OSError as err:
+        cache_fault(folder, f"cannot read {lib}.so ({err.strerror or err})")
+        return False
+    if len(data) != int(size) or _digest(data) != digest:
+        _damaged(folder, name, f"{lib}.so does not match its record ({len(data)} bytes, "
+                               f"recorded {size}: damaged or replaced)")
+        return False
+    return True
+
+
+def _external(folder: Path, name: str, attr: str, size: str, digest: str
+              ) -> ca.Function | None:
+    """The compiled Function ``attr`` of kernel ``name``, if its library is intact."""
+    lib = f"{name}_{attr}"
+    key = str(folder / lib)
+    if key not in _LOADED:
+        if not _verified(folder, name, lib, size, digest):
             return None
-    return _LOADED[lib]
+        try:
+            _LOADED[key] = ca.external(f"kernel_{attr}", str(folder / f"{lib}.so"))
+        except RuntimeError as err:  # (another platform's)
+            cache_fault(folder, f"cannot load {lib}.so ({_first_line(err)})")
+            return None
+    return _LOADED[key]
+
+
+def _first_line(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
 
 
 def load(name: str) -> dict[str, ca.Function | None] | None:
     """The compiled derivative Functions of kernel ``name``, or None unless all are.
 
-    The Functions are :func:`differentiate`'s. Reads the kernel's ``.done`` record
-    (``attribute status`` lines, status ``so``, ``none`` (no such Function) or ``vm``
-    (left to the virtual machine)).
+    The Functions are :func:`differentiate`'s. Reads the kernel's record
+    (:func:`read_record`) and loads each library that matches it; any fault of the cache
+    gives None (the virtual machine) and a warning (:func:`cache_fault`).
     """
     if not enabled():
         return None
-    try:
-        record = (cache_dir() / f"{name}.done").read_text().split()
-    except FileNotFoundError:
-        return None
-    status = dict(zip(record[::2], record[1::2], strict=True))
-    if set(status) != set(ATTRIBUTES) or "vm" in status.values():
+    folder = cache_dir()
+    record = read_record(folder, name)
+    if record is None or any(status[0] == "vm" for status in record.values()):
         return None
     out = {}
     for attr in ATTRIBUTES:
-        out[attr] = None if status[attr] == "none" else \
-            _external(f"{name}_{attr}", f"kernel_{attr}")
-        if status[attr] == "so" and out[attr] is None:
+        status = record[attr]
+        out[attr] = None if status[0] == "none" else \
+            _external(folder, name, attr, *status[1:])
+        if status[0] == "so" and out[attr] is None:
             return None
     return out
 
@@ -170,7 +264,8 @@ def compile_kernels(kernels: list[tuple[str, str]], wait: bool = False) -> list[
 
     Writes each one's signature to the cache and starts one detached process that
     compiles them in turn (``wait``: and waits for it). Returns the names started
-    (none when compiling is disabled or there is no C compiler).
+    (none when compiling is disabled, there is no C compiler, or the cache cannot be
+    written: a cache fault, :func:`cache_fault`).
     """
     if not enabled() or not kernels:
         return []
@@ -179,59 +274,112 @@ def compile_kernels(kernels: list[tuple[str, str]], wait: bool = False) -> list[
                  os.environ.get("CC", "cc"))
         return []
     folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    started = []
+    started: list[str] = []
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        _claim(folder, kernels, started)
+        if started:
+            _start_compiler(folder, started, wait)
+    except OSError as err:
+        cache_fault(folder, f"cannot compile kernels there ({err.strerror or err})")
+        _release(folder, started)
+        return []
+    return started
+
+
+def _claim(folder: Path, kernels: list[tuple[str, str]], started: list[str]) -> None:
+    """Lock each kernel not compiled, failed nor being compiled, and write its signature.
+
+    Appends the names claimed to ``started`` (as they are claimed: a fault midway leaves
+    them there for :func:`_release`).
+    """
     for name, signature in kernels:
         if name in started or any((folder / f"{name}{e}").exists() for e in (".done", ".failed")) \
                 or not _take_lock(folder / f"{name}.lock"):
             continue  # (compiled, failed before, or being compiled)
-        (folder / f"{name}.kernel").write_text(signature)
         started.append(name)
-    if started:
-        nice = ["nice", "-n", "10"] if shutil.which("nice") else []  # (solves come first)
-        proc = subprocess.Popen([*nice, sys.executable, "-m", "bipedopt.optimize.compiled",
-                                 *started], stdin=subprocess.DEVNULL,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True, env={**os.environ,
-                                                             "BIPEDOPT_CACHE":
-                                                             str(folder.parent)})
-        log.info("compiling %d kernels in the background into %s", len(started), folder)
-        if wait:
-            proc.wait()
-    return started
+        _write_atomically(folder / f"{name}.kernel", signature.encode())
+
+
+def _release(folder: Path, names: list[str]) -> None:
+    """Drop the locks and signatures of ``names`` (their compilation will not run)."""
+    for name in names:
+        for suffix in (".kernel", ".lock"):
+            try:
+                (folder / f"{name}{suffix}").unlink(missing_ok=True)
+            except OSError:
+                pass  # (a stale lock is retaken after STALE_LOCK)
+
+
+def _start_compiler(folder: Path, names: list[str], wait: bool) -> None:
+    """Start the detached, niced process that compiles ``names`` (``wait``: wait for it)."""
+    nice = ["nice", "-n", "10"] if shutil.which("nice") else []  # (solves come first)
+    proc = subprocess.Popen([*nice, sys.executable, "-m", "bipedopt.optimize.compiled",
+                             *names], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True,
+                            env={**os.environ, "BIPEDOPT_CACHE": str(folder.parent)})
+    log.info("compiling %d kernels in the background into %s", len(names), folder)
+    if wait:
+        proc.wait()
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file renamed into place."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _compile(name: str) -> None:
-    """Differentiate, generate and compile the kernel ``name`` of the cache (the child)."""
+    """Differentiate, generate and compile the kernel ``name`` of the cache (the child).
+
+    Each library is built in a private folder (so concurrent compilers of one kernel
+    never share a file) and renamed into place; the record, with each library's size and
+    SHA-256, is renamed into place last.
+    """
     folder = cache_dir()
     source, lock = folder / f"{name}.kernel", folder / f"{name}.lock"
+    work = folder / f".{name}.{os.getpid()}"
     try:
-        record = []
-        for attr, fn in differentiate(source.read_text()).items():
-            if fn is None or fn.n_instructions() > MAX_INSTRUCTIONS:
-                record.append(f"{attr} {'none' if fn is None else 'vm'}")
-                continue
-            lib = f"{name}_{attr}"
-            tmp = f"{lib}_{os.getpid()}"  # (a C identifier: the generator names the file)
-            gen = ca.CodeGenerator(f"{tmp}.c", {"with_header": False})
-            gen.add(fn)  # (its C function has the Function's name: load() asks for it)
-            gen.generate(str(folder) + os.sep)
-            try:
-                subprocess.run([compiler(), *FLAGS, str(folder / f"{tmp}.c"), "-o",
-                                str(folder / f"{tmp}.so")], check=True,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                os.replace(folder / f"{tmp}.so", folder / f"{lib}.so")
-            finally:
-                for leftover in (f"{tmp}.c", f"{tmp}.so"):
-                    (folder / leftover).unlink(missing_ok=True)
-            record.append(f"{attr} so")
-        (folder / f"{name}.done.tmp").write_text("\n".join(record) + "\n")
-        os.replace(folder / f"{name}.done.tmp", folder / f"{name}.done")
+        work.mkdir()
+        record = [_compile_one(folder, work, f"{name}_{attr}", fn)
+                  for attr, fn in differentiate(source.read_text()).items()]
+        _write_atomically(folder / f"{name}.done",
+                          "".join(f"{attr} {status}\n" for attr, status in
+                                  zip(ATTRIBUTES, record, strict=True)).encode())
     except Exception:  # noqa: BLE001 -- any failure: the virtual machine stays in use
-        (folder / f"{name}.failed").touch()
+        try:
+            (folder / f"{name}.failed").touch()
+        except OSError:
+            pass
     finally:
-        source.unlink(missing_ok=True)
-        lock.unlink(missing_ok=True)
+        shutil.rmtree(work, ignore_errors=True)
+        for path in (source, lock):
+            try:
+                path.unlink(missing_ok=True)
+            except OSError:
+                pass
+
+
+def _compile_one(folder: Path, work: Path, lib: str, fn: ca.Function | None) -> str:
+    """Compile Function ``fn`` into library ``lib`` of ``folder``; its record's status.
+
+    Returns ``"so <size> <sha256>"``, ``"none"`` (no Function) or ``"vm"`` (too large).
+    """
+    if fn is None or fn.n_instructions() > MAX_INSTRUCTIONS:
+        return "none" if fn is None else "vm"
+    gen = ca.CodeGenerator(f"{lib}.c", {"with_header": False})  # (lib: a C identifier)
+    gen.add(fn)  # (its C function has the Function's name: load() asks for it)
+    gen.generate(str(work) + os.sep)
+    subprocess.run([compiler(), *FLAGS, str(work / f"{lib}.c"), "-o", str(work / f"{lib}.so")],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    data = (work / f"{lib}.so").read_bytes()
+    os.replace(work / f"{lib}.so", folder / f"{lib}.so")
+    return f"so {len(data)} {_digest(data)}"
 
 
 if __name__ == "__main__":

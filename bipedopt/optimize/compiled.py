@@ -216,12 +216,18 @@ def _first_line(err: BaseException) -> str:
     return lines[0] if lines else type(err).__name__
 
 
-def load(name: str) -> dict[str, ca.Function | None] | None:
+def load(name: str, shape: tuple[int, int, bool] | None = None
+         ) -> dict[str, ca.Function | None] | None:
     """The compiled derivative Functions of kernel ``name``, or None unless all are.
 
     The Functions are :func:`differentiate`'s. Reads the kernel's record
     (:func:`read_record`) and loads each library that matches it; any fault of the cache
     gives None (the virtual machine) and a warning (:func:`cache_fault`).
+
+    Args:
+        name: the kernel's name (:func:`kernel_name`).
+        shape: ``(variables, rows, cost)`` of the kernel: the libraries must have its
+            inputs and outputs (:func:`fits`), or they are not its own (a cache fault).
     """
     if not enabled():
         return None
@@ -236,7 +242,31 @@ def load(name: str) -> dict[str, ca.Function | None] | None:
             _external(folder, name, attr, *status[1:])
         if status[0] == "so" and out[attr] is None:
             return None
+    if shape is not None and not fits(out, *shape):
+        cache_fault(folder, f"the libraries of {name} are not its kernel's (their inputs "
+                            f"and outputs differ)")
+        return None
     return out
+
+
+def fits(fns: dict[str, ca.Function | None], nx: int, nr: int, cost: bool) -> bool:
+    """Whether ``fns`` have the inputs and outputs of :func:`differentiate`'s Functions.
+
+    Of a kernel of ``nx`` variables, ``nr`` rows and a cost term if ``cost``.
+    """
+    nout = nr + int(cost)
+    shapes = {"hess": ([(nx, 1), (1, 1), (nout, 1)], [(nx, nx)]),
+              "jac": ([(nx, 1), (1, 1)], [(nr, 1), (nr, nx)]) if nr else None,
+              "grad": ([(nx, 1), (1, 1)], [(1, 1), (1, nx)]) if cost else None}
+    for attr, want in shapes.items():
+        fn = fns[attr]
+        if (fn is None) != (want is None):
+            return False
+        if fn is not None and (
+                [fn.size_in(i) for i in range(fn.n_in())] != want[0]
+                or [fn.size_out(i) for i in range(fn.n_out())] != want[1]):
+            return False
+    return True
 
 
 def _take_lock(lock: Path) -> bool:

@@ -112,7 +112,8 @@ def _kernel(group: _Group) -> tuple[str, _Kernel]:
         _KERNELS.move_to_end(signature)
         return signature, _KERNELS[signature]
     name = compiled.kernel_name(signature)
-    fns = compiled.load(name) if group.compile else None
+    shape = (f.size1_in(0), nr, group.weight is not None)
+    fns = compiled.load(name, shape) if group.compile else None
     kern = _Kernel(nr=nr, **(fns or differentiate(signature)), name=name,
                    signature=signature, compile=group.compile, compiled=fns is not None)
     _KERNELS[signature] = kern

@@ -215,7 +215,7 @@ class SingularMassMatrixError(ModelStructureError):
 
 
 class SolutionFileError(BipedOptError):
-    """A saved solution cannot be used as it is.
+    """A solution file cannot be read or written, or a saved solution used as it is.
 
     Attributes:
         path: the file (or what holds the solution).

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -255,7 +258,15 @@ class GaitSolution:
     # -- persistence --------------------------------------------------------------------
 
     def save(self, path: str | Path) -> Path:
-        """Save to a ``.npz`` file (arrays plus JSON metadata); see :func:`load_solution`."""
+        """Save to a ``.npz`` file (arrays plus JSON metadata); see :func:`load_solution`.
+
+        The file is written whole or not at all (:func:`write_atomically`): a file already
+        at ``path`` is replaced only once the new one is complete on disk.
+
+        Raises:
+            SolutionFileError: the file cannot be written (full disk, no such folder,
+                ``path`` a folder, no permission); nothing is left of the new file.
+        """
         path = Path(path)
         meta = {
             "format": FORMAT,
@@ -280,9 +291,53 @@ class GaitSolution:
                   **{f"foot_wrench_{s}": w for s, w in self.foot_wrench.items()},
                   **(self.motion.arrays() if self.motion is not None else {}),
                   **{k: v for i, s in enumerate(self.nlp_samples) for k, v in s.arrays(i).items()}}
-        with path.open("wb") as f:
-            np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+        write_atomically(path, lambda f: np.savez_compressed(
+            f, meta=np.array(json.dumps(meta)), **arrays))
         return path
+
+
+def write_atomically(path: Path, write) -> None:
+    """Write a file through ``write(binary file)`` whole or not at all.
+
+    ``write`` fills a temporary file in ``path``'s folder, which is flushed to disk
+    (``fsync``) and renamed to ``path`` (atomic on POSIX): a reader sees the old file or the
+    new one, never a part, and a fault (full disk, interruption) leaves the old file as it
+    was and no temporary file behind.
+
+    Raises:
+        SolutionFileError: the file cannot be written (the operating system's reason).
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as err:
+        raise SolutionFileError(str(path), f"cannot be written ({err.strerror or err}); "
+                                "nothing was written and any file there is unchanged",
+                                "free some space or choose a writable file path") from err
+    finally:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass  # (the folder itself is unusable: nothing was created in it)
+    _sync_folder(path.parent)
+
+
+def _sync_folder(folder: Path) -> None:
+    """Flush the folder's entry of a renamed file to disk (where the platform allows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # (some file systems do not sync folders; the rename itself is done)
+    finally:
+        os.close(fd)
 
 
 def _robot_meta(robot) -> dict:
@@ -323,24 +378,99 @@ def problem_options_from(meta: dict) -> ProblemOptions:
     return ProblemOptions(**opts)
 
 
+FIX = "use a file saved by GaitSolution.save or `bipedopt optimize --out` (save it again)"
+"""How to get a usable solution file (the fix of every :class:`SolutionFileError` of a load)."""
+META_KEYS = ("gait", "speed", "status", "message", "cost", "step_length", "duration",
+             "ds_duration", "limit_scale", "violated", "impulses", "margins", "stats",
+             "knots", "robot")
+"""The metadata every solution file holds."""
+SAMPLE_ARRAYS = ("t", "q", "v", "a", "tau", "phase", "foot_wrench_left", "foot_wrench_right")
+"""The dense samples every solution file holds, one row per sample."""
+
+
 def load_solution(path: str | Path) -> GaitSolution:
     """Load a :class:`GaitSolution` saved by :meth:`GaitSolution.save`.
 
     Raises:
-        ParameterError: the file does not exist or is not a saved solution.
+        ParameterError: there is no such file.
+        SolutionFileError: the file is not a complete solution file: not a readable
+            ``.npz`` archive (truncated, empty, another kind of file), another format, or
+            some metadata or array missing or inconsistent.
     """
     path = Path(path)
     if not path.is_file():
         raise ParameterError("path", str(path), "an existing file saved by GaitSolution.save")
+    meta, arrays = _read_archive(path)
+    _check_contents(path, meta, arrays)
+    try:
+        return _solution_from(meta, arrays)
+    except SolutionFileError as err:
+        raise SolutionFileError(str(path), f"{err.path}: {err.problem}", err.fix) from err
+    except (BipedOptError, KeyError, IndexError, TypeError, ValueError, AttributeError) as err:
+        raise SolutionFileError(str(path), f"its contents are inconsistent "
+                                f"({type(err).__name__}: {_first_line(err)})", FIX) from err
+
+
+def _first_line(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else repr(err)
+
+
+def _read_archive(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """The metadata and arrays of a ``.npz`` archive, every member read in full."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            arrays = {k: data[k] for k in data.files if k != "meta"}
-    except (OSError, ValueError, KeyError) as err:
-        raise ParameterError("path", str(path), "a .npz file saved by GaitSolution.save",
-                             f"({err})") from err
-    if meta.get("format") not in (FORMAT, FORMAT[:-1] + "1"):
-        raise BipedOptError(f"{path} is not a bipedopt solution file")
+            files = list(data.files)
+            arrays = {k: data[k] for k in files}
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error) as err:
+        what = "is empty" if path.stat().st_size == 0 else "is not a readable .npz archive"
+        raise SolutionFileError(str(path), f"{what} (truncated, damaged or another kind of "
+                                f"file: {_first_line(err)})", FIX) from err
+    if "meta" not in arrays:
+        raise SolutionFileError(str(path), "is a .npz archive without bipedopt's metadata "
+                                f"(its arrays: {', '.join(files[:8]) or 'none'})", FIX)
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except ValueError as err:
+        raise SolutionFileError(str(path), f"its metadata is not valid JSON ({err})",
+                                FIX) from err
+    if not isinstance(meta, dict):
+        raise SolutionFileError(str(path), "its metadata is not a bipedopt record", FIX)
+    return meta, arrays
+
+
+def _check_contents(path: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+    """Refuse a file of another format, or one whose metadata or arrays are incomplete."""
+    tag = meta.get("format")
+    if tag not in (FORMAT, FORMAT[:-1] + "1"):
+        raise SolutionFileError(str(path), f"has format {tag!r}, not a bipedopt solution "
+                                f"({FORMAT} or {FORMAT[:-1]}1)", FIX)
+    missing = [k for k in META_KEYS if k not in meta]
+    required = [*SAMPLE_ARRAYS, "x"]
+    if "motion_numbers" in arrays and "gait" in meta:
+        required += [f"motion_params_{i}" for i in range(_phase_count(path, meta["gait"]))]
+    required += [f"nlp_{i}_{name}" for i in range(len(meta.get("nlp_sample_keys", ())))
+                 for name in PhaseSamples.FIELDS]
+    missing += [f"array {k!r}" for k in required if k not in arrays]
+    if missing:
+        raise SolutionFileError(str(path), f"is incomplete: {', '.join(missing[:6])} "
+                                f"missing{' ...' if len(missing) > 6 else ''}", FIX)
+    rows = {k: arrays[k].shape[0] if arrays[k].ndim else 0 for k in SAMPLE_ARRAYS}
+    if len(set(rows.values())) != 1:
+        raise SolutionFileError(str(path), "its dense samples disagree in length ("
+                                + ", ".join(f"{k} {n}" for k, n in rows.items()) + ")", FIX)
+
+
+def _phase_count(path: Path, gait) -> int:
+    try:
+        return len(get_gait(gait).phases)
+    except (BipedOptError, TypeError) as err:
+        raise SolutionFileError(str(path), f"names a gait this bipedopt does not know "
+                                f"({_first_line(err)})", FIX) from err
+
+
+def _solution_from(meta: dict, arrays: dict[str, np.ndarray]) -> GaitSolution:
+    """The :class:`GaitSolution` of a file's checked metadata and arrays."""
     wrench = {k[len("foot_wrench_"):]: v for k, v in arrays.items()
               if k.startswith("foot_wrench_")}
     impulses = [{k: (np.array(v) if isinstance(v, list) else v) for k, v in imp.items()}

@@ -21,6 +21,12 @@ The Table IV limits (torque, velocity, power; in the distribution QP too) are th
 gait was solved under: the printed limits times a *limit scale* s -- 1 for an optimal
 gait, λ* for an infeasible one (the gait at the smallest feasible scale). The report
 records the scale it checked (:attr:`VerificationReport.limit_scale`).
+
+Nothing a solution stores beside its motion and claims is trusted either (a file may
+have been edited): the ``stored`` checks (:data:`STORED`, :func:`check_stored`)
+recompute from the motion and the claims its dense samples (states, torques, foot
+wrenches), its impulses, its step length and durations, its cost (8) and its λ*, and
+fail where a stored value differs.
 """
 
 from __future__ import annotations
@@ -38,6 +44,16 @@ from bipedopt.gait.catalog import SIDES
 
 MIN_SAMPLES = 20
 """Smallest grid of one phase."""
+MIN_GRID = 100
+"""Smallest ``n`` of :func:`verify`: a step's grid must be finer than the NLP's constraint
+samples (some 40 per step) to judge the motion between them."""
+STORED = {"stored motion": (1e-9, "(relative)"), "stored torque": (1e-6, "(relative)"),
+          "stored impact": (1e-9, "(relative)"), "stored step": (1e-9, "(relative)"),
+          "stored cost": (1e-9, "(relative)"), "stored scale": (1e-4, "(relative)")}
+"""The checks of what a solution stores: name -> (tolerance, unit). Each value is the
+largest |stored - recomputed| / (1 + |recomputed|). The torques and wrenches come from
+the distribution QP solved again (ProxSuite's last bits vary), hence their looser
+tolerance; λ* is an IPOPT result, compared with the limits its gait presses against."""
 FOOT_POINTS = tuple((s, p) for s in SIDES for p in ("heel", "toe"))
 """The points whose height the clearance family checks, in :attr:`PhaseGrid.heights` order."""
 
@@ -153,8 +169,8 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
         solution: a :class:`~bipedopt.GaitSolution` (its ``motion``, ``nlp_samples`` and
             ``problem_options`` are read; ``status`` and ``limit_scale`` for the default
             scale).
-        n: number of grid samples (at least 10 x the NLP's constraint samples is
-            advised; the default is ~40 x the paper's).
+        n: number of grid samples, at least :data:`MIN_GRID` (10 x the NLP's constraint
+            samples is advised; the default is ~40 x the paper's).
         limit_scale: the scale s of the Table IV torque, velocity and power limits to
             check against (the limit families on the grid, the distribution QP on the grid
             and at the NLP's samples; every other family is unscaled). Default
@@ -166,9 +182,13 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
         ``report.limit_scale`` at which scale.
 
     Raises:
-        ParameterError: the solution carries no motion to certify, or ``limit_scale`` is
-            not a positive number.
+        ParameterError: the solution carries no motion to certify, ``n`` is not an
+            integer of at least :data:`MIN_GRID`, or ``limit_scale`` is not a positive
+            number.
     """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < MIN_GRID:
+        raise ParameterError("n", n, f"an integer >= {MIN_GRID}", "(the grid samples of a "
+                             "step; the default 2000 is ~40 x the NLP's samples)")
     motion = getattr(solution, "motion", None)
     if motion is None:
         raise ParameterError("solution", type(solution).__name__,
@@ -184,6 +204,7 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
     check_grid(report, [phase_grid(motion, i, n, solution.problem_options.distribution, s)
                         for i in range(len(motion.gait.phases))])
     check_events(report, motion)
+    check_stored(report, solution)
     return report
 
 
@@ -299,6 +320,145 @@ def check_events(report: VerificationReport, motion) -> None:
     for fam in (f for f in FAMILIES if f.check == "events"):
         _worst(report, fam, values.get(fam.name, []), where.get(fam.name, []),
                fam.tol(robot))
+
+
+def check_stored(report: VerificationReport, solution) -> None:
+    """The :data:`STORED` checks: what ``solution`` stores against its recomputation.
+
+    From the motion: the dense samples (at the stored times' phases and counts; the
+    double-support wrenches from the distribution QP at the scale the solution was
+    sampled at -- λ* if infeasible, else 1), the impulses, the step length and
+    durations. From the claims at the NLP's samples (themselves checked against the
+    model): the cost (8), the quadrature of their torques, and λ* -- an infeasible gait
+    at λ* presses against the limits at its samples, kept ``limit_margin`` free (so its
+    largest limit ratio is (1 - margin) λ*), and an optimal gait has λ* <= 1. A
+    solution without dense samples (no ``t``) is not checked.
+    """
+    if getattr(solution, "t", None) is None:
+        return
+    motion = solution.motion
+    counts = _phase_counts(motion, np.asarray(solution.phase))
+    status = getattr(solution, "status", "")
+    scale = solution.limit_scale if status == "infeasible" and \
+        np.isfinite(solution.limit_scale) else 1.0
+    dense = motion.samples(distribution=solution.problem_options.distribution,
+                           limit_scale=scale, counts=counts) if counts else None
+    found = {
+        "stored motion": _differences(solution, dense, ("t", "q", "v", "a")),
+        "stored torque": _differences(solution, dense, ("tau", "foot_wrench")),
+        "stored impact": _impulse_differences(solution.impulses, motion.impacts()),
+        "stored step": _relative({"step_length": (solution.step_length, motion.d),
+                                  "ds_duration": (solution.ds_duration, motion.T_ds),
+                                  "duration": (solution.duration, motion.T),
+                                  "d / speed": (solution.duration,
+                                                motion.d / solution.speed)}),
+        "stored cost": _relative({"cost": (solution.cost, claimed_cost(
+            motion, solution.nlp_samples))}),
+        "stored scale": _scale_difference(solution, status),
+    }
+    for name, (value, where) in found.items():
+        tol, unit = STORED[name]
+        report.checks[name] = Check(name, value, tol, where, unit)
+
+
+def _phase_counts(motion, phase: np.ndarray) -> list[int] | None:
+    """The samples of each phase, read off the stored phase labels.
+
+    None when the labels do not follow the gait's phases, two or more samples each.
+    """
+    names = [p.name for p in motion.gait.phases]
+    counts, k = [], 0
+    for name in names:
+        m = k
+        while m < len(phase) and phase[m] == name:
+            m += 1
+        counts.append(m - k)
+        k = m
+    return counts if k == len(phase) and min(counts) >= 2 else None
+
+
+def _differences(solution, dense, names) -> tuple[float, str]:
+    """The largest relative difference of the stored arrays ``names`` from ``dense``."""
+    if dense is None:
+        return np.inf, "the stored phase labels do not follow the gait's phases"
+    worst, where = -np.inf, ""
+    for name in names:
+        stored, again = getattr(solution, name), dense[name]
+        pairs = ([(f"{name} {s}", stored.get(s), w) for s, w in again.items()]
+                 if isinstance(again, dict) else [(name, stored, again)])
+        for label, a, b in pairs:
+            value, at = _relative_array(a, b)
+            if value > worst or not np.isfinite(value):
+                worst, where = value, f"{label}{at}"
+            if np.isnan(value):
+                return np.inf, where
+    return worst, where
+
+
+def _relative_array(stored, again) -> tuple[float, str]:
+    """The largest |stored - again| / (1 + |again|), and where (inf: a shape or a NaN)."""
+    stored = np.asarray(stored, dtype=float) if stored is not None else None
+    if stored is None or stored.shape != again.shape:
+        return np.inf, f" has shape {None if stored is None else stored.shape}, " \
+                       f"recomputed {again.shape}"
+    diff = np.abs(stored - again) / (1.0 + np.abs(again))
+    if diff.size == 0:
+        return -np.inf, ""
+    diff = np.where(np.isnan(diff), np.inf, diff)
+    k = np.unravel_index(int(np.argmax(diff)), diff.shape)
+    return float(diff[k]), f"[{', '.join(map(str, k))}] stored {stored[k]:.6g}, " \
+                           f"recomputed {again[k]:.6g}"
+
+
+def _relative(pairs: dict[str, tuple[float, float]]) -> tuple[float, str]:
+    """The largest relative difference of (stored, recomputed) ``pairs``, and its name."""
+    worst, where = -np.inf, ""
+    for label, (stored, again) in pairs.items():
+        value, _ = _relative_array(np.float64(stored), np.float64(again))
+        if value > worst:
+            worst, where = value, f"{label}: stored {stored:.10g}, recomputed {again:.10g}"
+    return worst, where
+
+
+def _impulse_differences(stored: list[dict], again: list[dict]) -> tuple[float, str]:
+    """The largest relative difference of the stored impulses from the motion's."""
+    if [s.get("label") for s in stored] != [a["label"] for a in again]:
+        return np.inf, (f"impacts {[s.get('label') for s in stored]}, recomputed "
+                        f"{[a['label'] for a in again]}")
+    worst, where = -np.inf, ""
+    for s, a in zip(stored, again, strict=True):
+        for key in ("time", *SIDES):
+            value, at = _relative_array(s.get(key), np.asarray(a[key], dtype=float))
+            if value > worst:
+                worst, where = value, f"{a['label']} {key}{at}"
+    return worst, where
+
+
+def claimed_cost(motion, claims) -> float:
+    """Criterion (8) of the claims: (1/d) sum over phases of T_i sum_k w_k |Γ_k|^2."""
+    return float(sum(Ti * np.sum(c.weights * np.sum(c.torque**2, axis=1))
+                     for Ti, c in zip(motion.durations, claims, strict=True)) / motion.d)
+
+
+def _scale_difference(solution, status: str) -> tuple[float, str]:
+    """How far the stored λ* is from what the claims imply (see :func:`check_stored`)."""
+    s = float(solution.limit_scale)
+    if status == "optimal":
+        return (max(s - 1.0, 0.0) if np.isfinite(s) else -np.inf,
+                f"λ* {s:.6g} of an optimal gait (<= 1)")
+    if status != "infeasible":
+        return -np.inf, f"not judged for a {status} gait"
+    if not (np.isfinite(s) and s > 1.0):
+        return np.inf, f"λ* {s:.6g} of an infeasible gait (> 1)"
+    robot, margin = solution.robot, solution.problem_options.limit_margin
+    ratio = max(max(np.max(np.abs(c.torque) / robot.torque_limit, initial=0.0),
+                    np.max(np.abs(c.v[:, robot.actuated_v]) / robot.velocity_limit, initial=0.0),
+                    np.max(np.abs(c.torque * c.v[:, robot.actuated_v]) / robot.power_limit,
+                           initial=0.0))
+                for c in solution.nlp_samples)
+    implied = ratio / (1.0 - margin)
+    return abs(s - implied) / (1.0 + implied), \
+        f"λ* {s:.6g}, implied by the limits at the samples {implied:.6g}"
 
 
 def _grid_kinematics(robot, data, q, v, a, contacts, frames):

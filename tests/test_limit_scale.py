@@ -64,13 +64,21 @@ def test_scale_one_is_the_printed_limits_and_the_default(guess):
 
 
 def test_an_infeasible_solution_is_judged_at_its_limit_scale(guess):
-    """The gait of an infeasible speed is the one at s = λ*: verify's default scale."""
+    """The gait of an infeasible speed is the one at s = λ*: verify's default scale.
+
+    The constraint families are judged as at an explicit scale; the stored checks see that
+    the relabelled guess is no gait at λ* = 1.3 (its dense torques were sampled at 1).
+    """
+    from bipedopt.constraints import FAMILIES
+
     infeasible = dataclasses.replace(guess, status="infeasible", limit_scale=1.3)
     default = verify(infeasible, n=N)
     explicit = verify(guess, n=N, limit_scale=1.3)
     assert default.limit_scale == 1.3
-    assert {k: c.value for k, c in default.checks.items()} == \
-        {k: c.value for k, c in explicit.checks.items()}
+    families = [f.name for f in FAMILIES if f.name in explicit.checks]
+    assert {k: default.checks[k].value for k in families} == \
+        {k: explicit.checks[k].value for k in families}
+    assert not default.checks["stored torque"].passed and explicit.checks["stored torque"].passed
     assert default.checks["torque"].value != verify(guess, n=N).checks["torque"].value
     assert str(default).startswith(f"verification on {N} samples at limit scale 1.3000: ")
 

@@ -13,7 +13,7 @@ import pytest
 
 from bipedopt import GaitSolution, load_solution, optimize_gait, verify
 from bipedopt.dynamics.distribution import distribute_batch
-from bipedopt.exceptions import ChoiceError, ParameterError
+from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
 from bipedopt.optimize.cache import problem_of
 from bipedopt.optimize.guess import initial_guess
 from bipedopt.optimize.refine import fill_wrenches
@@ -168,7 +168,8 @@ def test_added_samples_are_snapped_to_the_grid_and_not_repeated():
 def test_load_rejects_a_file_that_is_not_a_solution(tmp_path):
     bad = tmp_path / "x.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(ParameterError, match=r"saved by GaitSolution.save"):
+    with pytest.raises(SolutionFileError, match=r"x.npz: is not a readable .npz archive.*"
+                                                r"saved by GaitSolution.save"):
         load_solution(bad)
     with pytest.raises(ParameterError, match=r"an existing file"):
         load_solution(tmp_path / "missing.npz")

@@ -156,11 +156,13 @@ class GaitMotion:
         """Samples per phase of a grid of about ``n`` per step (at least 8 each)."""
         return [max(8, int(round(n * Ti / self.T))) for Ti in self.durations]
 
-    def samples(self, n: int = 400, distribution: str = "qp", limit_scale: float = 1.0) -> dict:
+    def samples(self, n: int = 400, distribution: str = "qp", limit_scale: float = 1.0,
+                counts: list[int] | None = None) -> dict:
         """Dense samples of one step (about ``n`` points, each phase's ends included).
 
         Double-support wrenches are the distribution QP's with the torque and power
-        limits scaled by ``limit_scale`` (the scale the gait was solved at).
+        limits scaled by ``limit_scale`` (the scale the gait was solved at). ``counts``:
+        the samples of each phase, evenly spread over it (default :meth:`sample_counts`).
 
         Returns:
             dict with ``t, q, v, a, tau, phase, foot_wrench, distributions, impulses``.
@@ -170,7 +172,7 @@ class GaitMotion:
         out = {k: [] for k in ("t", "q", "v", "a", "tau", "phase")}
         wrench = {side: [] for side in SIDES}
         dists = []
-        for i, count in enumerate(self.sample_counts(n)):
+        for i, count in enumerate(counts or self.sample_counts(n)):
             tau = np.linspace(0.0, 1.0, count)
             q, qd, qdd = self.phase_motion(i, tau)
             ds = self.distributions(i, q, qd, qdd, distribution, limits)

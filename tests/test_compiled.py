@@ -4,6 +4,7 @@ Reference: the same kernels on CasADi's virtual machine, which the compiled code
 reproduce to the last bit (same operations, same order).
 """
 
+import hashlib
 import os
 import time
 from collections import OrderedDict
@@ -54,10 +55,14 @@ def test_compiled_kernels_give_the_virtual_machines_bits(cache, hydroid, monkeyp
     members, kern = _most_shared(problem, monkeypatch)
     assert members == 15 and not kern.compiled  # the inner double-support samples
     assert compiled.compile_kernels([(kern.name, kern.signature)], wait=True) == [kern.name]
-    record = (cache / f"{kern.name}.done").read_text().split()
-    assert dict(zip(record[::2], record[1::2], strict=True)) == \
+    record = compiled.read_record(cache, kern.name)
+    assert {attr: status[0] for attr, status in record.items()} == \
         {"hess": "so", "jac": "so", "grad": "so"}
+    for attr, (_, size, digest) in record.items():  # each library's size and SHA-256
+        data = (cache / f"{kern.name}_{attr}.so").read_bytes()
+        assert (len(data), hashlib.sha256(data).hexdigest()) == (int(size), digest)
     assert not list(cache.glob("*.c")) and not list(cache.glob("*.lock"))
+    assert not [p for p in cache.iterdir() if p.name.startswith(".")]  # (no build folder)
     vm_hess = kern.hess
     assert not kern.upgrade() and kern.compiled  # the process's kernel takes it up
     assert kern.hess is not vm_hess and kern.hess.sparsity_out(0) == vm_hess.sparsity_out(0)

@@ -141,7 +141,7 @@ def test_another_kernels_libraries_are_not_used(cache, caplog, shape):
         assert compiled.load(NAME, shape) is None
     warned = _warnings(caplog)
     assert len(warned) == 1 and f"the libraries of {NAME} are not its kernel's" in warned[0]
-    assert compiled.load(NAME, SHAPE) is not None  # (intact: the right kernel uses them)
+    assert not (cache / f"{NAME}.done").exists()  # (compiled again for this kernel)
 
 
 def test_one_warning_per_cache_folder(cache, caplog):
@@ -157,9 +157,9 @@ def test_one_warning_per_cache_folder(cache, caplog):
 
 @pytest.mark.parametrize(("block", "problem"), [
     (lambda root: root.write_text("not a folder"), "cannot compile kernels there (Not a "
-                                                   "directory)"),
+                                                   "directory: "),
     (lambda root: (root.mkdir(), (root / "kernels").write_text("")),
-     "cannot compile kernels there (File exists)"),
+     "cannot compile kernels there (File exists: "),
 ], ids=["cache is a file", "kernels is a file"])
 def test_a_file_where_the_cache_folder_should_be(tmp_path, monkeypatch, caplog, block, problem):
     root = tmp_path / "cache"
@@ -183,7 +183,7 @@ def test_a_read_only_cache_compiles_nothing_and_leaves_nothing(cache, monkeypatc
     with caplog.at_level(logging.INFO, logger="bipedopt"):
         assert compiled.compile_kernels([(NAME, SIGNATURE)]) == []
     warned = _warnings(caplog)
-    assert len(warned) == 1 and "cannot compile kernels there (Permission denied)" in warned[0]
+    assert len(warned) == 1 and "cannot compile kernels there (Permission denied: " in warned[0]
     assert listing(cache) == before  # (no lock, no signature left behind)
 
 
@@ -213,6 +213,27 @@ def test_concurrent_compilers_of_one_kernel_leave_a_consistent_cache(cache, capl
     assert sorted(listing(cache)) == sorted(f"{NAME}{s}" for s in
                                             (".done", "_hess.so", "_jac.so", "_grad.so"))
     assert compiled.load(NAME, SHAPE) is not None and not _warnings(caplog)
+
+
+@pytest.mark.slow
+def test_precompile_into_a_read_only_cache_returns_at_once(cache, hydroid, monkeypatch,
+                                                           caplog):
+    """No kernel can be compiled there: precompile waits for none of them."""
+    import time
+
+    from bipedopt.optimize.kernels import precompile
+    from bipedopt.optimize.problem import build_problem
+
+    problem = build_problem("heel-toe", robot=hydroid)
+    monkeypatch.setattr(kernels, "_KERNELS", OrderedDict())
+    before = listing(cache)
+    unwritable(monkeypatch, cache)
+    t0 = time.monotonic()
+    with caplog.at_level(logging.INFO, logger="bipedopt"):
+        counts = precompile([problem], timeout=600)
+    assert time.monotonic() - t0 < 60
+    assert counts == {"kernels": 7, "compiled": 0, "missing": 7}
+    assert len(_warnings(caplog)) == 1 and listing(cache) == before
 
 
 @pytest.mark.slow

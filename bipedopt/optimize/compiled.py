@@ -243,8 +243,8 @@ def load(name: str, shape: tuple[int, int, bool] | None = None
         if status[0] == "so" and out[attr] is None:
             return None
     if shape is not None and not fits(out, *shape):
-        cache_fault(folder, f"the libraries of {name} are not its kernel's (their inputs "
-                            f"and outputs differ)")
+        _damaged(folder, name, f"the libraries of {name} are not its kernel's (their "
+                               f"inputs and outputs differ)")
         return None
     return out
 
@@ -284,6 +284,17 @@ def _take_lock(lock: Path) -> bool:
     return True
 
 
+def compiling(name: str) -> bool:
+    """Whether kernel ``name`` is being compiled: locked, neither compiled nor failed.
+
+    The compiler removes the lock only after writing the kernel's record or its
+    ``.failed`` marker, so a kernel without a lock and without a record is not compiling.
+    """
+    folder = cache_dir()
+    return (folder / f"{name}.lock").exists() and not any(
+        (folder / f"{name}{e}").exists() for e in (".done", ".failed"))
+
+
 def compiler() -> str | None:
     """The C compiler's path (``CC``, default ``cc``), or None."""
     return shutil.which(os.environ.get("CC", "cc"))
@@ -311,7 +322,8 @@ def compile_kernels(kernels: list[tuple[str, str]], wait: bool = False) -> list[
         if started:
             _start_compiler(folder, started, wait)
     except OSError as err:
-        cache_fault(folder, f"cannot compile kernels there ({err.strerror or err})")
+        where = f": {err.filename}" if err.filename else ""
+        cache_fault(folder, f"cannot compile kernels there ({err.strerror or err}{where})")
         _release(folder, started)
         return []
     return started

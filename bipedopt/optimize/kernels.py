@@ -264,12 +264,13 @@ def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str
         mine = {key: kern for key, (kern, _) in _members(problem).items() if kern.compile}
         kernels.update(mine)
         _compile_missing(list(mine.values()))
-    folder, t0 = compiled.cache_dir(), time.monotonic()
+    t0 = time.monotonic()
     pending = [k for k in kernels.values() if k.upgrade()]
     while wait and pending and compiled.enabled() and compiled.compiler() is not None \
             and time.monotonic() - t0 < timeout:
-        time.sleep(0.5)
-        pending = [k for k in pending if k.upgrade()
-                   and not (folder / f"{k.name}.failed").exists()]
+        time.sleep(0.5)  # (a kernel no process compiles -- failed, or an unwritable cache)
+        pending = [k for k in pending if k.upgrade() and compiled.compiling(k.name)]
+    for kern in pending:  # (those that finished since their last look)
+        kern.upgrade()
     missing = sum(not k.compiled for k in kernels.values())
     return {"kernels": len(kernels), "compiled": len(kernels) - missing, "missing": missing}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import uuid
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -307,7 +308,7 @@ def write_atomically(path: Path, write) -> None:
     Raises:
         SolutionFileError: the file cannot be written (the operating system's reason).
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         with tmp.open("wb") as f:
             write(f)

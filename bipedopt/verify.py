@@ -332,7 +332,9 @@ def check_stored(report: VerificationReport, solution) -> None:
     model): the cost (8), the quadrature of their torques, and λ* -- an infeasible gait
     at λ* presses against the limits at its samples, kept ``limit_margin`` free (so its
     largest limit ratio is (1 - margin) λ*), and an optimal gait has λ* <= 1. A
-    solution without dense samples (no ``t``) is not checked.
+    solution without dense samples (no ``t``) is not checked. The NLP's margins and the
+    decision vector are not: they need the NLP, which certification does not build (the
+    decision vector only warm-starts a later solve).
     """
     if getattr(solution, "t", None) is None:
         return

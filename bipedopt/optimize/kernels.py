@@ -268,7 +268,9 @@ def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str
     pending = [k for k in kernels.values() if k.upgrade()]
     while wait and pending and compiled.enabled() and compiled.compiler() is not None \
             and time.monotonic() - t0 < timeout:
-        time.sleep(0.5)  # (a kernel no process compiles -- failed, or an unwritable cache)
+        time.sleep(0.5)
+        # (waited for: kernels a process still compiles -- not failed, nor left unstarted
+        # by a cache fault)
         pending = [k for k in pending if k.upgrade() and compiled.compiling(k.name)]
     for kern in pending:  # (those that finished since their last look)
         kern.upgrade()

@@ -112,7 +112,8 @@ def _kernel(group: _Group) -> tuple[str, _Kernel]:
         _KERNELS.move_to_end(signature)
         return signature, _KERNELS[signature]
     name = compiled.kernel_name(signature)
-    fns = compiled.load(name) if group.compile else None
+    shape = (f.size1_in(0), nr, group.weight is not None)
+    fns = compiled.load(name, shape) if group.compile else None
     kern = _Kernel(nr=nr, **(fns or differentiate(signature)), name=name,
                    signature=signature, compile=group.compile, compiled=fns is not None)
     _KERNELS[signature] = kern
@@ -263,12 +264,15 @@ def precompile(problems, wait: bool = True, timeout: float = 3600.0) -> dict[str
         mine = {key: kern for key, (kern, _) in _members(problem).items() if kern.compile}
         kernels.update(mine)
         _compile_missing(list(mine.values()))
-    folder, t0 = compiled.cache_dir(), time.monotonic()
+    t0 = time.monotonic()
     pending = [k for k in kernels.values() if k.upgrade()]
     while wait and pending and compiled.enabled() and compiled.compiler() is not None \
             and time.monotonic() - t0 < timeout:
         time.sleep(0.5)
-        pending = [k for k in pending if k.upgrade()
-                   and not (folder / f"{k.name}.failed").exists()]
+        # (waited for: kernels a process still compiles -- not failed, nor left unstarted
+        # by a cache fault)
+        pending = [k for k in pending if k.upgrade() and compiled.compiling(k.name)]
+    for kern in pending:  # (those that finished since their last look)
+        kern.upgrade()
     missing = sum(not k.compiled for k in kernels.values())
     return {"kernels": len(kernels), "compiled": len(kernels) - missing, "missing": missing}

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,9 +42,12 @@ from bipedopt.robot.sagittal import (
     default_package_dirs,
     model_to_urdf,
     planar_base_origin,
+    read_urdf_text,
 )
 
 SIDES = ("left", "right")
+LIMIT_UNITS = {"torque_limits": "N.m", "velocity_limits": "rad/s", "power_limits": "W"}
+"""The actuator limit overrides of :class:`BipedSpec` and their units."""
 PAPER_COORDINATES = ("qf1", "qf2", "q1", "q2", "q3", "q4", "q5", "x", "y")
 
 
@@ -64,10 +68,20 @@ class LegSpec:
     toe: str
     sole: str
 
+    def __post_init__(self):
+        for role in ("hip", "knee", "ankle", "heel", "toe", "sole"):
+            _check_name(f"LegSpec.{role}", getattr(self, role))
+
     @classmethod
     def named(cls, side: str) -> LegSpec:
         """The default names ``<side>_hip`` ... ``<side>_sole``."""
         return cls(*(f"{side}_{role}" for role in ("hip", "knee", "ankle", "heel", "toe", "sole")))
+
+
+def _check_name(what: str, name) -> None:
+    """Raise :class:`ParameterError` unless ``name`` is a non-empty string (a joint or frame)."""
+    if not (isinstance(name, str) and name):
+        raise ParameterError(what, name, "the name of a joint or frame of the model (a string)")
 
 
 def _positive(name: str, value) -> float:
@@ -146,6 +160,37 @@ class BipedSpec:
             raise ParameterError("add_base", self.add_base, "a PlanarBase or None")
         if self.foot is not None and not isinstance(self.foot, FootSpec):
             raise ParameterError("foot", self.foot, "a FootSpec(heel, toe, height) or None")
+        if not (isinstance(self.base, tuple | list) and len(self.base) == 3):
+            raise ParameterError("base", self.base, "three joint names (x, z, pitch)")
+        for name in self.base:
+            _check_name("base", name)
+        for what, unit in LIMIT_UNITS.items():
+            object.__setattr__(self, what, self._checked_limits(what, unit))
+
+    def _checked_limits(self, what: str, unit: str) -> dict[str, float]:
+        """The limit overrides ``what`` as floats, once each is a finite number > 0.
+
+        Whether each key is an actuated joint is checked by :class:`Biped`, which knows
+        the model: a misspelt leg joint is then reported as such, not as a limit key.
+
+        Raises:
+            ParameterError: not a mapping, a key that is no name, or a value that is not
+                a finite number > 0.
+        """
+        limits = getattr(self, what)
+        if not isinstance(limits, Mapping):
+            raise ParameterError(f"BipedSpec.{what}", limits,
+                                 f"a dict {{joint name: limit [{unit}]}}")
+        out = {}
+        for name, value in limits.items():
+            _check_name(f"a key of BipedSpec.{what}", name)
+            if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                    and math.isfinite(value) and value > 0):
+                raise ParameterError(f"BipedSpec.{what}[{name!r}]", value,
+                                     f"a finite number > 0 [{unit}]",
+                                     f"e.g. BipedSpec({what}={{{name!r}: 10.0}}).")
+            out[name] = float(value)
+        return out
 
     def leg(self, side: str) -> LegSpec:
         """The leg of ``side`` (``"left"`` or ``"right"``)."""
@@ -309,6 +354,7 @@ class Biped:
         self._check_legs()
         self._index_actuators()
         self._set_limits(spec)
+        self._check_inertias()
         self._check_mass_matrix()
         self._derive_geometry()
         self._check_symmetric_inertia()
@@ -357,10 +403,9 @@ class Biped:
                 see :class:`Biped`.
         """
         path = Path(path)
-        if not path.is_file():
-            raise URDFError(str(path), "no such file")
+        text = read_urdf_text(path)
         spec = spec or BipedSpec.hydroid()
-        xml = cls._complete_urdf(path.read_text(), spec, str(path))
+        xml = cls._complete_urdf(text, spec, str(path))
         try:
             model = pin.buildModelFromXML(xml)
         except (ValueError, RuntimeError) as err:
@@ -464,8 +509,20 @@ class Biped:
         self.S[np.arange(len(self.actuated_v)), self.actuated_v] = 1.0
 
     def _set_limits(self, spec: BipedSpec) -> None:
-        """Torque and velocity limits (``spec`` over the URDF), joint angles, power (``spec``)."""
+        """Torque and velocity limits (``spec`` over the URDF), joint angles, power (``spec``).
+
+        Raises:
+            JointNotFoundError: an override names a joint that is not actuated (it would
+                be ignored).
+        """
         model = self.model
+        for what in LIMIT_UNITS:
+            for name in getattr(spec, what):
+                if name not in self.actuated_joint_names:
+                    raise JointNotFoundError(
+                        name, self.actuated_joint_names, f"BipedSpec.{what} takes the "
+                        f"actuated joints (valid joint names: "
+                        f"{', '.join(self.actuated_joint_names)}).")
         self.torque_limit = self._limits(spec.torque_limits, model.effortLimit, "torque (effort)")
         self.velocity_limit = self._limits(spec.velocity_limits, model.velocityLimit, "velocity")
         iq = [model.joints[j].idx_q for j in self.actuated_joint_ids]
@@ -560,6 +617,36 @@ class Biped:
                         side, f"{role} frame {f.name!r}",
                         f"is attached to joint {model.names[f.parentJoint]!r}, not to the ankle "
                         f"{model.names[ids[2]]!r}", "Foot frames must be on the foot link.")
+
+    def _check_inertias(self) -> None:
+        """Every body has a finite mass >= 0 and a rotational inertia with no negative axis.
+
+        A negative mass or inertia is a typo in the model, not a singular mass matrix:
+        the eigenvalue test below would blame a whole subtree for it.
+
+        Raises:
+            ModelStructureError: naming the link (with the links fixed to it, whose
+                inertias the body merges) and the value.
+        """
+        model = self.model
+        for j in range(1, model.njoints):
+            inertia = model.inertias[j]
+            links = [f.name for f in model.frames
+                     if f.type == pin.FrameType.BODY and f.parentJoint == j]
+            item = f"link {links[0]!r}" if links else f"the body of joint {model.names[j]!r}"
+            if len(links) > 1:
+                item += f" (with the links fixed to it: {', '.join(links[1:])})"
+            if not (math.isfinite(inertia.mass) and inertia.mass >= 0):
+                raise ModelStructureError(
+                    item, f"has mass {inertia.mass:g} kg; a mass must be finite and >= 0",
+                    "Fix the <inertial><mass value=...> of the link in the URDF.")
+            eig = np.linalg.eigvalsh(np.asarray(inertia.inertia))
+            if not (np.all(np.isfinite(eig))
+                    and eig[0] >= -_MASS_TOL * max(abs(eig[-1]), 1.0)):
+                raise ModelStructureError(
+                    item, f"has a rotational inertia with principal moments "
+                    f"{np.round(eig, 6).tolist()} kg.m^2; they must be finite and >= 0",
+                    "Fix the <inertial><inertia .../> of the link in the URDF.")
 
     def _check_mass_matrix(self) -> None:
         """The mass matrix is positive definite at a few postures, else name the culprit."""

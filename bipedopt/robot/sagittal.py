@@ -364,15 +364,35 @@ def sagittal(urdf_path: str | Path, keep: Sequence[str], reference: Mapping[str,
                          base.link or root_link(xml, str(path)))
 
 
+def read_urdf_text(path: Path) -> str:
+    """The text of the URDF file ``path``.
+
+    A URDF is XML, which is text: a file that is not UTF-8 is no URDF (a binary file,
+    a mesh given by mistake), and saying so beats the decoder's byte offset.
+
+    Raises:
+        URDFError: the file does not exist, is a folder, cannot be read or is not text.
+    """
+    if not path.exists():
+        raise URDFError(str(path), "no such file")
+    if not path.is_file():
+        raise URDFError(str(path), "not a file (a folder?)")
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise URDFError(str(path), f"not a text file: byte {err.object[err.start]:#04x} at "
+                        f"offset {err.start} is not UTF-8, and URDF is XML text") from err
+    except OSError as err:
+        raise URDFError(str(path), f"cannot be read ({err.strerror or err})") from err
+
+
 def _read_urdf(path: Path) -> tuple[str, pin.Model]:
     """The URDF text of ``path`` and its fixed-base Pinocchio model.
 
     Raises:
         URDFError: the file does not exist, or Pinocchio cannot parse it.
     """
-    if not path.is_file():
-        raise URDFError(str(path), "no such file")
-    xml = path.read_text()
+    xml = read_urdf_text(path)
     try:
         fixed = pin.buildModelFromXML(xml)
     except (ValueError, RuntimeError) as err:

@@ -6,14 +6,20 @@ this module only runs a solve and returns its primal-dual point (:class:`Result`
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
+import re
+import sys
+import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from bipedopt.exceptions import ParameterError, near_matches
 from bipedopt.optimize.problem import GaitProblem
 
 log = logging.getLogger("bipedopt")
@@ -141,6 +147,122 @@ def _limit_blas_threads() -> None:
         ctypes.CDLL(path).openblas_set_num_threads(BLAS_THREADS)
     except (OSError, AttributeError):  # (another CasADi build: its own threading)
         log.debug("CasADi's OpenBLAS not found at %s: its threads left as they are", path)
+
+
+_ACCEPTED: set[str] = set()
+"""The option sets (as ``repr``) the linked IPOPT accepted: each is probed once."""
+
+
+def check_ipopt_options(options) -> dict:
+    """``options`` as a dict, once CasADi and the linked IPOPT accept them.
+
+    Keys are CasADi ``nlpsol`` options (``"print_time"``) or IPOPT's prefixed with
+    ``"ipopt."`` (``"ipopt.max_iter"``). The judge is the IPOPT that will solve: a solver of
+    a one-variable NLP is built with the options over :data:`DEFAULT_IPOPT` (a few
+    milliseconds, no solve), which checks names, types and values as a gait's solver
+    would -- but at the call that set them, not at the first solve.
+
+    Raises:
+        ParameterError: not a dict with string keys, an unknown option (with close
+            matches) or a value IPOPT refuses; naming the option.
+    """
+    if not isinstance(options, Mapping):
+        raise ParameterError("SolveOptions.ipopt", options,
+                             "a dict of IPOPT options, e.g. {'ipopt.max_iter': 500}")
+    options = dict(options)
+    for key in options:
+        if not isinstance(key, str):
+            raise ParameterError("a key of SolveOptions.ipopt", key, "an option name (a string)")
+    if options and repr(sorted(options.items(), key=repr)) not in _ACCEPTED:
+        for key, value in options.items():  # (one at a time: the error names the culprit)
+            _probe_option(key, value)
+        _probe({**DEFAULT_IPOPT, **options}, "SolveOptions.ipopt", options)
+        _ACCEPTED.add(repr(sorted(options.items(), key=repr)))
+    return options
+
+
+def _probe(options: dict, name: str, value) -> None:
+    """Build a tiny IPOPT solver with ``options``; a refusal is a :class:`ParameterError`."""
+    refusal = _refusal_of(options)
+    if refusal is not None:
+        raise ParameterError(name, value, "options IPOPT accepts together",
+                             f"CasADi/IPOPT: {refusal[1]}.") from refusal[0]
+
+
+def _probe_option(key: str, value) -> None:
+    """Probe one option; an unknown name is reported with the names that look like it."""
+    refusal = _refusal_of({**DEFAULT_IPOPT, key: value})
+    if refusal is None:
+        return
+    err, reason = refusal
+    if "Unknown option" in str(err) or "No such IPOPT option" in str(err):
+        close = _close_names(key, str(err))
+        hint = (f"Did you mean {', '.join(map(repr, close))}?" if close else
+                "IPOPT's options: https://coin-or.github.io/Ipopt/OPTIONS.html.")
+        raise ParameterError("a key of SolveOptions.ipopt", key, "a CasADi nlpsol option "
+                             "or an IPOPT option prefixed with 'ipopt.'", hint) from err
+    raise ParameterError(f"SolveOptions.ipopt[{key!r}]", value,
+                         "a value IPOPT accepts for that option",
+                         f"CasADi/IPOPT: {reason}.") from err
+
+
+def _refusal_of(options: dict) -> tuple[RuntimeError, str] | None:
+    """None if an IPOPT solver builds with ``options``, else (CasADi's error, why).
+
+    IPOPT prints why it refuses a value on the C stdout (the valid settings, the
+    range): that text is captured and becomes part of the reason.
+    """
+    x = ca.SX.sym("x")
+    with _captured_stdout() as printed:
+        try:
+            ca.nlpsol("option_probe", "ipopt", {"x": x, "f": x * x}, options)
+            return None
+        except RuntimeError as err:
+            error = err
+    said = [line.strip() for line in "".join(printed).splitlines() if line.strip()]
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    reason = re.sub(r"^\.\.\./\S+:\d+: ", "", lines[-1] if lines else str(error))
+    if said:
+        reason = f"{reason.rstrip('.')}: " + " | ".join(said[:12])
+    return error, reason.rstrip(".")
+
+
+@contextlib.contextmanager
+def _captured_stdout():
+    """Redirect the process's stdout (file descriptor 1, C's too) while in the block.
+
+    Yields a list that holds what was printed once the block is left.
+    """
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    printed: list[str] = []
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+") as out:
+        os.dup2(out.fileno(), 1)
+        try:
+            yield printed
+        finally:
+            libc.fflush(None)
+            os.dup2(saved, 1)
+            os.close(saved)
+            out.seek(0)
+            printed.append(out.read())
+
+
+def _close_names(key: str, message: str) -> list[str]:
+    """Option names ``key`` may be meant as: IPOPT's (prefixed ``ipopt.``) first, then CasADi's.
+
+    CasADi's error lists its own close matches (``> "name"``); IPOPT's names come from
+    :data:`~bipedopt.optimize.ipopt_names.IPOPT_OPTION_NAMES`.
+    """
+    from bipedopt.optimize.ipopt_names import IPOPT_OPTION_NAMES
+
+    bare = key.removeprefix("ipopt.")
+    first = [f"ipopt.{bare}"] if bare in IPOPT_OPTION_NAMES and bare != key else []
+    ipopt = [f"ipopt.{n}" for n in near_matches(bare, IPOPT_OPTION_NAMES)]
+    casadi = near_matches(key, {*ca.nlpsol_options("ipopt"),
+                                *re.findall(r'^> "([A-Za-z0-9_.]+)"', message, flags=re.M)})
+    return list(dict.fromkeys(first + ipopt + casadi))[:3]
 
 
 class Solvers:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 from dataclasses import dataclass, field, replace
 
@@ -55,7 +56,7 @@ from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
 from bipedopt.optimize.ipopt import FEASIBLE_IPOPT as FEASIBLE_IPOPT
 from bipedopt.optimize.ipopt import SOLVER_KINDS as SOLVER_KINDS
 from bipedopt.optimize.ipopt import WARM_IPOPT as WARM_IPOPT
-from bipedopt.optimize.ipopt import Result, Solvers
+from bipedopt.optimize.ipopt import Result, Solvers, check_ipopt_options
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
 from bipedopt.optimize.refine import transfer, warm_point
 from bipedopt.optimize.starts import StartSpec
@@ -103,18 +104,51 @@ class SolveOptions:
     fallback: bool = True
     scale_first: bool = False
 
+    def __post_init__(self):
+        object.__setattr__(self, "ipopt", check_ipopt_options(self.ipopt))
+        _check_solve_options(self)
+
+
+def _check_solve_options(options: SolveOptions) -> None:
+    """Raise :class:`ParameterError` for a field of ``options`` no solve can use."""
+    if not isinstance(options.problem, ProblemOptions):
+        raise ParameterError("SolveOptions.problem", options.problem, "a ProblemOptions")
+    scales = options.homotopy
+    if not (isinstance(scales, tuple | list) and all(
+            isinstance(s, numbers.Real) and not isinstance(s, bool) and math.isfinite(s)
+            and s > 0 for s in scales)):
+        raise ParameterError("SolveOptions.homotopy", scales,
+                             "a tuple of finite limit scales > 0, ending at 1")
+    for name, least in (("verify_samples", 1), ("samples", 2), ("refine_rounds", 0)):
+        value = getattr(options, name)
+        if not (isinstance(value, numbers.Integral) and not isinstance(value, bool)
+                and value >= least):
+            raise ParameterError(f"SolveOptions.{name}", value, f"an integer >= {least}")
+
 
 NEAR_LIMIT = 0.97
 """A warm start from an optimal neighbour with λ* >= this (or from an infeasible one)
 solves λ* first: past the range end the cost is not solved at all."""
 
 
-def check_speed(v) -> float:
-    """``v`` as a float, or a :class:`ParameterError` saying why it is no walking speed."""
+MAX_SPEED = 10.0
+"""The largest walking speed [m/s] a solve accepts. Walking keeps a foot on the ground,
+which bounds the speed by about sqrt(g l) for legs of length l (Froude number 1):
+10 m/s would take 10 m legs. Above it a speed is a typo (or a unit slip), and its NLP
+overflows."""
+
+
+def check_speed(v, name: str = "v") -> float:
+    """``v`` as a float, or a :class:`ParameterError` saying why it is no walking speed.
+
+    Args:
+        v: the speed [m/s].
+        name: what the error calls it (``"speeds[3]"`` in a sweep).
+    """
     if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
-        raise ParameterError("v", v, "a walking speed in m/s (a number > 0)")
-    if not math.isfinite(v) or v <= 0:
-        raise ParameterError("v", v, "finite and > 0 [m/s]",
+        raise ParameterError(name, v, "a walking speed in m/s (a number > 0)")
+    if not math.isfinite(v) or not 0 < v <= MAX_SPEED:
+        raise ParameterError(name, v, f"finite, > 0 and <= {MAX_SPEED:g} [m/s]",
                              "The built-in initial guess covers 0.2 to 1.0 m/s.")
     return float(v)
 
@@ -568,10 +602,20 @@ def _start(problem: GaitProblem, guess, v: float):
         source, x_src = problem_of(guess)
         x, dual = warm_point(source, x_src, guess.lam_x, guess.lam_g, problem, guess.speed)
         return np.clip(x, problem.lbx, problem.ubx), True, dual
-    x = np.asarray(guess, dtype=float).ravel()
+    try:
+        x = np.asarray(guess, dtype=float).ravel()
+    except (TypeError, ValueError) as err:
+        raise ParameterError("initial_guess", guess, "a GaitSolution, a StartSpec, None or "
+                             f"an array of {problem.nx} numbers") from err
     if x.shape != (problem.nx,):
         raise ParameterError("initial_guess", f"array of shape {x.shape}",
                              f"a GaitSolution or an array of {problem.nx} values")
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        raise ParameterError("initial_guess", f"array with {bad.size} NaN/inf entries (the "
+                             f"first at index {bad[0]}: {x[bad[0]]})", "finite everywhere",
+                             "Start from a solution (its .x), or leave initial_guess=None for "
+                             "the built-in guess.")
     return x, True, None
 
 

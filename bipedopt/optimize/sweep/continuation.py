@@ -12,6 +12,7 @@ depend on the speed list only, so the result is the same on any executor.
 from __future__ import annotations
 
 import math
+import numbers
 import sys
 import tempfile
 import time
@@ -23,7 +24,7 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.solve import SolveOptions
+from bipedopt.optimize.solve import SolveOptions, check_speed
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
 from bipedopt.optimize.sweep.relax import relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
@@ -476,19 +477,35 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
     """The speeds to sweep, sorted and distinct (default 0.10 to 1.20 m/s step 0.05).
 
     Raises:
-        ParameterError: empty or non-positive speeds, bad resolution.
+        ParameterError: empty speeds, a speed that is not a number in (0, 10] m/s, bad
+            resolution.
     """
     if speeds is None:
         speeds = np.round(np.arange(0.10, 1.20 + 1e-9, 0.05), 6)
-    speeds = np.asarray(speeds, dtype=float).ravel()
+    if isinstance(speeds, str | bytes) or not np.iterable(speeds):
+        raise ParameterError("speeds", speeds, "a list of speeds [m/s]", "e.g. [0.5, 0.6].")
+    speeds = np.ravel(np.asarray(speeds, dtype=object))
     if speeds.size == 0:
         raise ParameterError("speeds", [], "a non-empty list of speeds [m/s]")
-    if not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
-        bad = speeds[~np.isfinite(speeds) | (speeds <= 0)]
-        raise ParameterError("speeds", bad.tolist(), "finite speeds > 0 [m/s]")
-    if resolution is not None and (not math.isfinite(resolution) or resolution < 0):
-        raise ParameterError("resolution", resolution, "a width >= 0 [m/s]")
+    speeds = np.array([check_speed(v, f"speeds[{i}]") for i, v in enumerate(speeds)])
+    if resolution is not None and not (
+            isinstance(resolution, numbers.Real) and not isinstance(resolution, bool)
+            and math.isfinite(resolution) and resolution >= 0):
+        raise ParameterError("resolution", resolution, "None or a width >= 0 [m/s]")
     return np.unique(np.round(speeds, 9))
+
+
+def _check_sweep_arguments(chain_length, jobs, executor) -> None:
+    """Raise :class:`ParameterError` for a sweep argument no sweep can run with."""
+    if not (isinstance(chain_length, numbers.Integral) and not isinstance(chain_length, bool)
+            and chain_length >= 1):
+        raise ParameterError("chain_length", chain_length, "an integer >= 1 (speeds per chain)")
+    if jobs is not None and not (isinstance(jobs, numbers.Integral)
+                                 and not isinstance(jobs, bool) and jobs >= 0):
+        raise ParameterError("jobs", jobs, "None or an integer >= 0 (worker processes; 0 "
+                             "or 1: solve here)")
+    if executor is not None and not isinstance(executor, Executor):
+        raise ParameterError("executor", executor, "None or a concurrent.futures.Executor")
 
 
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
@@ -536,11 +553,13 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
         and the result lists the ``missing`` speeds.
 
     Raises:
-        ParameterError: empty or non-positive speeds, bad resolution.
+        ParameterError: empty speeds, a speed that is not a number in (0, 10] m/s, bad
+            resolution, chain_length, jobs or executor.
         ChoiceError: unknown gait.
     """
     g = get_gait(gait).name
     speeds = _checked_speeds(speeds, resolution)
+    _check_sweep_arguments(chain_length, jobs, executor)
     solver = solver or _default_solver()
     tmp = None
     if out is None:  # a private store: bisections warm-start from the saved solutions
@@ -574,7 +593,14 @@ def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> lis
     Returns:
         One :class:`SweepResult` per gait, in the order of ``gaits``.
     """
+    if isinstance(gaits, str) or not np.iterable(gaits):
+        raise ParameterError("gaits", gaits, "a list of gait names",
+                             f"e.g. sweep_gaits([{gaits!r}]) or sweep_speeds({gaits!r}).")
     gaits = list(gaits)
+    for gait in gaits:  # (an unknown name: its error before any solve)
+        get_gait(gait)
+    _checked_speeds(speeds, kwargs.get("resolution"))
+    _check_sweep_arguments(kwargs.get("chain_length", 1), jobs, kwargs.get("executor"))
     if not (jobs and jobs > 1 and len(gaits) > 1):
         return [sweep_speeds(gait, speeds, jobs=jobs, **kwargs) for gait in gaits]
     with _local_pool(jobs) as pool, ThreadPoolExecutor(max_workers=len(gaits)) as threads:

@@ -15,9 +15,12 @@ a solver or certification failure exits with code 3.
 from __future__ import annotations
 
 import argparse
+import io
 import math
+import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -76,14 +79,7 @@ def _solution_summary(sol) -> str:
         lines.append(f"  {name:<12} {np.abs(sol.tau[:, k]).max():8.2f} / "
                      f"{robot.torque_limit[k]:.1f}")
     if sol.margins:
-        from bipedopt.constraints import NAMES, family, ordered
-
-        lines.append("smallest margin of the NLP's rows per constraint family (>= 0 satisfied; "
-                     "equalities: minus the largest residual):")
-        for name in ordered(sol.margins):
-            margin, where = sol.margins[name]
-            eq = family(name).equation if name in NAMES else "transcription tie"
-            lines.append(f"  {name:<12} {margin:+.3e}  at {where}  [{eq}]")
+        lines += _margin_lines(sol.margins)
     if sol.violated:
         lines.append("violated under the printed limits: " + ", ".join(sol.violated))
     for imp in sol.impulses:
@@ -91,6 +87,28 @@ def _solution_summary(sol) -> str:
                      + "; ".join(f"{s} {np.round(np.asarray(imp[s]), 4).tolist()}"
                                  for s in ("left", "right")) + " (ix, iz [N.s], m_y [N.m.s])")
     return "\n".join(lines)
+
+
+def _margin_lines(margins: dict) -> list[str]:
+    """The NLP's smallest margin per family, with the convention in the header.
+
+    As in ``verify``: a margin >= 0 is satisfied, and one within the tolerance counts as
+    satisfied (``ok``) -- here IPOPT's constraint tolerance on the NLP's rows, which are
+    normalised (by the limits, the weight), the tolerance the solve was accepted at.
+    """
+    from bipedopt.constraints import NAMES, family, ordered
+    from bipedopt.optimize.ipopt import DEFAULT_IPOPT
+
+    tol = DEFAULT_IPOPT["ipopt.constr_viol_tol"]
+    lines = [f"smallest margin of the NLP's rows per constraint family (>= 0 satisfied; ok "
+             f"when >= -{tol:.0e}, IPOPT's tolerance on the normalised rows; equalities: "
+             "minus the largest residual):"]
+    for name in ordered(margins):
+        margin, where = margins[name]
+        eq = family(name).equation if name in NAMES else "transcription tie"
+        lines.append(f"  {'ok  ' if margin >= -tol else 'FAIL'} {name:<12} {margin:+.3e}  "
+                     f"at {where}  [{eq}]")
+    return lines
 
 
 def _knots(text: str) -> tuple[int, int]:
@@ -167,6 +185,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from bipedopt.optimize.sweep import plot_sweeps, sweep_gaits
 
     speeds = _speeds(args)
+    _announce_sweep(args, speeds)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
           "progress": not args.quiet, "relax": args.relax,
           "chain_length": args.chain_length}
@@ -182,6 +201,27 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         plot_sweeps(results, path=args.plot)
         print(f"figure {args.plot}")
     return 0
+
+
+def _announce_sweep(args: argparse.Namespace, speeds) -> None:
+    """Say on stderr what the sweep will solve, and where its points go (or that they don't).
+
+    A sweep runs for minutes to hours, and without ``--out`` an interrupted one starts
+    over: that is said even with ``--quiet``.
+    """
+    if not args.quiet:
+        bisect = (f", range ends bisected to {args.resolution} m/s" if args.resolution
+                  else "")
+        print(f"sweeping {', '.join(args.gait)} at {len(speeds)} speeds from {speeds[0]:g} "
+              f"to {speeds[-1]:g} m/s (step {args.step:g}){bisect}, {args.jobs} job"
+              f"{'' if args.jobs == 1 else 's'}", file=sys.stderr)
+    if args.out is None:
+        print("bipedopt: warning: no --out: the points are not saved, and an interrupted "
+              "sweep starts over (give --out FILE.csv to keep them and resume)",
+              file=sys.stderr)
+    elif not args.quiet:
+        print(f"points appended to {args.out} (re-run the same command to resume)",
+              file=sys.stderr)
 
 
 def _relaxation_note(res) -> str:
@@ -229,19 +269,53 @@ def _cmd_play(args: argparse.Namespace) -> int:
         return 0
     from bipedopt.viz import play
 
-    player = play(sol, steps=args.steps, rate=args.rate, forces=not args.no_forces,
-                  open=args.open)
+    stopped = _StopSignals()
     try:
-        if not args.once:
-            print("serving the animation (replay it from the viewer's Animations panel); "
-                  "press Ctrl-C to stop", flush=True)
-            while player.running:
-                time.sleep(0.5)
+        player = play(sol, steps=args.steps, rate=args.rate, forces=not args.no_forces,
+                      open=args.open, host=args.host, port=args.port)
+        try:
+            if not args.once:
+                print("serving the animation (replay it from the viewer's Animations panel); "
+                      "press Ctrl-C to stop", flush=True)
+                while player.running:
+                    time.sleep(0.5)
+        finally:
+            player.close()
     except KeyboardInterrupt:
         pass
     finally:
-        player.close()
-    return 0
+        stopped.restore()
+    return 128 + stopped.signal if stopped.signal else 0
+
+
+class _StopSignals:
+    """SIGTERM and SIGHUP stop ``play`` as Ctrl-C does: by a KeyboardInterrupt.
+
+    Their default action ends Python at once, with no ``finally`` run: the meshcat server
+    it started would be left serving on its port. ``signal`` is the one received (0:
+    none, or SIGINT), for the exit code 128 + signal of a process stopped by it.
+    """
+
+    def __init__(self):
+        import signal
+
+        self.signal = 0
+        self.saved = {}
+        for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+            if sig is not None:
+                self.saved[sig] = signal.signal(sig, self.stop)
+
+    def stop(self, signum, frame) -> None:
+        """The handler: note the signal and interrupt what runs."""
+        self.signal = signum
+        raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        """Put the handlers back as they were."""
+        import signal
+
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
 
 
 def _positive_int(text: str) -> int:
@@ -251,6 +325,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}") from err
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a port number; got {text!r}") from err
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in 1..65535; got {text!r}")
     return value
 
 
@@ -272,6 +356,25 @@ def _formats(text: str) -> tuple[str, ...]:
     return formats
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """``--help`` shows each option's default: ``(default: X)`` after its help.
+
+    Not for options without one (None), for flags (their default is the flag's
+    absence), or where the help already says what the default is.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (default is None or default is argparse.SUPPRESS or text is argparse.SUPPRESS
+                or isinstance(action, argparse._StoreTrueAction | argparse._StoreFalseAction)
+                or "default" in text):
+            return text
+        if isinstance(default, list | tuple):
+            default = (" " if action.nargs in ("+", "*") else ",").join(map(str, default))
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with one subparser per command, in the order ``--help`` lists them."""
     parser = argparse.ArgumentParser(
@@ -290,6 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(commands)
     _add_atlas(commands)
     _add_compile(commands)
+    for command in commands.choices.values():
+        command.formatter_class = _HelpFormatter
     return parser
 
 
@@ -327,18 +432,18 @@ def _add_optimize(commands: argparse._SubParsersAction) -> None:
         "speed on the planar Hydroid, certify it, print the result. Exit code 0 for an "
         "optimal or infeasible speed (a result), 3 when the solver or certification failed.",
     )
-    opt.add_argument("--speed", type=float, default=0.9, help="walking speed [m/s] (0.9)")
+    opt.add_argument("--speed", type=float, default=0.9, help="walking speed [m/s]")
     opt.add_argument("--gait", default="heel-toe",
-                     help="heel-toe (gait 2, default) or flat-foot (gait 1)")
+                     help="heel-toe (gait 2) or flat-foot (gait 1)")
     opt.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
                      help="spline knots of single and double support (default: the paper's)")
     opt.add_argument("--distribution", default="qp", choices=("qp", "paper"),
-                     help="double-support force distribution in the NLP (qp)")
+                     help="double-support force distribution in the NLP")
     opt.add_argument("--out", default=None, help="save the solution to this .npz file")
     opt.add_argument("--html", default=None, metavar="PAGE.html",
                      help="write a self-contained HTML animation of the walk")
     opt.add_argument("--steps", type=_positive_int, default=4,
-                     help="steps shown in the HTML animation (4)")
+                     help="steps shown in the HTML animation")
     opt.add_argument("--figures", default=None, metavar="DIR",
                      help="write the paper's figures (stick, feet, torques, reactions) here")
     opt.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -354,7 +459,7 @@ def _add_verify(commands: argparse._SubParsersAction, solution: argparse.Argumen
         "when every check passes, 3 when one fails, 1 for an unreadable file.",
     )
     ver.add_argument("--samples", type=_positive_int, default=2000,
-                     help="grid samples per step (2000)")
+                     help="grid samples per step")
     ver.set_defaults(func=_cmd_verify)
 
 
@@ -367,9 +472,9 @@ def _add_plot(commands: argparse._SubParsersAction, solution: argparse.ArgumentP
         "reactions of a saved solution.",
     )
     plot.add_argument("--figures", default="figures", metavar="DIR",
-                      help="output directory (./figures)")
+                      help="output directory")
     plot.add_argument("--format", type=_formats, default=("png",), metavar="FMT[,FMT]",
-                      help="png, svg and/or pdf (png)")
+                      help="png, svg and/or pdf")
     plot.set_defaults(func=_cmd_plot)
 
 
@@ -378,19 +483,25 @@ def _add_play(commands: argparse._SubParsersAction, solution: argparse.ArgumentP
     play = commands.add_parser(
         "play", parents=[solution],
         help="play a saved solution in meshcat (or write an HTML page)",
-        description="Start a meshcat server on localhost, print its URL and play several "
+        description="Start a meshcat server on 127.0.0.1 (--host), print its URL and play several "
         "steps of a saved solution (legs swapped every step); keep serving until Ctrl-C. "
         "With --html, write a self-contained animation page instead.",
     )
-    play.add_argument("--steps", type=_positive_int, default=4, help="number of steps (4)")
+    play.add_argument("--steps", type=_positive_int, default=4, help="number of steps")
     play.add_argument("--rate", type=_positive_float, default=1.0,
-                      help="playback speed, 1 = real time (1.0)")
+                      help="playback speed, 1 = real time")
     play.add_argument("--no-forces", action="store_true", help="hide the reaction forces")
     play.add_argument("--open", action="store_true", help="open the URL in a web browser")
     play.add_argument("--once", action="store_true",
                       help="play once and stop the server (default: serve until Ctrl-C)")
     play.add_argument("--html", default=None, metavar="PAGE.html",
                       help="write a self-contained HTML animation instead of serving")
+    play.add_argument("--host", default="127.0.0.1",
+                      help="address the viewer listens on; another than 127.0.0.1 (e.g. "
+                      "0.0.0.0, every interface) lets anyone who reaches this machine watch, "
+                      "and warns")
+    play.add_argument("--port", type=_port, default=None,
+                      help="the viewer's web port (default: the first free one from 7000)")
     play.set_defaults(func=_cmd_play)
 
 
@@ -404,13 +515,17 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
         "(re-running with the same --out resumes), and draw the paper's Fig. 8.",
     )
     sw.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
-                    help="gaits to sweep (default: both)")
+                    help="gaits to sweep")
     _speed_range(sw, step=0.05)
     sw.add_argument("--resolution", type=float, default=0.005,
                     help="bisect range ends to this width [m/s] (0: no bisection)")
-    sw.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
+    sw.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
+                    help="spline knots of single and double support (default: the paper's)")
     sw.add_argument("--jobs", type=int, default=1, help="worker processes")
-    sw.add_argument("--out", default=None, help="CSV of the points (resumable)")
+    sw.add_argument("--out", default=None,
+                    help="CSV of the points, appended as each finishes; re-running with it "
+                    "resumes (default: none, the points are kept in memory only, and the "
+                    "command says so before it starts)")
     sw.add_argument("--plot", default=None, help="write the Fig. 8 plot to this file")
     sw.add_argument("--no-relax", dest="relax", action="store_false",
                     help="keep the chains' records: do not solve every speed again from its "
@@ -420,7 +535,7 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.add_argument("--polish", dest="relax", action="store_true", help=argparse.SUPPRESS)
     sw.add_argument("--chain-length", type=_positive_int, default=CHAIN_LENGTH, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
-                    f"cold once ({CHAIN_LENGTH})")
+                    "cold once")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
 
@@ -438,9 +553,9 @@ def _speeds(args: argparse.Namespace):
 def _speed_range(parser: argparse.ArgumentParser, step: float) -> None:
     """The ``--from``, ``--to`` and ``--step`` arguments of a command over speeds."""
     parser.add_argument("--from", dest="start", type=float, default=0.1,
-                        help="lowest speed [m/s] (0.1)")
-    parser.add_argument("--to", type=float, default=1.2, help="highest speed [m/s] (1.2)")
-    parser.add_argument("--step", type=float, default=step, help=f"speed step [m/s] ({step})")
+                        help="lowest speed [m/s]")
+    parser.add_argument("--to", type=float, default=1.2, help="highest speed [m/s]")
+    parser.add_argument("--step", type=float, default=step, help="speed step [m/s]")
 
 
 def _add_atlas(commands: argparse._SubParsersAction) -> None:
@@ -453,10 +568,10 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
         "(default: the package's own, which optimize_gait starts from).",
     )
     _speed_range(at, step=0.01)
-    at.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    at.add_argument("--jobs", type=int, default=2, help="worker processes")
     at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
     at.add_argument("--grid", type=float, default=0.05,
-                    help="keep the solutions at multiples of this speed [m/s] (0.05)")
+                    help="keep the solutions at multiples of this speed [m/s]")
     at.add_argument("--sweep", default=None,
                     help="the sweep's CSV (its solutions beside it, in CSV.solutions/): "
                     "resumed or reused if it exists (default: a temporary file)")
@@ -492,17 +607,56 @@ def _add_compile(commands: argparse._SubParsersAction) -> None:
         "they compile in the background the first time a problem needs them.",
     )
     comp.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
-                      help="gaits (default: both)")
-    comp.add_argument("--knots", type=_knots, default=None, metavar="SS,DS")
+                      help="gaits")
+    comp.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
+                      help="spline knots of single and double support (default: the paper's)")
     comp.set_defaults(func=_cmd_compile)
 
 
+BROKEN_PIPE = 141
+"""Exit code when the reader of stdout went away (``bipedopt verify ... | head``): 128 +
+SIGPIPE, what a process stopped by that signal reports."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return the exit code."""
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return the exit code.
+
+    Errors a user can cause, and the system's (a full disk, a folder that cannot be
+    written), are one line on stderr with exit code 1; warnings are one line each; a
+    closed stdout ends the command quietly (:data:`BROKEN_PIPE`).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            code = args.func(args)
+        sys.stdout.flush()  # (here, where a closed pipe is caught, not at exit)
+        return code
+    except BrokenPipeError:
+        _discard_stdout()
+        return BROKEN_PIPE
     except BipedOptError as err:
         print(f"{parser.prog}: error: {err}", file=sys.stderr)
         return 1
+    except OSError as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        return 1
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Print a warning as one line, ``bipedopt: warning: ...`` (no source line)."""
+    print(f"bipedopt: warning: {message}", file=sys.stderr if file is None else file)
+
+
+def _discard_stdout() -> None:
+    """Point stdout at /dev/null: what is still buffered for a closed pipe goes nowhere.
+
+    Python flushes stdout at exit; to a closed pipe that would print a BrokenPipeError.
+    """
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, io.UnsupportedOperation):  # (stdout is no file: a test's)
+        pass

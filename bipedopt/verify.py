@@ -65,6 +65,14 @@ class Check:
         """Whether value <= tol."""
         return bool(self.value <= self.tol)
 
+    @property
+    def margin(self) -> float:
+        """``-value``: how far the worst sample is inside its bound, as the NLP's margins.
+
+        >= 0 is satisfied; the check passes when it is >= ``-tol``.
+        """
+        return 0.0 - self.value  # (0.0 - 0.0 is +0.0, not -0.0)
+
 
 @dataclass
 class VerificationReport:
@@ -128,9 +136,11 @@ class VerificationReport:
     def __str__(self) -> str:
         scaled = "" if self.limit_scale == 1.0 else f" at limit scale {self.limit_scale:.4f}"
         lines = [f"verification on {self.n} samples{scaled}: "
-                 f"{'PASSED' if self.passed else 'FAILED'}"]
+                 f"{'PASSED' if self.passed else 'FAILED'}",
+                 "  margin of each family at its worst sample (>= 0 satisfied; ok when "
+                 ">= -tol, the family's tolerance):"]
         for c in self.checks.values():
-            lines.append(f"  {'ok  ' if c.passed else 'FAIL'} {c.name:<13} {c.value:11.3e} "
+            lines.append(f"  {'ok  ' if c.passed else 'FAIL'} {c.name:<13} {c.margin:+11.3e} "
                          f"(tol {c.tol:.1e} {c.unit}) {c.where}")
         return "\n".join(lines)
 

@@ -151,6 +151,38 @@ class ViewerError(BipedOptError):
         super().__init__(f"meshcat viewer: {reason}." + (f" {hint}" if hint else ""))
 
 
+def _started_viewer(meshcat, host: str, port: int | None, quiet: bool):
+    """A ``meshcat.Visualizer`` of a server started on ``host``; its process on the window.
+
+    The server's process is kept as ``viewer.window.server_proc``, where meshcat keeps
+    the one it starts, so that :meth:`MeshcatPlayer.close` stops it.
+
+    Raises:
+        ViewerError: the server could not be started (a port in use, a bad host).
+    """
+    from bipedopt.viz.meshcat_server import is_loopback, start_server, stop_server
+
+    if not is_loopback(host):
+        warnings.warn(f"the meshcat viewer listens on {host}: anyone who can reach this "
+                      "machine can watch it (use host 127.0.0.1 to keep it local)",
+                      UserWarning, stacklevel=3)
+    try:
+        proc, zmq_url, _ = start_server(host, port)
+    except (RuntimeError, OSError) as err:
+        raise ViewerError(f"cannot start the meshcat server on {host}"
+                          + (f" port {port}" if port else "") + f" ({err})",
+                          "Is another process holding the port? Choose another with "
+                          "--port (or port=).") from err
+    try:
+        with contextlib.redirect_stdout(io.StringIO() if quiet else sys.stdout):
+            viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    except BaseException:
+        stop_server(proc)
+        raise
+    viewer.window.server_proc = proc
+    return viewer
+
+
 def _colour(rgb) -> int:
     r, g, b = (int(round(255 * c)) for c in rgb)
     return (r << 16) + (g << 8) + b
@@ -184,10 +216,14 @@ class MeshcatPlayer:
     Args:
         robot: a :class:`~bipedopt.Biped` with visual geometry.
         viewer: an existing ``meshcat.Visualizer``; by default a new server is started
-            on localhost (and stopped by :meth:`close`).
+            (:mod:`bipedopt.viz.meshcat_server`) and stopped by :meth:`close`.
         forces: draw the ground reaction forces.
         force_scale: length of the force bars per newton [m/N].
         quiet: do not let meshcat print the server's URL.
+        host: the address a started server's web page listens on: 127.0.0.1 (this
+            machine only) by default; another (``0.0.0.0``: every interface) warns, as
+            anyone who reaches it sees the viewer.
+        port: the web page's port (default: the first free one from 7000).
 
     Raises:
         ParameterError: the robot has no visual geometry.
@@ -195,7 +231,7 @@ class MeshcatPlayer:
     """
 
     def __init__(self, robot, viewer=None, *, forces: bool = True, force_scale: float = 1e-3,
-                 quiet: bool = False):
+                 quiet: bool = False, host: str = "127.0.0.1", port: int | None = None):
         if robot.visual_model is None or robot.visual_model.ngeoms == 0:
             raise ParameterError("robot.visual_model", None, "a geometry model with visuals",
                                  "Load the URDF with its <visual> tags (Biped.from_urdf with "
@@ -210,12 +246,7 @@ class MeshcatPlayer:
         self.force_scale = float(force_scale)
         self._own_server = viewer is None
         if viewer is None:
-            try:
-                with contextlib.redirect_stdout(io.StringIO() if quiet else sys.stdout):
-                    viewer = meshcat.Visualizer()
-            except (RuntimeError, OSError) as err:
-                raise ViewerError(f"cannot start the meshcat server ({err})",
-                                  "Is another process holding the ports 6000/7000?") from err
+            viewer = _started_viewer(meshcat, host, port, quiet)
         self.viewer = viewer
         self.viz = MeshcatVisualizer(robot.model, None, robot.visual_model)
         self.viz.initViewer(viewer=viewer)
@@ -423,7 +454,8 @@ def _title(solution) -> str:
 
 
 def play(solution, steps: int = 4, rate: float = 1.0, *, fps: float = 30.0, viewer=None,
-         forces: bool = True, open: bool = False) -> MeshcatPlayer:
+         forces: bool = True, open: bool = False, host: str = "127.0.0.1",
+         port: int | None = None) -> MeshcatPlayer:
     """Play ``steps`` steps of ``solution`` in meshcat (live server on localhost).
 
     Prints the viewer's URL, streams the walk in real time (``rate`` < 1: slow
@@ -437,13 +469,15 @@ def play(solution, steps: int = 4, rate: float = 1.0, *, fps: float = 30.0, view
         viewer: an existing ``meshcat.Visualizer`` (default: start a server).
         forces: draw the ground reaction forces.
         open: open the URL in the default web browser.
+        host: the address a started server listens on (see :class:`MeshcatPlayer`).
+        port: its web page's port (default: the first free one from 7000).
 
     Returns:
         The :class:`MeshcatPlayer`; call ``close()`` to stop a server it started
-        (it also stops when Python exits).
+        (it also stops when Python exits, or when this process is killed).
     """
     traj = walk(solution, steps, fps, rate)
-    player = MeshcatPlayer(traj.robot, viewer, forces=forces, quiet=True)
+    player = MeshcatPlayer(traj.robot, viewer, forces=forces, quiet=True, host=host, port=port)
     print(f"meshcat viewer: {player.url}", flush=True)
     if open:
         player.viewer.open()

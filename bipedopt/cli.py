@@ -626,7 +626,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     closed stdout ends the command quietly (:data:`BROKEN_PIPE`).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:  # (--help, a usage error: flushed here, where a closed pipe is caught)
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _discard_stdout()
+        raise
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning

@@ -118,7 +118,7 @@ def _check_solve_options(options: SolveOptions) -> None:
             isinstance(s, numbers.Real) and not isinstance(s, bool) and math.isfinite(s)
             and s > 0 for s in scales)):
         raise ParameterError("SolveOptions.homotopy", scales,
-                             "a tuple of finite limit scales > 0, ending at 1")
+                             "a tuple of finite limit scales > 0, e.g. (3.0, 2.0, 1.5, 1.2, 1.0)")
     for name, least in (("verify_samples", 1), ("samples", 2), ("refine_rounds", 0)):
         value = getattr(options, name)
         if not (isinstance(value, numbers.Integral) and not isinstance(value, bool)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -259,6 +260,35 @@ def _check_finite(arr: np.ndarray, what: str, names) -> None:
                              f"in {what}.")
 
 
+def _check_urdf_masses(xml: str, source: str) -> None:
+    """Every ``<link><inertial><mass value=...>`` of ``xml`` is a finite number >= 0.
+
+    The URDF parser drops an ``<inertial>`` whose mass does not parse (``nan``, a typo)
+    with a message on stderr only, leaving a massless link; and a negative mass is
+    merged into its joint's body with the links fixed to it. Read here, each is named.
+
+    Raises:
+        ModelStructureError: naming the link and its mass.
+    """
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError:  # (the URDF parser says what is wrong)
+        return
+    for link in root.iter("link"):
+        mass = link.find("inertial/mass")
+        if mass is None:
+            continue
+        text = mass.get("value", "")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value >= 0):
+            raise ModelStructureError(
+                f"link {link.get('name')!r} of {source}", f"has mass {text!r}; a mass must be a "
+                "finite number >= 0 [kg]", "Fix its <inertial><mass value=...>.")
+
+
 def _joint_id(model: pin.Model, name: str) -> int:
     """The id of joint ``name`` in ``model``.
 
@@ -405,6 +435,7 @@ class Biped:
         path = Path(path)
         text = read_urdf_text(path)
         spec = spec or BipedSpec.hydroid()
+        _check_urdf_masses(text, str(path))
         xml = cls._complete_urdf(text, spec, str(path))
         try:
             model = pin.buildModelFromXML(xml)
@@ -455,6 +486,7 @@ class Biped:
             URDFError: the text does not parse.
         """
         spec = spec or BipedSpec.hydroid()
+        _check_urdf_masses(xml, "<string>")
         xml = cls._complete_urdf(xml, spec, "<string>")
         try:
             model = pin.buildModelFromXML(xml)

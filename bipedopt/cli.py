@@ -15,7 +15,6 @@ a solver or certification failure exits with code 3.
 from __future__ import annotations
 
 import argparse
-import io
 import math
 import os
 import sys
@@ -182,9 +181,12 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     """Sweep speeds for one or more gaits; write the CSV, the table and the Fig. 8 plot."""
+    from bipedopt.gait.catalog import get_gait
     from bipedopt.optimize.sweep import plot_sweeps, sweep_gaits
 
     speeds = _speeds(args)
+    for gait in args.gait:  # (an unknown one: its error alone, before the announcement)
+        get_gait(gait)
     _announce_sweep(args, speeds)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
           "progress": not args.quiet, "relax": args.relax,
@@ -335,6 +337,16 @@ def _port(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a port number; got {text!r}") from err
     if not 1 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"expected a port number in 1..65535; got {text!r}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0; got {text!r}") from err
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0; got {text!r}")
     return value
 
 
@@ -517,11 +529,11 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.add_argument("--gait", nargs="+", default=["flat-foot", "heel-toe"],
                     help="gaits to sweep")
     _speed_range(sw, step=0.05)
-    sw.add_argument("--resolution", type=float, default=0.005,
+    sw.add_argument("--resolution", type=_non_negative_float, default=0.005,
                     help="bisect range ends to this width [m/s] (0: no bisection)")
     sw.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
                     help="spline knots of single and double support (default: the paper's)")
-    sw.add_argument("--jobs", type=int, default=1, help="worker processes")
+    sw.add_argument("--jobs", type=_positive_int, default=1, help="worker processes")
     sw.add_argument("--out", default=None,
                     help="CSV of the points, appended as each finishes; re-running with it "
                     "resumes (default: none, the points are kept in memory only, and the "
@@ -544,9 +556,11 @@ def _speeds(args: argparse.Namespace):
     """The speeds of ``--from``, ``--to`` and ``--step`` (a clear error if they make none)."""
     import numpy as np
 
-    if not args.step > 0 or not args.to >= args.start > 0:
+    from bipedopt.optimize.solve import MAX_SPEED
+
+    if not args.step > 0 or not MAX_SPEED >= args.to >= args.start > 0:
         raise BipedOptError(f"bad speed range --from {args.start} --to {args.to} --step "
-                            f"{args.step}: need 0 < from <= to and step > 0")
+                            f"{args.step}: need 0 < from <= to <= {MAX_SPEED:g} m/s and step > 0")
     return np.round(np.arange(args.start, args.to + 1e-9, args.step), 6)
 
 
@@ -568,7 +582,7 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
         "(default: the package's own, which optimize_gait starts from).",
     )
     _speed_range(at, step=0.01)
-    at.add_argument("--jobs", type=int, default=2, help="worker processes")
+    at.add_argument("--jobs", type=_positive_int, default=2, help="worker processes")
     at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
     at.add_argument("--grid", type=float, default=0.05,
                     help="keep the solutions at multiples of this speed [m/s]")
@@ -665,5 +679,5 @@ def _discard_stdout() -> None:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
-    except (OSError, ValueError, io.UnsupportedOperation):  # (stdout is no file: a test's)
+    except (OSError, ValueError, AttributeError):  # (stdout is no file: a test's)
         pass

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import logging
 import os
 import re
@@ -229,15 +230,18 @@ def _refusal_of(options: dict) -> tuple[RuntimeError, str] | None:
 
 @contextlib.contextmanager
 def _captured_stdout():
-    """Redirect the process's stdout (file descriptor 1, C's too) while in the block.
+    """Redirect stdout while in the block: Python's, and the process's file descriptor 1.
 
-    Yields a list that holds what was printed once the block is left.
+    CasADi's Python module sends IPOPT's messages to ``sys.stdout``; a build that prints
+    from C writes to the descriptor. Yields a list that holds what was printed once the
+    block is left.
     """
     sys.stdout.flush()
     libc = ctypes.CDLL(None)
     printed: list[str] = []
     saved = os.dup(1)
-    with tempfile.TemporaryFile(mode="w+") as out:
+    python = io.StringIO()
+    with tempfile.TemporaryFile(mode="w+") as out, contextlib.redirect_stdout(python):
         os.dup2(out.fileno(), 1)
         try:
             yield printed
@@ -246,7 +250,7 @@ def _captured_stdout():
             os.dup2(saved, 1)
             os.close(saved)
             out.seek(0)
-            printed.append(out.read())
+            printed += [python.getvalue(), out.read()]
 
 
 def _close_names(key: str, message: str) -> list[str]:

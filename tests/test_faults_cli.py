@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from bipedopt.cli import BROKEN_PIPE, _margin_lines, main
+from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH
 from bipedopt.verify import Check, VerificationReport
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,7 +170,8 @@ def test_sweep_says_what_it_solves_and_warns_without_out(monkeypatch, capsys):
 @pytest.mark.parametrize(("command", "defaults"), [
     ("optimize", ["(default: 0.9)", "(default: heel-toe)", "(default: qp)", "(default: 4)"]),
     ("sweep", ["(default: flat-foot heel-toe)", "(default: 0.1)", "(default: 1.2)",
-               "(default: 0.05)", "(default: 0.005)", "(default: 30)", "(default: 1)"]),
+               "(default: 0.05)", "(default: 0.005)", f"(default: {CHAIN_LENGTH})",
+               "(default: 1)"]),
     ("play", ["(default: 127.0.0.1)", "(default: 4)", "(default: 1.0)"]),
     ("verify", ["(default: 2000)"]), ("plot", ["(default: figures)", "(default: png)"]),
     ("atlas", ["(default: 0.01)", "(default: 2)", "(default: 0.05)"]),

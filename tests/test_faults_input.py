@@ -94,7 +94,7 @@ def test_solve_options_fields(field, value, message):
 
 
 @pytest.mark.parametrize(("v", "message"), [
-    (1e300, r"v = 1e\+300 is invalid: it must be finite, > 0 and <= 10 \[m/s\]"),
+    (1e300, r"v = 1e\+300 is invalid: it must be finite and > 0 \[m/s\], at most 10 m/s"),
     (float("inf"), r"v = inf is invalid"), (float("nan"), r"v = nan is invalid"),
     (0.0, r"v = 0\.0 is invalid"), ("0.5", r"v = '0\.5' is invalid: it must be a walking speed"),
     (True, r"v = True is invalid"),
@@ -105,7 +105,7 @@ def test_speed_that_is_no_walking_speed(v, message):
 
 
 def test_optimize_gait_refuses_an_absurd_speed_before_building():
-    with pytest.raises(ParameterError, match=rf"<= {MAX_SPEED:g} \[m/s\]"):
+    with pytest.raises(ParameterError, match=rf"at most {MAX_SPEED:g} m/s"):
         bipedopt.optimize_gait(1e300)
 
 
@@ -130,7 +130,8 @@ def test_initial_guess_that_is_no_array():
 
 @pytest.mark.parametrize(("speeds", "message"), [
     (["fast"], r"speeds\[0\] = 'fast' is invalid: it must be a walking speed"),
-    ([0.5, 1e300], r"speeds\[1\] = 1e\+300 is invalid: it must be finite, > 0 and <= 10"),
+    ([0.5, 1e300], r"speeds\[1\] = 1e\+300 is invalid: it must be finite and > 0 \[m/s\], "
+                   r"at most 10"),
     ([0.5, -0.1], r"speeds\[1\] = -0\.1 is invalid"),
     ([0.5, float("nan")], r"speeds\[1\] = nan is invalid"),
     ("0.5", r"speeds = '0\.5' is invalid: it must be a list of speeds"),

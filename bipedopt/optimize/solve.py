@@ -148,7 +148,7 @@ def check_speed(v, name: str = "v") -> float:
     if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
         raise ParameterError(name, v, "a walking speed in m/s (a number > 0)")
     if not math.isfinite(v) or not 0 < v <= MAX_SPEED:
-        raise ParameterError(name, v, f"finite, > 0 and <= {MAX_SPEED:g} [m/s]",
+        raise ParameterError(name, v, f"finite and > 0 [m/s], at most {MAX_SPEED:g} m/s",
                              "The built-in initial guess covers 0.2 to 1.0 m/s.")
     return float(v)
 

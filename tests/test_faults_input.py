@@ -309,3 +309,20 @@ def test_every_error_here_is_a_bipedopt_error():
     assert issubclass(ParameterError, ValueError) and issubclass(ParameterError, BipedOptError)
     with pytest.raises(ValueError):
         SolveOptions(ipopt={"ipopt.max_iter": "many"})
+
+
+# -- the meshcat player ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"host": 3}, r"host = 3 is invalid: it must be an address or host name"),
+    ({"host": ""}, r"host = '' is invalid"),
+    ({"port": 0}, r"port = 0 is invalid: it must be None .* or a port number in 1\.\.65535"),
+    ({"port": "7000"}, r"port = '7000' is invalid"),
+])
+def test_player_host_and_port_are_checked_before_a_server_starts(hydroid, kwargs, message):
+    from bipedopt.viz import MeshcatPlayer
+
+    with pytest.raises(ParameterError, match=message):
+        MeshcatPlayer(hydroid, **kwargs)
+

@@ -610,13 +610,23 @@ def _start(problem: GaitProblem, guess, v: float):
     if x.shape != (problem.nx,):
         raise ParameterError("initial_guess", f"array of shape {x.shape}",
                              f"a GaitSolution or an array of {problem.nx} values")
+    _check_finite_start(x)
+    return x, True, None
+
+
+def _check_finite_start(x: np.ndarray) -> None:
+    """Raise :class:`ParameterError` if the given start ``x`` has a NaN or inf.
+
+    IPOPT would only report NaNs in the constraints, and the solve end in an error far
+    from the cause. (A :class:`GaitSolution` start is not checked: a sweep's neighbour
+    that IPOPT left there is a failed start, which the sweep retries, not an error.)
+    """
     bad = np.flatnonzero(~np.isfinite(x))
     if bad.size:
-        raise ParameterError("initial_guess", f"array with {bad.size} NaN/inf entries (the "
-                             f"first at index {bad[0]}: {x[bad[0]]})", "finite everywhere",
+        raise ParameterError("initial_guess", f"array with {bad.size} NaN/inf entries (the first "
+                             f"at index {bad[0]}: {x[bad[0]]})", "finite everywhere",
                              "Start from a solution (its .x), or leave initial_guess=None for "
                              "the built-in guess.")
-    return x, True, None
 
 
 def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,

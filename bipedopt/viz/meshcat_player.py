@@ -162,6 +162,12 @@ def _started_viewer(meshcat, host: str, port: int | None, quiet: bool):
     """
     from bipedopt.viz.meshcat_server import is_loopback, start_server, stop_server
 
+    if not (isinstance(host, str) and host):
+        raise ParameterError("host", host, "an address or host name, e.g. '127.0.0.1'")
+    if port is not None and not (isinstance(port, int) and not isinstance(port, bool)
+                                 and 1 <= port <= 65535):
+        raise ParameterError("port", port, "None (the first free one from 7000) or a port "
+                             "number in 1..65535")
     if not is_loopback(host):
         warnings.warn(f"the meshcat viewer listens on {host}: anyone who can reach this "
                       "machine can watch it (use host 127.0.0.1 to keep it local)",

@@ -109,7 +109,7 @@ def test_a_closed_stdout_ends_quietly(argv, monkeypatch, capsys):
     assert capsys.readouterr().err == ""
 
 
-@pytest.mark.parametrize("argv", [["verify", str(SHIPPED), "--samples", "50"], ["info"],
+@pytest.mark.parametrize("argv", [["verify", str(SHIPPED), "--samples", "200"], ["info"],
                                   ["sweep", "--help"]])
 def test_a_pipe_closed_by_its_reader_ends_quietly(argv):
     """``bipedopt ... | head``: the reader is gone before the command writes."""

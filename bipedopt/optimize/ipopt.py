@@ -12,8 +12,6 @@ import io
 import logging
 import os
 import re
-import sys
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -210,47 +208,24 @@ def _probe_option(key: str, value) -> None:
 def _refusal_of(options: dict) -> tuple[RuntimeError, str] | None:
     """None if an IPOPT solver builds with ``options``, else (CasADi's error, why).
 
-    IPOPT prints why it refuses a value on the C stdout (the valid settings, the
-    range): that text is captured and becomes part of the reason.
+    IPOPT prints why it refuses a value (the valid settings, the range) through CasADi's
+    Python module, on ``sys.stdout``: that text is captured and becomes part of the
+    reason.
     """
     x = ca.SX.sym("x")
-    with _captured_stdout() as printed:
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
         try:
             ca.nlpsol("option_probe", "ipopt", {"x": x, "f": x * x}, options)
             return None
         except RuntimeError as err:
             error = err
-    said = [line.strip() for line in "".join(printed).splitlines() if line.strip()]
+    said = [line.strip() for line in printed.getvalue().splitlines() if line.strip()]
     lines = [line.strip() for line in str(error).splitlines() if line.strip()]
     reason = re.sub(r"^\.\.\./\S+:\d+: ", "", lines[-1] if lines else str(error))
     if said:
         reason = f"{reason.rstrip('.')}: " + " | ".join(said[:12])
     return error, reason.rstrip(".")
-
-
-@contextlib.contextmanager
-def _captured_stdout():
-    """Redirect stdout while in the block: Python's, and the process's file descriptor 1.
-
-    CasADi's Python module sends IPOPT's messages to ``sys.stdout``; a build that prints
-    from C writes to the descriptor. Yields a list that holds what was printed once the
-    block is left.
-    """
-    sys.stdout.flush()
-    libc = ctypes.CDLL(None)
-    printed: list[str] = []
-    saved = os.dup(1)
-    python = io.StringIO()
-    with tempfile.TemporaryFile(mode="w+") as out, contextlib.redirect_stdout(python):
-        os.dup2(out.fileno(), 1)
-        try:
-            yield printed
-        finally:
-            libc.fflush(None)
-            os.dup2(saved, 1)
-            os.close(saved)
-            out.seek(0)
-            printed += [python.getvalue(), out.read()]
 
 
 def _close_names(key: str, message: str) -> list[str]:

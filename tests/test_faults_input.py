@@ -125,6 +125,18 @@ def test_initial_guess_that_is_no_array():
         bipedopt.optimize_gait(0.9, initial_guess="fast", atlas=False)
 
 
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"robot": "hydroid"}, r"robot = 'hydroid' is invalid: it must be a bipedopt\.Biped or None"),
+    ({"options": "fast"}, r"options = 'fast' is invalid: it must be a SolveOptions or None"),
+])
+def test_robot_and_options_of_the_wrong_type(kwargs, message):
+    from bipedopt.optimize.solve import solve_from
+
+    for solve in (bipedopt.optimize_gait, solve_from):
+        with pytest.raises(ParameterError, match=message):
+            solve(0.9, **kwargs)
+
+
 # -- sweeps -------------------------------------------------------------------------------
 
 

@@ -153,6 +153,20 @@ def check_speed(v, name: str = "v") -> float:
     return float(v)
 
 
+def check_robot_and_options(robot, options) -> None:
+    """Raise :class:`ParameterError` for a robot that is no Biped, options no SolveOptions.
+
+    None is the default of each (the Hydroid, the default options).
+    """
+    from bipedopt.robot.biped import Biped
+
+    if robot is not None and not isinstance(robot, Biped):
+        raise ParameterError("robot", robot, "a bipedopt.Biped or None (the Hydroid)",
+                             "e.g. Biped.hydroid() or Biped.from_urdf(path, spec).")
+    if options is not None and not isinstance(options, SolveOptions):
+        raise ParameterError("options", options, "a SolveOptions or None (the defaults)")
+
+
 def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
                initial_guess=None, distribution: str = "qp",
                options: SolveOptions | None = None) -> GaitSolution:
@@ -184,6 +198,7 @@ def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = check_speed(v)
+    check_robot_and_options(robot, options)
     return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
 

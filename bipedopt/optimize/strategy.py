@@ -42,7 +42,13 @@ from bipedopt.gait.catalog import get_gait
 from bipedopt.gait.transcription import Knots, ProblemOptions
 from bipedopt.optimize.atlas import Atlas
 from bipedopt.optimize.cache import default_robot
-from bipedopt.optimize.solve import GaitSolve, SolveOptions, check_speed, solve_from
+from bipedopt.optimize.solve import (
+    GaitSolve,
+    SolveOptions,
+    check_robot_and_options,
+    check_speed,
+    solve_from,
+)
 from bipedopt.optimize.starts import StartSpec, resolve_starts
 from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
 
@@ -111,6 +117,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = check_speed(v)
+    check_robot_and_options(robot, options)
     g = get_gait(gait)
     near = atlas_starts(v, g, robot, knots, distribution, options, initial_guess, atlas)
     if starts is None and not near:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 from dataclasses import dataclass, field, replace
 
@@ -55,7 +56,7 @@ from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
 from bipedopt.optimize.ipopt import FEASIBLE_IPOPT as FEASIBLE_IPOPT
 from bipedopt.optimize.ipopt import SOLVER_KINDS as SOLVER_KINDS
 from bipedopt.optimize.ipopt import WARM_IPOPT as WARM_IPOPT
-from bipedopt.optimize.ipopt import Result, Solvers
+from bipedopt.optimize.ipopt import Result, Solvers, check_ipopt_options
 from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
 from bipedopt.optimize.refine import transfer, warm_point
 from bipedopt.optimize.starts import StartSpec
@@ -103,20 +104,67 @@ class SolveOptions:
     fallback: bool = True
     scale_first: bool = False
 
+    def __post_init__(self):
+        object.__setattr__(self, "ipopt", check_ipopt_options(self.ipopt))
+        _check_solve_options(self)
+
+
+def _check_solve_options(options: SolveOptions) -> None:
+    """Raise :class:`ParameterError` for a field of ``options`` no solve can use."""
+    if not isinstance(options.problem, ProblemOptions):
+        raise ParameterError("SolveOptions.problem", options.problem, "a ProblemOptions")
+    scales = options.homotopy
+    if not (isinstance(scales, tuple | list) and all(
+            isinstance(s, numbers.Real) and not isinstance(s, bool) and math.isfinite(s)
+            and s > 0 for s in scales)):
+        raise ParameterError("SolveOptions.homotopy", scales,
+                             "a tuple of finite limit scales > 0, e.g. (3.0, 2.0, 1.5, 1.2, 1.0)")
+    for name, least in (("verify_samples", 1), ("samples", 2), ("refine_rounds", 0)):
+        value = getattr(options, name)
+        if not (isinstance(value, numbers.Integral) and not isinstance(value, bool)
+                and value >= least):
+            raise ParameterError(f"SolveOptions.{name}", value, f"an integer >= {least}")
+
 
 NEAR_LIMIT = 0.97
 """A warm start from an optimal neighbour with λ* >= this (or from an infeasible one)
 solves λ* first: past the range end the cost is not solved at all."""
 
 
-def check_speed(v) -> float:
-    """``v`` as a float, or a :class:`ParameterError` saying why it is no walking speed."""
+MAX_SPEED = 10.0
+"""The largest walking speed [m/s] a solve accepts. Walking keeps a foot on the ground,
+which bounds the speed by about sqrt(g l) for legs of length l (Froude number 1):
+10 m/s would take 10 m legs. Above it a speed is a typo (or a unit slip), and its NLP
+overflows."""
+
+
+def check_speed(v, name: str = "v") -> float:
+    """``v`` as a float, or a :class:`ParameterError` saying why it is no walking speed.
+
+    Args:
+        v: the speed [m/s].
+        name: what the error calls it (``"speeds[3]"`` in a sweep).
+    """
     if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
-        raise ParameterError("v", v, "a walking speed in m/s (a number > 0)")
-    if not math.isfinite(v) or v <= 0:
-        raise ParameterError("v", v, "finite and > 0 [m/s]",
+        raise ParameterError(name, v, "a walking speed in m/s (a number > 0)")
+    if not math.isfinite(v) or not 0 < v <= MAX_SPEED:
+        raise ParameterError(name, v, f"finite and > 0 [m/s], at most {MAX_SPEED:g} m/s",
                              "The built-in initial guess covers 0.2 to 1.0 m/s.")
     return float(v)
+
+
+def check_robot_and_options(robot, options) -> None:
+    """Raise :class:`ParameterError` for a robot that is no Biped, options no SolveOptions.
+
+    None is the default of each (the Hydroid, the default options).
+    """
+    from bipedopt.robot.biped import Biped
+
+    if robot is not None and not isinstance(robot, Biped):
+        raise ParameterError("robot", robot, "a bipedopt.Biped or None (the Hydroid)",
+                             "e.g. Biped.hydroid() or Biped.from_urdf(path, spec).")
+    if options is not None and not isinstance(options, SolveOptions):
+        raise ParameterError("options", options, "a SolveOptions or None (the defaults)")
 
 
 def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
@@ -150,6 +198,7 @@ def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = check_speed(v)
+    check_robot_and_options(robot, options)
     return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
 
@@ -568,11 +617,31 @@ def _start(problem: GaitProblem, guess, v: float):
         source, x_src = problem_of(guess)
         x, dual = warm_point(source, x_src, guess.lam_x, guess.lam_g, problem, guess.speed)
         return np.clip(x, problem.lbx, problem.ubx), True, dual
-    x = np.asarray(guess, dtype=float).ravel()
+    try:
+        x = np.asarray(guess, dtype=float).ravel()
+    except (TypeError, ValueError) as err:
+        raise ParameterError("initial_guess", guess, "a GaitSolution, a StartSpec, None or "
+                             f"an array of {problem.nx} numbers") from err
     if x.shape != (problem.nx,):
         raise ParameterError("initial_guess", f"array of shape {x.shape}",
                              f"a GaitSolution or an array of {problem.nx} values")
+    _check_finite_start(x)
     return x, True, None
+
+
+def _check_finite_start(x: np.ndarray) -> None:
+    """Raise :class:`ParameterError` if the given start ``x`` has a NaN or inf.
+
+    IPOPT would only report NaNs in the constraints, and the solve end in an error far
+    from the cause. (A :class:`GaitSolution` start is not checked: a sweep's neighbour
+    that IPOPT left there is a failed start, which the sweep retries, not an error.)
+    """
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        raise ParameterError("initial_guess", f"array with {bad.size} NaN/inf entries (the first "
+                             f"at index {bad[0]}: {x[bad[0]]})", "finite everywhere",
+                             "Start from a solution (its .x), or leave initial_guess=None for "
+                             "the built-in guess.")
 
 
 def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,

@@ -40,13 +40,12 @@ from bipedopt.optimize.sweep.store import _Store
 # -- one speed ------------------------------------------------------------------------------
 
 
-CHAIN_LENGTH = 10
+CHAIN_LENGTH = 30
 """Speeds per continuation chain by default. Each chain is seeded cold at its middle
-speed, and continuation follows the branch its seed landed on: the NLP is multi-modal,
-and a warm start from a neighbour can land on a costlier optimum than a seed nearby
-found. Short chains give relaxation many seeds' branches to choose the best from; at
-step 0.01 m/s from 0.10 this seeds every 0.1 m/s, at 0.15, 0.25, ..., a superset of the
-seeds of chains three times as long (0.25, 0.55, 0.85, ...)."""
+speed and walks warm up and down from it; the NLP is multi-modal, and a long walk
+carries its seed's branch, and the branches it switches to on the way, across many
+speeds, for relaxation to spread further. At step 0.01 m/s from 0.10 the seeds fall at
+0.25, 0.55, 0.85 and 1.15 m/s."""
 
 RESTART_SCALE = 1.1
 """A warm-started speed found infeasible with λ* <= this (or failed) is restarted from

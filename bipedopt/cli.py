@@ -9,7 +9,9 @@ paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``),
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`. Errors that a user can cause (:class:`BipedOptError`) are
 printed as one line on stderr with exit code 1; usage errors exit with code 2;
-a solver or certification failure exits with code 3.
+a solver or certification failure exits with code 3. An interrupt (Ctrl-C, or SIGTERM,
+which a command takes as Ctrl-C) ends with one line and exit code 128 + the signal's
+number (130, 143); a sweep keeps every finished point in its ``--out`` file.
 """
 
 from __future__ import annotations
@@ -17,10 +19,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from bipedopt import __version__
@@ -632,6 +637,35 @@ BROKEN_PIPE = 141
 SIGPIPE, what a process stopped by that signal reports."""
 
 
+_SIGNALS: list[int] = []
+"""The signals a command was interrupted by (SIGINT, unless :func:`_terminate` ran)."""
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM handler: the same interrupt as Ctrl-C (``KeyboardInterrupt``)."""
+    _SIGNALS.append(signum)
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """Take SIGTERM as Ctrl-C while a command runs (unless someone else handles it)."""
+    main_thread = threading.current_thread() is threading.main_thread()
+    if not main_thread or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _interrupted_code() -> int:
+    """Exit code of an interrupted command: 128 + the signal's number (130: Ctrl-C)."""
+    return 128 + (_SIGNALS[-1] if _SIGNALS else signal.SIGINT)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return the exit code.
 
@@ -648,8 +682,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except BrokenPipeError:
             _discard_stdout()
         raise
+    _SIGNALS.clear()
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _sigterm_interrupts():
             warnings.showwarning = _show_warning
             code = args.func(args)
         sys.stdout.flush()  # (here, where a closed pipe is caught, not at exit)
@@ -663,6 +698,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as err:
         print(f"{parser.prog}: error: {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        name = signal.Signals(_interrupted_code() - 128).name
+        print(f"{parser.prog}: interrupted ({name})", file=sys.stderr)
+        return _interrupted_code()
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:

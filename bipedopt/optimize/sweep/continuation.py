@@ -119,13 +119,18 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, origin, solver, store
     the built-in guess (in a walk, only below a failed restart's λ*): in a walk λ*
     first; in a bisection, which places a range end, the cost first and, if that finds
     nothing, λ* first (:data:`COLD_RESTARTS`). The record's seconds and iterations
-    count every attempt; it is appended to ``store``. Returns ``(point, sol)``.
+    count every attempt; it is appended to ``store``. Returns ``(point, sol)``: the
+    stored ones when another unit recorded the speed first (:meth:`_Store.finished`).
     """
-    point, sol = _solve_point(gait, speed, guess, knots, robot, origin, solver)
-    if guess is not None and _wants_restart(point):
-        tries = _restart_tries(point, guess, walk)
-        point, sol = _try_again(gait, speed, point, sol, tries, knots, robot, solver)
-    store.append(point, sol)
+    with store.claim(speed):
+        stored = store.finished(speed, origin)
+        if stored is not None:
+            return stored
+        point, sol = _solve_point(gait, speed, guess, knots, robot, origin, solver)
+        if guess is not None and _wants_restart(point):
+            tries = _restart_tries(point, guess, walk)
+            point, sol = _try_again(gait, speed, point, sol, tries, knots, robot, solver)
+        store.append(point, sol)
     return point, sol
 
 

@@ -40,7 +40,6 @@ solving only the pairs not stored yet.
 
 from __future__ import annotations
 
-import shutil
 import warnings
 
 from bipedopt.optimize.sweep.result import Origin, SweepPoint, _rank, _solve_point, _unique
@@ -200,7 +199,7 @@ def _adopt(store: _Store, best: dict, round_: int) -> None:
         if p.origin is Origin.RELAX and p.relax_round == round_:
             src = store.solution_path(p.speed, _tag(round_, p.start))
             if src is not None and src.exists():
-                shutil.copyfile(src, store.solution_path(p.speed))
+                store.copy_solution(src, store.solution_path(p.speed))
 
 
 def relax_to_fixed_point(store: _Store, grid: list[float], unit_args: tuple,

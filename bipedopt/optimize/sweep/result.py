@@ -10,10 +10,13 @@ sweep's file store appends to, so a result reads back from either file.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
 import re
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -21,13 +24,18 @@ from pathlib import Path
 import numpy as np
 
 from bipedopt.constraints import LIMITS
-from bipedopt.exceptions import ParameterError
+from bipedopt.exceptions import ParameterError, SolutionFileError
 
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
            "binding", "source", "seconds", "iterations", "origin", "start", "start_cost",
            "attempts", "restarts", "relax_round")
 """The CSV columns after ``gait``; ``source`` is :attr:`SweepPoint.source` (words written
 from the typed fields after it; a file without them is read from ``source`` alone)."""
+HEADER = ("gait", *COLUMNS)
+"""A sweep CSV's header."""
+_REQUIRED = ("gait", "speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
+             "binding", "source", "seconds", "iterations")
+"""The columns of every sweep CSV (one without the typed columns has only these)."""
 LIMIT_FAMILIES = LIMITS
 """The limit families a sweep reports when they bind (:data:`bipedopt.constraints.LIMITS`)."""
 
@@ -233,10 +241,125 @@ def _knots_dict(knots):
     return {"ss": int(ss), "ds": int(ds)}
 
 
+class SweepStoreError(SolutionFileError):
+    """A sweep CSV cannot be read as one: no header, another header, a damaged record.
+
+    Attributes:
+        path: the file.
+        problem: what is wrong with it.
+        fix: how to go on.
+    """
+
+    def __init__(self, path, problem: str, fix: str = "move it aside or pass another "
+                 "out= (--out) file"):
+        super().__init__(str(path), problem, fix)
+
+
+@dataclass
+class _CsvText:
+    """A sweep CSV read whole: its header, its records (line number, row) and its tail.
+
+    ``tail`` is a last line without its end of line: a record whose writer was killed
+    while writing it (a record is written as one line, so only the last can be cut).
+    """
+
+    header: list[str]
+    rows: list[tuple[int, dict]]
+    tail: str
+
+    @property
+    def typed(self) -> bool:
+        """Whether the header is :data:`HEADER` (else an older layout of its columns)."""
+        return tuple(self.header) == HEADER
+
+
+def _parse_csv(path: Path, text: str) -> _CsvText:
+    """Split ``text``, the contents of ``path``, into header, rows and a partial tail.
+
+    Raises:
+        SweepStoreError: no header, another header, or a record with the wrong number
+            of fields.
+    """
+    lines = text.split("\n")
+    tail = lines.pop()  # ("" when the file ends with its end of line)
+    if not lines:  # (one line without its end: a header, else no sweep CSV)
+        lines, tail = [tail], ""
+    header = next(csv.reader([lines[0]]))
+    _check_header(path, header)
+    rows = []
+    for number, fields in enumerate(csv.reader(lines[1:]), start=2):
+        if not fields:
+            continue
+        if len(fields) != len(header):
+            raise SweepStoreError(path, f"line {number} has {len(fields)} fields where the "
+                                  f"header has {len(header)} (a damaged record)",
+                                  "delete that line (its speed is solved again on "
+                                  "resuming) or pass another out= (--out) file")
+        rows.append((number, dict(zip(header, fields, strict=True))))
+    return _CsvText(header, rows, tail)
+
+
+def _check_header(path: Path, header: list[str]) -> None:
+    """Refuse a first line that is not a sweep CSV's header (:data:`HEADER` or older)."""
+    if set(_REQUIRED) <= set(header) <= set(HEADER) and len(set(header)) == len(header):
+        return
+    if len(header) > 1 and _is_number(header[1]):
+        problem = f"it has no header: its first line is a record ({','.join(header)[:60]})"
+        fix = f"put the header back as its first line: {','.join(HEADER)}"
+        raise SweepStoreError(path, problem, fix)
+    raise SweepStoreError(path, f"its header ({','.join(header)[:80]}) is not a sweep CSV's "
+                          f"({','.join(_REQUIRED[:4])},...)")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _read_csv(path: Path, text: str | None = None) -> _CsvText:
+    """:func:`_parse_csv` of ``path`` (read now unless ``text``), a partial tail warned of."""
+    parsed = _parse_csv(path, path.read_text() if text is None else text)
+    if parsed.tail:
+        warnings.warn(f"{path}: its last record is incomplete (its writer was killed while "
+                      f"writing it) and is ignored: {parsed.tail[:60]!r}", RuntimeWarning,
+                      stacklevel=3)
+    return parsed
+
+
 def _read_rows(path: Path) -> list[dict]:
-    """The rows of a sweep CSV (``gait`` and :data:`COLUMNS`) that hold a speed."""
-    with path.open(newline="") as f:
-        return [r for r in csv.DictReader(f) if r.get("speed")]
+    """The rows of a sweep CSV that hold a speed (see :func:`_read_csv`)."""
+    return [r for _, r in _read_csv(path).rows if r.get("speed")]
+
+
+def _points(path: Path, rows: list[tuple[int, dict]]) -> list[tuple[str, SweepPoint]]:
+    """``(gait, point)`` of each row; a value that does not parse names its line.
+
+    Raises:
+        ParameterError: a ``source`` that names no :class:`Origin` (a file without the
+            typed columns).
+        SweepStoreError: another value that does not parse.
+    """
+    out = []
+    for number, row in rows:
+        try:
+            out.append((row["gait"], SweepPoint.from_row(row)))
+        except ParameterError:
+            raise
+        except (ValueError, TypeError) as err:
+            raise SweepStoreError(path, f"line {number} does not parse ({err})",
+                                  "correct or delete that line (its speed is solved again "
+                                  "on resuming)") from err
+    return out
+
+
+def _csv_line(row: dict) -> str:
+    """One record as a CSV line (its end of line included)."""
+    buf = io.StringIO()
+    csv.DictWriter(buf, fieldnames=list(HEADER)).writerow(row)
+    return buf.getvalue()
 
 
 @dataclass
@@ -345,11 +468,16 @@ class SweepResult:
     def to_csv(self, path) -> Path:
         """Write all points (with a header) to ``path``."""
         path = Path(path)
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=["gait", *COLUMNS])
-            writer.writeheader()
-            for p in self.points:
-                writer.writerow({"gait": self.gait, **p.row()})
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:  # (written whole, then renamed over ``path``: never a partial file)
+            with tmp.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(HEADER))
+                writer.writeheader()
+                for p in self.points:
+                    writer.writerow({"gait": self.gait, **p.row()})
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
     def to_json(self, path) -> Path:
@@ -374,12 +502,12 @@ class SweepResult:
             return cls(data["gait"], data.get("knots"),
                        [SweepPoint.from_row(r) for r in data["points"]], data.get("missing", []),
                        data.get("relaxation_rounds"), data.get("relaxed_to_fixed_point"))
-        rows = _read_rows(path)
-        gaits = sorted({r["gait"] for r in rows})
+        records = _points(path, [(n, r) for n, r in _read_csv(path).rows if r.get("speed")])
+        gaits = sorted({g for g, _ in records})
         if gait is None and len(gaits) > 1:
             raise ParameterError("gait", None, f"one of {gaits} (the file holds several gaits)")
         name = gait or (gaits[0] if gaits else "")
-        points = [SweepPoint.from_row(r) for r in rows if r["gait"] == name]
+        points = [p for g, p in records if g == name]
         rounds = max((p.relax_round for p in points if p.origin is Origin.RELAX), default=None)
         return cls(name, None, points, relaxation_rounds=rounds)
 

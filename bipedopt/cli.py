@@ -204,6 +204,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             print(f"  {end['end']} end {end['speed']:.4f} m/s: {', '.join(end['families']) or '-'}")
         if res.missing:
             print(f"  missing (interrupted): {res.missing}")
+    if any(res.interrupted for res in results):
+        return _interrupted_code()  # (the sweep said how to resume; no figure)
     if args.plot:
         plot_sweeps(results, path=args.plot)
         print(f"figure {args.plot}")

@@ -47,10 +47,12 @@ from bipedopt.optimize.sweep.result import (
     Origin,
     SweepPoint,
     SweepResult,
+    SweepStoreError,
     plot_sweeps,
 )
 
 __all__ = [
-    "COLUMNS", "LIMIT_FAMILIES", "Origin", "SweepPoint", "SweepResult", "SweepWorkerError",
+    "COLUMNS", "LIMIT_FAMILIES", "Origin", "SweepPoint", "SweepResult", "SweepStoreError",
+    "SweepWorkerError",
     "plot_sweeps", "solve_gait", "sweep_gaits", "sweep_speeds",
 ]

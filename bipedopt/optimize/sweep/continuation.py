@@ -460,14 +460,22 @@ class _Sweep:
         return _bisection_units(self.gait, records, self.chains, finished, self.started,
                                 self.resolution, self.knots, self.robot, self.out, self.solver)
 
-    def interrupted(self, speeds) -> SweepResult:
-        """The result after Ctrl-C: every finished point, the ``missing`` speeds named."""
+    def interrupted(self, speeds, kept: bool) -> SweepResult:
+        """The result after Ctrl-C: every finished point, the ``missing`` speeds named.
+
+        ``kept``: the points are in the caller's ``out`` file, from which a re-run resumes.
+        """
         done = self.store.done()
         points = _unique(self.points + list(done.values()))
         solved = set(done) | {round(p.speed, 9) for p in points}
         missing = [float(v) for v in speeds if round(float(v), 9) not in solved]
-        print(f"\ninterrupted: {len(missing)} speeds missing: {missing}", file=sys.stderr)
-        return SweepResult(self.gait, _knots_dict(self.knots), points, missing)
+        resume = (f"kept in {self.out}: re-run the same command (same out=/--out) to resume"
+                  if kept else "not kept (no out= file): pass --out FILE (out=) to resume "
+                  "a sweep after an interrupt")
+        print(f"\n{self.gait}: interrupted with {len(missing)} of {len(speeds)} speeds not "
+              f"solved; {len(points)} finished points {resume}", file=sys.stderr)
+        return SweepResult(self.gait, _knots_dict(self.knots), points, missing,
+                           interrupted=True)
 
     def _tick(self):
         """What :func:`_run_units` calls while it waits: the progress line, if shown."""
@@ -577,7 +585,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     try:
         return sweep.run()
     except KeyboardInterrupt:
-        return sweep.interrupted(speeds)
+        if own is not None:
+            own.stop_workers()
+        return sweep.interrupted(speeds, kept=tmp is None)
     finally:
         if own is not None:
             own.shutdown(cancel_futures=True)
@@ -596,7 +606,8 @@ def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> lis
     :func:`sweep_speeds` (not ``executor``: pass one to :func:`sweep_speeds` per gait).
 
     Returns:
-        One :class:`SweepResult` per gait, in the order of ``gaits``.
+        One :class:`SweepResult` per gait, in the order of ``gaits``. On Ctrl-C every
+        result is ``interrupted``; the gaits not begun yet have no points.
     """
     if isinstance(gaits, str) or not np.iterable(gaits):
         raise ParameterError("gaits", gaits, "a list of gait names",
@@ -607,8 +618,19 @@ def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> lis
     _checked_speeds(speeds, kwargs.get("resolution"))
     _check_sweep_arguments(kwargs.get("chain_length", 1), jobs, kwargs.get("executor"))
     if not (jobs and jobs > 1 and len(gaits) > 1):
-        return [sweep_speeds(gait, speeds, jobs=jobs, **kwargs) for gait in gaits]
+        results = []
+        for gait in gaits:
+            stop = results and results[-1].interrupted
+            results.append(SweepResult(
+                get_gait(gait).name, _knots_dict(kwargs.get("knots")),
+                missing=_checked_speeds(speeds, kwargs.get("resolution")).tolist(),
+                interrupted=True) if stop else sweep_speeds(gait, speeds, jobs=jobs, **kwargs))
+        return results
     with _local_pool(jobs) as pool, ThreadPoolExecutor(max_workers=len(gaits)) as threads:
         futures = [threads.submit(sweep_speeds, gait, speeds, executor=pool, **kwargs)
                    for gait in gaits]
-        return [f.result() for f in futures]
+        try:
+            return [f.result() for f in futures]
+        except KeyboardInterrupt:  # (the gaits' threads see the stopped pool as Ctrl-C)
+            pool.stop_workers()
+            return [f.result() for f in futures]

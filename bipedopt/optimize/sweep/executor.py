@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import heapq
+import signal
 import threading
 from collections.abc import Iterator
 from concurrent.futures import (
@@ -59,6 +60,7 @@ class _PriorityPool(Executor):
         self._heap: list = []
         self._lock, self._running, self._count = threading.Lock(), 0, 0
         self._turns: dict = {}  # units submitted per gait (the unit's first argument)
+        self.interrupted = False  # (set by stop_workers: a broken pool is an interrupt)
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
         """Queue ``fn(*args, **kwargs)`` by priority; it reaches ``pool`` when a slot frees."""
@@ -99,6 +101,18 @@ class _PriorityPool(Executor):
             fut.set_exception(err)
         self._dispatch()
 
+    def stop_workers(self) -> None:
+        """Kill ``pool``'s worker processes at once (after Ctrl-C), their units unfinished.
+
+        A unit records each point when it is finished, so nothing finished is lost, and
+        nothing unfinished is recorded (:mod:`~bipedopt.optimize.sweep.store`). The
+        units' futures then fail as of a broken pool, which :func:`_run_units` reports
+        as the interrupt.
+        """
+        self.interrupted = True
+        for process in list((getattr(self.pool, "_processes", None) or {}).values()):
+            process.kill()
+
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Shut ``pool`` down; ``cancel_futures`` also cancels the units still queued here."""
         if cancel_futures:
@@ -114,9 +128,21 @@ def _unit_priority(fn) -> int:
     return 0 if getattr(fn, "__name__", "") == "_run_bisection" else 1
 
 
+def _worker_signals() -> None:
+    """A local worker ignores Ctrl-C (its sweep stops it) and dies of SIGTERM.
+
+    Ctrl-C in a terminal reaches every process of its group: the sweep, which stops its
+    workers (:meth:`_PriorityPool.stop_workers`), and the workers, which would otherwise
+    each print a traceback, the idle ones too.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _local_pool(jobs: int) -> _PriorityPool:
     """A ``ProcessPoolExecutor`` of ``jobs`` workers behind a :class:`_PriorityPool`."""
-    return _PriorityPool(ProcessPoolExecutor(max_workers=jobs), jobs, _unit_priority)
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_signals)
+    return _PriorityPool(pool, jobs, _unit_priority)
 
 
 def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0,
@@ -130,6 +156,8 @@ def _run_units(executor: Executor | None, units, tick=None, every: float = 2.0,
 
     Raises:
         SweepWorkerError: a worker process of ``executor`` died.
+        KeyboardInterrupt: Ctrl-C (the local pool's workers are stopped), or the local
+            pool was stopped for it.
     """
     units = list(units)
     if executor is None:
@@ -168,8 +196,12 @@ def _run_on(executor: Executor, units: list, tick, every: float,
     except KeyboardInterrupt:
         for fut in futures:
             fut.cancel()
+        if isinstance(executor, _PriorityPool):
+            executor.stop_workers()
         raise
     except BrokenExecutor as err:
         for fut in futures:
             fut.cancel()
+        if getattr(executor, "interrupted", False):
+            raise KeyboardInterrupt from err
         raise SweepWorkerError(str(err)) from err

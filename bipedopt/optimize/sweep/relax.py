@@ -184,12 +184,19 @@ class _RelaxWalk:
         """Solve ``base``'s speed warm from ``guess``; store the record.
 
         Its solution is stored too if it beats ``base`` (:func:`_adopt` may make it the
-        speed's solution, and the walk goes on from it).
+        speed's solution, and the walk goes on from it). Under the pair's claim: the
+        record another sweep on the store made meanwhile is taken instead.
         """
-        point, sol = _solve_point(self.gait, base.speed, guess, self.knots, self.robot,
-                                  Origin.RELAX, self.solver, relax_round=self.round)
-        better = _rank(point) < _rank(base)
-        self.store.append(point, sol if better else None, _tag(self.round, self.at))
+        tag = _tag(self.round, self.at)
+        with self.store.claim(base.speed, tag):
+            for p in self.store.records():
+                if p.origin is Origin.RELAX and p.relax_round == self.round and \
+                        (_key(p.speed), _key(p.start)) == (_key(base.speed), _key(self.at)):
+                    return p, self.store.load_solution(p.speed, tag)
+            point, sol = _solve_point(self.gait, base.speed, guess, self.knots, self.robot,
+                                      Origin.RELAX, self.solver, relax_round=self.round)
+            better = _rank(point) < _rank(base)
+            self.store.append(point, sol if better else None, tag)
         return point, sol
 
 

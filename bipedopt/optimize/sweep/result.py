@@ -376,6 +376,7 @@ class SweepResult:
         relaxed_to_fixed_point: whether the relaxation ended because no speed could be
             improved from a neighbour (False: it stopped at its round limit; None:
             unknown).
+        interrupted: the sweep was stopped (Ctrl-C) before it finished.
     """
 
     gait: str
@@ -384,6 +385,7 @@ class SweepResult:
     missing: list[float] = field(default_factory=list)
     relaxation_rounds: int | None = None
     relaxed_to_fixed_point: bool | None = None
+    interrupted: bool = False
 
     def __post_init__(self):
         self.points = sorted(_unique(self.points), key=lambda p: p.speed)

@@ -1,0 +1,13 @@
+"""``bipedopt sweep ARGS`` on the slow stand-in solver (:mod:`sweep_faults`), for the fault tests."""
+
+import sys
+
+from sweep_faults import install_holds, slow_solver
+
+from bipedopt.cli import main
+from bipedopt.optimize.sweep import continuation
+
+if __name__ == "__main__":
+    continuation._default_solver = lambda: slow_solver
+    install_holds()
+    sys.exit(main(sys.argv[1:]))

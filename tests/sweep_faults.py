@@ -63,6 +63,17 @@ def install_holds() -> None:
     _Store._write_line = held
 
 
+def default_signals() -> None:
+    """In a child before it starts: SIGINT and SIGTERM to their defaults.
+
+    A process started with a signal ignored (e.g. from a shell's background job) keeps
+    it ignored, and Python then installs no Ctrl-C handler: the tests' signals would not
+    arrive.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def start_sweep(tmp_path: Path, args: list[str], sleep: float = 0.0, hold: str = "",
                 log: Path | None = None, new_session: bool = False) -> subprocess.Popen:
     """Start ``bipedopt sweep ARGS`` on :func:`slow_solver` in a child process.
@@ -77,7 +88,8 @@ def start_sweep(tmp_path: Path, args: list[str], sleep: float = 0.0, hold: str =
     env.pop("BIPEDOPT_TEST_STOP_AFTER", None)
     return subprocess.Popen([sys.executable, str(TESTS / "sweep_child.py"), *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=tmp_path, start_new_session=new_session)
+                            cwd=tmp_path, start_new_session=new_session,
+                            preexec_fn=default_signals)
 
 
 def calls(log: Path) -> list[str]:

@@ -201,4 +201,5 @@ def test_an_interrupted_sweep_without_out_says_its_points_are_not_kept(capsys, m
     monkeypatch.setenv("BIPEDOPT_TEST_STOP_AFTER", "2")
     res = sweep_speeds("heel-toe", [0.3, 0.35, 0.4, 0.45], solver=fake_solver, progress=False)
     assert res.interrupted and len(res.points) == 2 and len(res.missing) == 2
+    assert SweepResult.load(res.to_json(tmp_path / "res.json")).interrupted
     assert "2 finished points not kept (no out= file): pass --out FILE" in capsys.readouterr().err

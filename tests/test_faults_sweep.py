@@ -313,3 +313,18 @@ def call_log(tmp_path, monkeypatch):
     path = tmp_path / "calls.txt"
     monkeypatch.setenv(CALLS, str(path))
     return path
+
+
+def test_a_damaged_saved_solution_is_warned_of_and_the_sweep_goes_on(tmp_path, call_log):
+    """A solution file cut by something else than the store: its record stands, the
+    speeds it would warm-start start without it."""
+    out = tmp_path / "s.csv"
+    sweep_speeds("heel-toe", SPEEDS[:3], out=out, **{**KW, "resolution": 0})
+    damaged = out.with_name(out.name + ".solutions") / "heel-toe_0.250000.npz"
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    n = len(calls(call_log))
+    with pytest.warns(RuntimeWarning, match=r"heel-toe_0.250000.npz: unreadable solution"):
+        res = sweep_speeds("heel-toe", SPEEDS[:6], out=out, **{**KW, "resolution": 0})
+    assert [p.speed for p in res.points] == SPEEDS[:6]
+    assert sorted(_speeds(call_log) - Counter({v: 1 for v in SPEEDS[:3]})) == SPEEDS[3:6]
+    assert len(calls(call_log)) - n == 3

@@ -110,6 +110,9 @@ class _PriorityPool(Executor):
         as the interrupt.
         """
         self.interrupted = True
+        if callable(getattr(self.pool, "kill_workers", None)):  # (Python >= 3.14)
+            self.pool.kill_workers()
+            return
         for process in list((getattr(self.pool, "_processes", None) or {}).values()):
             process.kill()
 

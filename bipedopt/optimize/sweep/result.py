@@ -489,7 +489,7 @@ class SweepResult:
             "gait": self.gait, "knots": self.knots, "points": [p.row() for p in self.points],
             "missing": self.missing, "relaxation_rounds": self.relaxation_rounds,
             "relaxed_to_fixed_point": self.relaxed_to_fixed_point,
-            "feasible_intervals": self.feasible_intervals(),
+            "interrupted": self.interrupted, "feasible_intervals": self.feasible_intervals(),
             "binding_at_ends": self.binding_at_ends()}, indent=1))
         return path
 
@@ -503,7 +503,8 @@ class SweepResult:
             data = json.loads(path.read_text())
             return cls(data["gait"], data.get("knots"),
                        [SweepPoint.from_row(r) for r in data["points"]], data.get("missing", []),
-                       data.get("relaxation_rounds"), data.get("relaxed_to_fixed_point"))
+                       data.get("relaxation_rounds"), data.get("relaxed_to_fixed_point"),
+                       data.get("interrupted", False))
         records = _points(path, [(n, r) for n, r in _read_csv(path).rows if r.get("speed")])
         gaits = sorted({g for g, _ in records})
         if gait is None and len(gaits) > 1:

@@ -29,11 +29,12 @@ import fcntl
 import os
 import shutil
 import warnings
+import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from bipedopt.exceptions import ParameterError
+from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.optimize.sweep.result import (
     COLUMNS,  # noqa: F401 (the columns a store writes, documented above)
     HEADER,
@@ -225,9 +226,22 @@ class _Store:
             tmp.unlink(missing_ok=True)
 
     def load_solution(self, speed: float, tag: str = ""):
-        """The saved solution at ``speed``, or None if there is none."""
+        """The saved solution at ``speed``, or None if there is none or it is unreadable.
+
+        An unreadable one (damaged by something else than the store, whose writes are
+        whole) is warned of: the speeds that would start from it start without it.
+        """
         path = self.solution_path(speed, tag)
-        return load_solution(path) if path is not None and path.exists() else None
+        if path is None or not path.exists():
+            return None
+        try:
+            return load_solution(path)
+        except (BipedOptError, OSError, ValueError, KeyError, EOFError,
+                zipfile.BadZipFile) as err:
+            warnings.warn(f"{path}: unreadable solution ({type(err).__name__}: {err}); the "
+                          "speeds it would warm-start start without it", RuntimeWarning,
+                          stacklevel=2)
+            return None
 
     # -- claims ---------------------------------------------------------------------------
 

@@ -328,3 +328,37 @@ def test_a_damaged_saved_solution_is_warned_of_and_the_sweep_goes_on(tmp_path, c
     assert [p.speed for p in res.points] == SPEEDS[:6]
     assert sorted(_speeds(call_log) - Counter({v: 1 for v in SPEEDS[:3]})) == SPEEDS[3:6]
     assert len(calls(call_log)) - n == 3
+
+
+
+def _started_then_sleeping(started) -> None:
+    started.set()  # (a forked child runs its target after the fork's hooks)
+    time.sleep(3)
+
+
+def test_a_process_forked_while_a_lock_is_held_does_not_keep_it(tmp_path):
+    """A pool forks its workers while a thread of the sweep may hold the store's lock or a
+    claim: the worker must not hold it on (every sweep on the store would wait for it)."""
+    import fcntl
+    import multiprocessing
+
+    from bipedopt.optimize.sweep.store import _Store
+
+    store = _Store(tmp_path / "s.csv", "heel-toe")
+    fork = multiprocessing.get_context("fork")
+    started = fork.Event()
+    worker = fork.Process(target=_started_then_sleeping, args=(started,))
+    with store._locked(fcntl.LOCK_EX), store.claim(0.3):
+        worker.start()
+    try:
+        assert started.wait(timeout=10)
+        for path in (store.dir / ".lock", store.dir / ".claims" / "heel-toe_0.300000"):
+            fd = os.open(path, os.O_RDWR | os.O_CREAT)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # (BlockingIOError if held)
+            finally:
+                os.close(fd)
+        assert worker.is_alive()
+    finally:
+        worker.kill()
+        worker.join()

@@ -28,6 +28,7 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
+import threading
 import warnings
 import zipfile
 from collections.abc import Iterator
@@ -51,6 +52,46 @@ from bipedopt.solution import load_solution
 
 _CONTINUE = ("optimal", "infeasible")
 """Statuses whose stored solution a re-run loads (the others' do not warm-start)."""
+
+_LOCKS: set[int] = set()
+"""The descriptors of this process's lock files (the store's lock, its claims).
+
+A lock (``flock``) belongs to an open file, which a forked child shares: a worker
+forked while a thread held a lock would hold it until it exits, and every sweep on the
+store would wait for it. A forked child closes its copies (:func:`_after_fork`); the
+parent's lock is then released when the parent closes its own.
+"""
+_LOCKS_GUARD = threading.Lock()  # (a fork waits while a descriptor is opened or closed)
+
+
+def _open_lock(path: Path) -> int:
+    """Open the lock file ``path`` (created if missing), registered in :data:`_LOCKS`."""
+    with _LOCKS_GUARD:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        _LOCKS.add(fd)
+    return fd
+
+
+def _close_lock(fd: int) -> None:
+    """Close a descriptor of :func:`_open_lock` (which releases its lock)."""
+    with _LOCKS_GUARD:
+        _LOCKS.discard(fd)
+        os.close(fd)
+
+
+def _after_fork() -> None:
+    """In a forked child: close the parent's lock descriptors, so as not to hold them."""
+    for fd in _LOCKS:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _LOCKS.clear()
+    _LOCKS_GUARD.release()
+
+
+os.register_at_fork(before=_LOCKS_GUARD.acquire, after_in_parent=_LOCKS_GUARD.release,
+                    after_in_child=_after_fork)
 
 
 def _store_path(out) -> Path | None:
@@ -97,12 +138,12 @@ class _Store:
     @contextmanager
     def _locked(self, mode: int) -> Iterator[None]:
         """Hold the store's lock (``fcntl.LOCK_SH`` to read, ``LOCK_EX`` to write)."""
-        fd = os.open(self.dir / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        fd = _open_lock(self.dir / ".lock")
         try:
             fcntl.flock(fd, mode)
             yield
         finally:
-            os.close(fd)  # (releases the lock)
+            _close_lock(fd)  # (releases the lock)
 
     def _prepare(self) -> None:
         """Give a new file its header, an older one the typed columns; repair a cut tail."""
@@ -263,7 +304,7 @@ class _Store:
             yield
         finally:
             path.unlink(missing_ok=True)  # (while locked: a waiter then locks a new file)
-            os.close(fd)
+            _close_lock(fd)
 
     def finished(self, speed: float, origin: Origin) -> tuple | None:
         """``(point, sol)`` of the stored record a solve of ``speed`` would repeat, or None.
@@ -294,15 +335,18 @@ def _lock_file(path: Path) -> int:
     deleted file tries again on the path's new file.
     """
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        fd = _open_lock(path)
         try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
             if os.stat(path).st_ino == os.fstat(fd).st_ino:
                 os.write(fd, f"{os.getpid()}\n".encode())
                 return fd
         except FileNotFoundError:
             pass
-        os.close(fd)
+        except BaseException:  # (e.g. Ctrl-C while waiting)
+            _close_lock(fd)
+            raise
+        _close_lock(fd)
 
 
 def _alive(pid: int) -> bool:

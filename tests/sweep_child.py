@@ -1,4 +1,4 @@
-"""``bipedopt sweep ARGS`` on the slow stand-in solver (:mod:`sweep_faults`), for the fault tests."""
+"""``bipedopt sweep ARGS`` on the slow stand-in solver (:mod:`sweep_faults`): a fault test child."""
 
 import sys
 

@@ -1,4 +1,4 @@
-"""Fault injection for the fault tests: a sweep in a child process, killed or signalled.
+"""Fault injection for the sweep and interrupt tests: a sweep in a child, killed or signalled.
 
 :func:`start_sweep` runs ``bipedopt sweep`` (:mod:`bipedopt.cli`) in a child process on
 the stand-in solver of ``test_sweep`` made slow (:func:`slow_solver`: each solve is

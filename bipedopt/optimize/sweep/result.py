@@ -13,7 +13,6 @@ import csv
 import io
 import json
 import math
-import os
 import re
 import time
 import warnings
@@ -25,6 +24,7 @@ import numpy as np
 
 from bipedopt.constraints import LIMITS
 from bipedopt.exceptions import ParameterError, SolutionFileError
+from bipedopt.solution import write_atomically
 
 COLUMNS = ("speed", "status", "cost", "step_length", "ds_duration", "limit_scale",
            "binding", "source", "seconds", "iterations", "origin", "start", "start_cost",
@@ -468,18 +468,11 @@ class SweepResult:
     # -- persistence --------------------------------------------------------------------
 
     def to_csv(self, path) -> Path:
-        """Write all points (with a header) to ``path``."""
+        """Write all points (with a header) to ``path``, whole or not at all."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:  # (written whole, then renamed over ``path``: never a partial file)
-            with tmp.open("w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=list(HEADER))
-                writer.writeheader()
-                for p in self.points:
-                    writer.writerow({"gait": self.gait, **p.row()})
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        text = _csv_line(dict(zip(HEADER, HEADER, strict=True))) + "".join(
+            _csv_line({"gait": self.gait, **p.row()}) for p in self.points)
+        write_atomically(path, lambda f: f.write(text.encode()))  # (never a partial file)
         return path
 
     def to_json(self, path) -> Path:

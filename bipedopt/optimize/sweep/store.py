@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import fcntl
 import os
-import shutil
 import threading
 import warnings
 import zipfile
@@ -35,7 +34,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from bipedopt.exceptions import BipedOptError, ParameterError
+from bipedopt.exceptions import BipedOptError, ParameterError, SolutionFileError
 from bipedopt.optimize.sweep.result import (
     COLUMNS,  # noqa: F401 (the columns a store writes, documented above)
     HEADER,
@@ -48,7 +47,7 @@ from bipedopt.optimize.sweep.result import (
     _read_csv,
     _unique,
 )
-from bipedopt.solution import load_solution
+from bipedopt.solution import load_solution, write_atomically
 
 _CONTINUE = ("optimal", "infeasible")
 """Statuses whose stored solution a re-run loads (the others' do not warm-start)."""
@@ -162,15 +161,7 @@ class _Store:
 
     def _replace(self, text: str) -> None:
         """Write the whole CSV as ``text`` (a temporary file renamed over it)."""
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        try:
-            with tmp.open("w", newline="") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_atomically(self.path, lambda f: f.write(text.encode()))
 
     def repair(self) -> None:
         """Cut a partial last line (its writer was killed); under the exclusive lock."""
@@ -190,10 +181,13 @@ class _Store:
             os.fsync(f.fileno())
 
     def _remove_orphans(self) -> None:
-        """Delete the temporary files of processes that died while writing them."""
+        """Delete the temporary files of processes killed while writing them.
+
+        They are named ``.<name>.<pid>.<tag>.tmp`` (:func:`write_atomically`).
+        """
         for tmp in [*self.dir.glob(".*.tmp"), *self.path.parent.glob(f".{self.path.name}.*.tmp")]:
-            pid = tmp.name.rsplit(".", 2)[-2]
-            if pid.isdigit() and not _alive(int(pid)):
+            parts = tmp.name.split(".")
+            if len(parts) > 4 and parts[-3].isdigit() and not _alive(int(parts[-3])):
                 tmp.unlink(missing_ok=True)
 
     def records(self) -> list[SweepPoint]:
@@ -224,10 +218,11 @@ class _Store:
             with self._locked(fcntl.LOCK_EX):
                 self.repair()
                 self._write_line(line)
-        except OSError as err:
+        except (OSError, SolutionFileError) as err:
+            reason = err.strerror if isinstance(err, OSError) else err.problem
             raise SweepStoreError(self.path, f"cannot record the point at {point.speed} m/s "
-                                  f"({err.strerror or err})", "free space (or fix the "
-                                  "permissions) and re-run the same command to resume") from err
+                                  f"({reason or err})", "free space (or fix the permissions) "
+                                  "and re-run the same command to resume") from err
 
     def _write_line(self, line: bytes) -> None:
         """Append ``line`` with one write, then flush it to disk (under the lock)."""
@@ -247,24 +242,12 @@ class _Store:
         return None if self.dir is None else self.dir / f"{self.gait}_{speed:.6f}{tag}.npz"
 
     def _save(self, sol, path: Path) -> None:
-        """Save ``sol`` at ``path`` whole (a temporary file renamed over it)."""
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
-            sol.save(tmp)
-            with tmp.open("rb") as f:
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        """Save ``sol`` at ``path`` whole (:meth:`GaitSolution.save` writes atomically)."""
+        sol.save(path)
 
     def copy_solution(self, src: Path, dst: Path) -> None:
         """Copy a saved solution over another whole (a temporary file renamed over it)."""
-        tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-        try:
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, dst)
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_atomically(dst, lambda f: f.write(src.read_bytes()))
 
     def load_solution(self, speed: float, tag: str = ""):
         """The saved solution at ``speed``, or None if there is none or it is unreadable.

@@ -523,8 +523,9 @@ def _solution_from(meta: dict, arrays: dict[str, np.ndarray]) -> GaitSolution:
               if "motion_numbers" in arrays else None)
     samples = tuple(PhaseSamples.from_arrays(key, i, arrays)
                     for i, key in enumerate(meta.get("nlp_sample_keys", ())))
-    warm = (WarmStart(arrays["lam_x"], arrays["lam_g"], scale_point=_scale_point_from(arrays))
-            if "lam_g" in arrays else None)
+    point = _scale_point_from(arrays)  # (an infeasible gait has it, and no cost multipliers)
+    warm = (WarmStart(arrays.get("lam_x"), arrays.get("lam_g"), scale_point=point)
+            if "lam_g" in arrays or point is not None else None)
     return GaitSolution(
         gait=meta["gait"], speed=meta["speed"], status=meta["status"], message=meta["message"],
         cost=meta["cost"], step_length=meta["step_length"], duration=meta["duration"],

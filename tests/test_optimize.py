@@ -124,6 +124,22 @@ def test_save_load_keeps_the_multipliers(guess_solution, tmp_path):
     np.testing.assert_array_equal(back.lam_g, sol.lam_g)
 
 
+def test_save_load_keeps_the_limit_scale_point_without_cost_multipliers(guess_solution,
+                                                                       tmp_path):
+    """An infeasible gait (the gait at λ*) has no cost multipliers but its λ* point:
+    the file keeps the point alone."""
+    from bipedopt.solution import ScalePoint, WarmStart
+
+    n = guess_solution.x.size
+    point = ScalePoint(guess_solution.x + 1.0, np.linspace(0, 1, n), np.arange(5.0), 1.25)
+    sol = dataclasses.replace(guess_solution, warm=WarmStart(scale_point=point))
+    back = load_solution(sol.save(tmp_path / "sol.npz"))
+    assert back.lam_x is None and back.lam_g is None
+    for name in ("x", "lam_x", "lam_g"):
+        np.testing.assert_array_equal(getattr(back.warm.scale_point, name), getattr(point, name))
+    assert back.warm.scale_point.scale == 1.25
+
+
 def test_carry_to_a_problem_with_added_samples_keeps_every_labelled_row():
     """Certification re-solves with added samples: every old variable and row keeps its
     label, so the carried point gives the same values on the old rows and the carried

@@ -2,7 +2,8 @@
 
 Run:  python benchmarks/bench_quality.py [--jobs 2] [--sweep sweep.csv] [--quick]
           [--starts 1 4 16] [--derive 4] [--seeds 0 1 2]
-          [--time-workers 0.55] [--no-robustness]
+          [--time-workers 0.55] [--no-robustness | --robustness-only]
+          [--robust-step 0.01]
 
 At twelve speeds per gait it solves
 
@@ -194,11 +195,11 @@ def report(paths: dict, speeds: dict) -> list[str]:
     return missed
 
 
-def robustness(jobs: int, seeds) -> list[str]:
-    """The sweep with perturbed built-in starts, once per seed: ends and costs compared."""
+def robustness(jobs: int, seeds, step: float = 0.01) -> list[str]:
+    """The sweep at ``step`` with perturbed built-in starts, once per seed: ends and costs."""
     runs = []
     for seed in seeds:
-        records, results, wall = run_sweep(jobs, PerturbedSolver(seed))
+        records, results, wall = run_sweep(jobs, PerturbedSolver(seed), step)
         ends = {r.gait: r.feasible_intervals() for r in results}
         print(f"seed {seed}: {wall:.0f} s, ranges {ends}", flush=True)
         runs.append((records, ends))
@@ -246,11 +247,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
     parser.add_argument("--time-workers", type=float, default=None, metavar="V",
                         help="also time starts=16 at heel-toe V m/s on one and on --jobs workers")
+    parser.add_argument("--robust-step", type=float, default=0.01,
+                        help="speed step of the perturbed sweeps [m/s]")
+    parser.add_argument("--robustness-only", action="store_true",
+                        help="only the perturbed sweeps")
     parser.add_argument("--no-robustness", action="store_true")
     parser.add_argument("--quick", action="store_true", help="three speeds per gait")
     args = parser.parse_args()
     speeds = QUICK if args.quick else SPEEDS
     t_all = time.perf_counter()
+    if args.robustness_only:
+        missed = robustness(args.jobs, args.seeds, args.robust_step)
+        print(f"\n{time.perf_counter() - t_all:.0f} s; "
+              + ("every target met" if not missed else f"{len(missed)} targets missed:"))
+        for line in missed:
+            print("  " + line)
+        return
     paths: dict[str, dict] = {}
     if args.sweep:
         results = [SweepResult.load(args.sweep, g) for g in speeds]
@@ -272,7 +284,7 @@ def main() -> None:
     if args.time_workers:
         time_workers(args.time_workers, args.jobs)
     if not args.no_robustness:
-        missed += robustness(args.jobs, args.seeds)
+        missed += robustness(args.jobs, args.seeds, args.robust_step)
     print(f"\n{time.perf_counter() - t_all:.0f} s in all; "
           + ("every target met" if not missed else f"{len(missed)} targets missed:"))
     for line in missed:

@@ -12,6 +12,7 @@ from bipedopt.optimize.strategy import optimize_gait
 from bipedopt.optimize.sweep import SweepResult, plot_sweeps, sweep_gaits, sweep_speeds
 from bipedopt.robot.biped import Biped, BipedSpec, LegSpec
 from bipedopt.robot.hydroid import HydroidParameters
+from bipedopt.simulate import Simulation, load_simulation, simulate
 from bipedopt.solution import GaitSolution, load_solution
 from bipedopt.verify import VerificationReport, verify
 
@@ -23,6 +24,6 @@ except PackageNotFoundError:  # imported from a source tree that was not install
 __all__ = [
     "Biped", "BipedSpec", "GaitSolution", "HydroidParameters", "Knots", "LegSpec",
     "ProblemOptions", "SolveOptions", "VerificationReport", "__version__", "build_problem",
-    "SweepResult", "load_solution", "optimize_gait", "plot_sweeps", "sweep_gaits",
-    "sweep_speeds", "verify",
+    "Simulation", "SweepResult", "load_simulation", "load_solution", "optimize_gait",
+    "plot_sweeps", "simulate", "sweep_gaits", "sweep_speeds", "verify",
 ]

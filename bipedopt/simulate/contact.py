@@ -1,0 +1,502 @@
+r"""Rigid-contact forward dynamics of the planar biped: time steps, impacts, contact events.
+
+The ground touches each foot at its heel and toe points. A foot with both on the ground is
+a ``"flat"`` contact, one with one of them a ``"heel"`` or ``"toe"`` contact -- the contact
+sets and Jacobian rows of :mod:`bipedopt.dynamics.contact` (3 independent rows flat, 2
+for a point), and their wrenches ``(f_x, f_z, m_y)`` at the sole point or ``(f_x, f_z)``
+at the point.
+
+**Time step** (semi-implicit Euler with the contacts at the velocity level): over a step
+of length h with the torque held, the new velocity and the contact impulses solve the KKT
+system
+
+.. math::
+
+    \begin{bmatrix} M & -B \\ G & 0 \end{bmatrix}
+    \begin{bmatrix} v^+ \\ \Lambda \end{bmatrix} =
+    \begin{bmatrix} M v + h (S^\top \Gamma - n(q, v)) \\ -\alpha \phi / h \end{bmatrix},
+    \qquad q^+ = q + h v^+,
+
+with M, n = C v + g and the Jacobians at the step's start. For a sticking contact
+``G = J_c`` and ``B = J_c^T``; for a sliding one ``G`` is the contact's rows without the
+tangential one and its tangential force is ``s mu f_z`` (``B = J_n^T + s mu J_t^T e_z^T``).
+``phi`` is the drift of the contact rows from where the contact closed, removed at a rate
+``alpha`` per step. The contact force of the step is ``lambda = Lambda / h``; so
+``M a + n = S^T Gamma + J_c^T lambda`` holds for ``a = (v^+ - v) / h`` exactly:
+Pinocchio's ``rnea(q, v, a)`` reproduces the recorded torques and wrenches.
+
+**Contact events** within a step, by an active set on the solution:
+
+* a normal force that would be negative opens the point (of a flat foot: the heel or
+  toe whose share of ``(f_z, m_y)`` is negative; the most negative first, then re-solve);
+* a sticking force outside the friction cone ``|f_x| <= mu f_z`` starts sliding (a
+  ``slip`` event); a sliding contact whose velocity stops or reverses sticks again.
+
+**Touch-down**: a heel or toe off the ground that ends a step below the ground is
+localised by bisection on the fraction of the step (:data:`TOUCH_TOL`); the step is cut
+there and an inelastic impact (eqs. (3)-(6), the KKT impulse form) closes the point,
+the impulses on the other contacts opening those that would pull.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from itertools import combinations
+
+import numpy as np
+import pinocchio as pin
+
+from bipedopt.dynamics.contact import Contact
+from bipedopt.gait.catalog import SIDES
+
+POINTS = (("left", "heel"), ("left", "toe"), ("right", "heel"), ("right", "toe"))
+"""The foot points that can touch the ground, in the order of the recorded flags."""
+TOUCH_TOL = 1e-10
+"""Height [m] to which bisection localises a touch-down (the impact happens at most this
+far above the ground)."""
+ALPHA = 0.2
+"""Fraction of a contact's drift removed per step (position-level stabilisation)."""
+FORCE_TOL = 1e-6
+"""Normal force [N] (or impulse [N.s]) below -FORCE_TOL opens a contact; friction is
+checked to this margin. The plan's landings are nearly impactless (impulses of 1e-6 N.s
+and less): numerically zero impulses must not decide which contacts hold."""
+MAX_ACTIVE_SET = 12
+"""Active-set passes per step (each changes one contact)."""
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class FootContact:
+    """One foot on the ground.
+
+    Attributes:
+        side: ``"left"`` or ``"right"``.
+        points: the points on the ground, ``{"heel"}``, ``{"toe"}`` or both (flat).
+        anchor: where the contact rows were when the contact closed: (x, z) of the point,
+            or (x, z, pitch) of the sole for a flat foot [m, rad].
+        slide: 0 sticking; +1 / -1 sliding, the friction force along +x / -x.
+    """
+
+    side: str
+    points: frozenset
+    anchor: np.ndarray
+    slide: int = 0
+
+    @property
+    def kind(self) -> str:
+        """``"flat"``, ``"heel"`` or ``"toe"``."""
+        return "flat" if len(self.points) == 2 else next(iter(self.points))
+
+    @property
+    def contact(self) -> Contact:
+        """The :class:`~bipedopt.dynamics.contact.Contact` of this foot."""
+        return Contact(self.side, self.kind)
+
+    @property
+    def dim(self) -> int:
+        """Wrench components: 3 flat, 2 point."""
+        return 3 if self.kind == "flat" else 2
+
+    @property
+    def rows(self) -> int:
+        """Constraint rows: the components less the tangential one when sliding."""
+        return self.dim - (1 if self.slide else 0)
+
+
+@dataclass
+class Kinematics:
+    """Pinocchio's terms at one state (q, v): M, n = C v + g, frame placements and Jacobians.
+
+    Attributes:
+        q, v: the state.
+        M: mass matrix (nv x nv), both triangles.
+        nle: n(q, v) [N, N.m].
+        frames: frame id -> (position (3,), pitch [rad], 6 x nv Jacobian in world axes).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    M: np.ndarray
+    nle: np.ndarray
+    frames: dict
+
+
+def kinematics(robot, data, q, v) -> Kinematics:
+    """The :class:`Kinematics` of (q, v) for the robot's foot frames."""
+    model = robot.model
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    M = np.triu(data.M) + np.triu(data.M, 1).T
+    frames = {}
+    for side in SIDES:
+        for fid in robot.frame_ids[side].values():
+            R = data.oMf[fid].rotation
+            frames[fid] = (data.oMf[fid].translation.copy(), float(np.arctan2(R[0, 2], R[0, 0])),
+                           pin.getFrameJacobian(model, data, fid, _LWA))
+    return Kinematics(q, v, M, data.nle.copy(), frames)
+
+
+def heights(robot, data, q, ground) -> np.ndarray:
+    """Height above the ground [m] of every point of :data:`POINTS` at q."""
+    pin.framesForwardKinematics(robot.model, data, q)
+    out = np.empty(len(POINTS))
+    for k, (side, point) in enumerate(POINTS):
+        p = data.oMf[robot.frame_ids[side][point]].translation
+        out[k] = p[2] - ground(p[0])
+    return out
+
+
+def foot_rows(robot, kin: Kinematics, foot: FootContact):
+    """A foot's contact rows: (Jacobian rows (dim x nv), their values (dim,)).
+
+    Flat: the sole point's x, z and the foot's pitch; a point: its x, z.
+    """
+    fid = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
+    pos, pitch, J = kin.frames[fid]
+    if foot.kind == "flat":
+        return J[[0, 2, 4]], np.array([pos[0], pos[2], pitch])
+    return J[[0, 2]], np.array([pos[0], pos[2]])
+
+
+def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
+    """The contact of ``side`` with ``points`` down, anchored where it is now (None: none)."""
+    points = frozenset(points)
+    if not points:
+        return None
+    foot = FootContact(side, points, np.zeros(3 if len(points) == 2 else 2))
+    return replace(foot, anchor=foot_rows(robot, kin, foot)[1])
+
+
+@dataclass
+class StepSolution:
+    """The KKT solution of one time step (see the module docstring).
+
+    Attributes:
+        v_plus: velocity at the end [m/s, rad/s].
+        forces: per foot (in contact order) its wrench in contact coordinates [N, N.m].
+        feet: the contacts the solution holds (after the active set).
+        events: (kind, side, point) of the contact changes the active set made:
+            ``"liftoff"``, ``"slip"``, ``"stick"``.
+    """
+
+    v_plus: np.ndarray
+    forces: list
+    feet: list
+    events: list = field(default_factory=list)
+
+
+def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float, rate=None):
+    """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held.
+
+    ``rate`` [1/s]: the drift is removed at ``rate * drift`` (default ALPHA / h; a part of
+    a tick cut by a touch-down keeps its tick's rate, or a short part would kick).
+    """
+    rhs_v = kin.M @ kin.v + h * (robot.S.T @ tau - kin.nle)
+    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, ALPHA / h if rate is None
+                                    else rate, mu)
+    return v_plus, [i / h for i in impulses]
+
+
+def _impact_kkt(robot, kin: Kinematics, feet, mu: float):
+    """v+ and the feet's impulses of an impact (eq. (3)) with contacts ``feet``."""
+    return _contact_kkt(robot, kin, feet, kin.M @ kin.v, 0.0, mu)
+
+
+def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, rate: float, mu: float):
+    """Solve ``M v+ - B Lambda = rhs_v``, ``G v+ = -rate * drift`` (module docstring).
+
+    Returns v+ and per foot its impulse in contact coordinates (a sliding foot's
+    tangential one is s mu times its normal one).
+    """
+    nv = kin.M.shape[0]
+    blocks_B, blocks_G, targets, sizes = [], [], [], []
+    for foot in feet:
+        J, value = foot_rows(robot, kin, foot)
+        drift = (value - foot.anchor) * rate
+        if foot.slide:
+            Jn, Jt = J[1:], J[0]
+            B = Jn.T.copy()
+            B[:, 0] += foot.slide * mu * Jt
+            blocks_B.append(B)
+            blocks_G.append(Jn)
+            targets.append(-drift[1:])
+        else:
+            blocks_B.append(J.T)
+            blocks_G.append(J)
+            targets.append(-drift)
+        sizes.append(foot.rows)
+    m = sum(sizes)
+    if m == 0:
+        return np.linalg.solve(kin.M, rhs_v), []
+    B, G = np.hstack(blocks_B), np.vstack(blocks_G)
+    K = np.block([[kin.M, -B], [G, np.zeros((m, m))]])
+    z = np.linalg.solve(K, np.concatenate([rhs_v, np.concatenate(targets)]))
+    out, start = [], nv
+    for foot, size in zip(feet, sizes, strict=True):
+        part = z[start:start + size]
+        start += size
+        if foot.slide:  # (f_x, f_z[, m_y]) with f_x = s mu f_z
+            part = np.concatenate([[foot.slide * mu * part[0]], part])
+        out.append(part)
+    return z[:nv], out
+
+
+def point_normals(robot, kin: Kinematics, foot: FootContact, force) -> dict[str, float]:
+    """Each ground point's normal force [N] of a foot's wrench.
+
+    A flat foot's ``(f_z, m_y)`` at the sole point splits between heel and toe (lever
+    arms r along x from the sole point; the points lie on the sole line):
+    ``f_h + f_t = f_z`` and ``-r_h f_h - r_t f_t = m_y``.
+    """
+    if foot.kind != "flat":
+        return {foot.kind: float(force[1])}
+    ids = robot.frame_ids[foot.side]
+    sole = kin.frames[ids["sole"]][0]
+    r_h = kin.frames[ids["heel"]][0][0] - sole[0]
+    r_t = kin.frames[ids["toe"]][0][0] - sole[0]
+    f_heel = (force[2] + r_t * force[1]) / (r_t - r_h)
+    return {"heel": float(f_heel), "toe": float(force[1] - f_heel)}
+
+
+def tangential_velocity(robot, kin: Kinematics, foot: FootContact, v) -> float:
+    """Velocity along x [m/s] of a foot's contact row under velocity v."""
+    return float(foot_rows(robot, kin, foot)[0][0] @ v)
+
+
+def _opening(robot, kin, feet, forces):
+    """(index, point, force) of the most negative normal force, or None."""
+    worst = None
+    for i, (foot, force) in enumerate(zip(feet, forces, strict=True)):
+        for point, fn in point_normals(robot, kin, foot, force).items():
+            if fn < -FORCE_TOL and (worst is None or fn < worst[2]):
+                worst = (i, point, fn)
+    return worst
+
+
+def _friction_change(robot, kin, feet, forces, v_plus, mu, slipped):
+    """(index, new slide, event) of the first friction change, or None.
+
+    A foot that started sliding in this step (``slipped``: its sides) does not stick
+    again in the same step (the stick and slip tests cannot then alternate).
+    """
+    for i, (foot, force) in enumerate(zip(feet, forces, strict=True)):
+        if not foot.slide and abs(force[0]) > mu * force[1] + FORCE_TOL:
+            return i, int(np.sign(force[0])), "slip"
+        if (foot.slide and foot.side not in slipped
+                and foot.slide * tangential_velocity(robot, kin, foot, v_plus) >= 0.0):
+            return i, 0, "stick"
+    return None
+
+
+def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
+               touching=(), rate=None) -> StepSolution:
+    """One time step of length h [s] from ``kin``'s state under torque ``tau`` (held).
+
+    Where a normal force would be negative, or points off the ground rest on it
+    (``touching``: at the ground without approaching velocity), the points held are
+    chosen by :func:`choose_points` among the held and touching ones (the largest set
+    whose forces push and whose released points do not sink); then sliding starts where
+    the friction cone would be left and sliding contacts that stop stick again (module
+    docstring).
+    """
+    feet, events, slipped = list(feet), [], set()
+    v_plus, forces = _solve_kkt(robot, kin, feet, tau, h, mu, rate)
+    if touching or _opening(robot, kin, feet, forces) is not None:
+        before = _points(feet)
+        candidates = before | set(touching)
+        feet, (v_plus, forces) = choose_points(
+            robot, kin, feet, candidates,
+            lambda fs: _solve_kkt(robot, kin, fs, tau, h, mu, rate), mu)
+        after = _points(feet)
+        events += [("liftoff", side, point) for side, point in sorted(before - after)]
+        events += [("touchdown", side, point) for side, point in sorted(after - before)]
+    for _ in range(MAX_ACTIVE_SET):
+        change = _friction_change(robot, kin, feet, forces, v_plus, mu, slipped)
+        if change is None:
+            break
+        i, slide, event = change
+        if event == "slip":
+            slipped.add(feet[i].side)
+        feet[i] = replace(close_foot(robot, kin, feet[i].side, feet[i].points), slide=slide)
+        events.append((event, feet[i].side, feet[i].kind))
+        v_plus, forces = _solve_kkt(robot, kin, feet, tau, h, mu, rate)
+    return StepSolution(v_plus, forces, feet, events)
+
+
+def _points(feet) -> set:
+    return {(f.side, p) for f in feet for p in f.points}
+
+
+VELOCITY_TOL = 1e-9
+"""A released point's normal velocity [m/s] below -VELOCITY_TOL sinks into the ground."""
+IMPACT_SPEED = 1e-6
+"""A point reaching the ground faster than this [m/s] impacts; slower, it comes to rest
+on it under contact forces (``touching`` of :func:`solve_step`)."""
+
+
+def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float):
+    """The contacts on a subset of ``candidates`` that meets the contact conditions.
+
+    The rigid-contact complementarity, by enumeration (at most 4 points: 16 subsets):
+    the held points' normal forces (or impulses) are >= 0 and every released point's
+    normal velocity after the step is >= 0. The largest such subset is taken (of equal
+    sizes, the first in :data:`POINTS` order), each subset tried sticking, then with the
+    feet that leave the friction cone or pull sliding (friction against their velocity
+    before, :func:`slide_direction`). A foot whose points do not change keeps its
+    contact (anchor, sliding state). Where no subset qualifies, the points are released
+    one at a time, the most negative force first.
+
+    Args:
+        robot: the biped.
+        kin: the state's terms.
+        feet: the contacts before.
+        candidates: (side, point) pairs that may be held.
+        solve: feet -> (v_plus, forces), the step or impact map.
+        mu: friction coefficient.
+
+    Returns:
+        (the feet held, solve's result for them).
+    """
+    candidates = [p for p in POINTS if p in set(candidates)]
+    by_side = {f.side: f for f in feet}
+    for size in range(len(candidates), -1, -1):
+        for subset in combinations(candidates, size):
+            released = set(candidates) - set(subset)
+            trial = _feet_of(robot, kin, by_side, set(subset))
+            result = solve(trial)
+            if _admissible(robot, kin, trial, result, released, mu):
+                return trial, result
+            trial = _sliding_where_needed(robot, kin, trial, result, mu)
+            if trial is not None:
+                result = solve(trial)
+                if _admissible(robot, kin, trial, result, released, mu):
+                    return trial, result
+    trial = list(feet)
+    result = solve(trial)
+    while (worst := _opening(robot, kin, trial, result[1])) is not None:
+        i, point, _ = worst
+        new = close_foot(robot, kin, trial[i].side, trial[i].points - {point})
+        trial[i:i + 1] = [] if new is None else [new]
+        result = solve(trial)
+    return trial, result
+
+
+def _admissible(robot, kin, feet, result, released, mu) -> bool:
+    """Forces push, sticking forces lie in the cone, released points do not sink."""
+    v_plus, forces = result
+    if _opening(robot, kin, feet, forces) is not None:
+        return False
+    if any(not f.slide and abs(w[0]) > mu * w[1] + FORCE_TOL
+           for f, w in zip(feet, forces, strict=True)):
+        return False
+    return _released_rise(robot, kin, released, v_plus)
+
+
+def slide_direction(robot, kin: Kinematics, foot: FootContact, force) -> int:
+    """The friction force's sign on a foot that slides.
+
+    Against the foot's velocity before, or (at rest) the sign of the force that sticking
+    would need.
+    """
+    v_t = tangential_velocity(robot, kin, foot, kin.v)
+    if abs(v_t) > VELOCITY_TOL:
+        return -int(np.sign(v_t))
+    return int(np.sign(force[0])) or 1
+
+
+def _sliding_where_needed(robot, kin, feet, result, mu):
+    """``feet`` with those that pull or leave the cone sliding; None if none does."""
+    out, changed = [], False
+    for f, w in zip(feet, result[1], strict=True):
+        bad = (min(point_normals(robot, kin, f, w).values()) < -FORCE_TOL
+               or abs(w[0]) > mu * w[1] + FORCE_TOL)
+        if bad and not f.slide:
+            f = replace(f, slide=slide_direction(robot, kin, f, w))
+            changed = True
+        out.append(f)
+    return out if changed else None
+
+
+def _feet_of(robot, kin, by_side, points: set) -> list:
+    out = []
+    for side in SIDES:
+        held = frozenset(p for s, p in points if s == side)
+        old = by_side.get(side)
+        if old is not None and old.points == held:
+            out.append(old)
+        elif held:
+            out.append(close_foot(robot, kin, side, held))
+    return out
+
+
+def _released_rise(robot, kin, released, v_plus) -> bool:
+    """Whether every released point's normal velocity is >= -VELOCITY_TOL under v_plus."""
+    for side, point in released:
+        J = kin.frames[robot.frame_ids[side][point]][2]
+        if J[2] @ v_plus < -VELOCITY_TOL:
+            return False
+    return True
+
+
+@dataclass
+class ImpactSolution:
+    """An inelastic impact: the velocity after it and the impulses.
+
+    Attributes:
+        v_plus: velocity after [m/s, rad/s].
+        feet: the contacts after the impact.
+        impulses: per foot of ``feet`` its impulse in contact coordinates [N.s, N.m.s].
+        events: (kind, side, point): ``"liftoff"`` of points whose impulse would pull,
+            ``"slip"`` where an impulse leaves the friction cone (the impact is sticking).
+    """
+
+    v_plus: np.ndarray
+    feet: list
+    impulses: list
+    events: list
+
+
+def solve_impact(robot, kin: Kinematics, feet, mu: float,
+                 candidates=None) -> ImpactSolution:
+    r"""The impact map (eq. (3)) at ``kin``'s state, the contacts chosen by complementarity.
+
+    .. math::
+
+        \begin{bmatrix} M & -J^\top \\ J & 0 \end{bmatrix}
+        \begin{bmatrix} v^+ \\ i \end{bmatrix} =
+        \begin{bmatrix} M v^- \\ 0 \end{bmatrix}
+
+    The contacts after it are the largest subset of ``candidates`` (default: the points
+    of ``feet``) whose normal impulses are >= 0 and whose released points do not sink
+    (:func:`choose_points`).
+    """
+    feet = [replace(f, slide=0) for f in feet]
+    candidates = _points(feet) if candidates is None else set(candidates)
+    feet, (v_plus, impulses) = choose_points(
+        robot, kin, feet, candidates, lambda fs: _impact_kkt(robot, kin, fs, mu), mu)
+    events = [("liftoff", side, point) for side, point in sorted(candidates - _points(feet))]
+    events += [("slip", f.side, f.kind) for f in feet if f.slide]
+    return ImpactSolution(v_plus, feet, impulses, events)
+
+
+def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]:
+    """Each foot's wrench ``(f_x, f_z, m_y)`` at its ``<side>_sole`` frame, world axes.
+
+    A point force f at p moves to the sole point s with ``m_y = (p_z - s_z) f_x -
+    (p_x - s_x) f_z`` (as :func:`bipedopt.dynamics.contact.transfer_with_levers`).
+    """
+    out = {side: np.zeros(3) for side in SIDES}
+    for foot, f in zip(feet, forces, strict=True):
+        if foot.kind == "flat":
+            out[foot.side] = np.array(f, dtype=float)
+            continue
+        ids = robot.frame_ids[foot.side]
+        r = kin.frames[ids[foot.kind]][0] - kin.frames[ids["sole"]][0]
+        out[foot.side] = np.array([f[0], f[1], r[2] * f[0] - r[0] * f[1]])
+    return out
+
+
+__all__ = ["ALPHA", "IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
+           "choose_points", "close_foot", "heights", "kinematics", "solve_impact", "solve_step",
+           "sole_wrenches"]

@@ -1,0 +1,174 @@
+"""The planned gait as a reference for every step of a walk: legs swapped, shifted, phased.
+
+A :class:`~bipedopt.GaitSolution` describes one step: the ``left`` foot is the stance foot
+and its footprint's sole point is at x = 0. Step k of a walk is that step with the legs
+swapped k times (eq. (7)) and shifted to the stance footprint of step k. The plan is
+tabulated once on a dense grid per phase (:meth:`~bipedopt.gait.motion.GaitMotion.samples`)
+and interpolated linearly inside the phase that holds the query time, so the velocity and
+acceleration jumps at the phase boundaries (impacts) stay sharp.
+
+The phase variable of the tracking controller is the hip's forward position relative to
+the stance footprint: the plan's hip x grows monotonically over the step, so it maps
+one-to-one to the plan's time (:meth:`PlannedGait.phase_time`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bipedopt.gait.catalog import FOOT_POINTS, SIDES
+from bipedopt.gait.motion import swap_paper
+
+GRID = 2000
+"""Dense samples per planned step (about 0.2 ms apart at 0.43 s per step): linear
+interpolation of q between them errs by at most (dt^2 / 8) |q''| < 1e-6 rad."""
+
+OTHER = {"left": "right", "right": "left"}
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The planned state of one instant, in world coordinates.
+
+    Attributes:
+        step: index of the step (0: left foot is the stance foot).
+        time: time within the step [s], in [0, T].
+        phase: index of the plan's phase holding ``time``.
+        q, v, a: Pinocchio coordinates, velocities, accelerations (nq,) each.
+        tau: planned torques (na,) [N.m], in ``robot.actuated_joint_names`` order.
+        support: side -> foot points the plan has on the ground (the side's set is empty
+            for a swinging foot).
+    """
+
+    step: int
+    time: float
+    phase: int
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    support: dict[str, frozenset]
+
+
+class PlannedGait:
+    """A gait solution tabulated for tracking (see the module docstring).
+
+    Args:
+        sol: a :class:`~bipedopt.GaitSolution` with its motion.
+        grid: dense samples per step.
+    """
+
+    def __init__(self, sol, grid: int = GRID):
+        motion = sol._motion()
+        self.robot = sol.robot
+        self.gait = motion.gait
+        self.T = float(motion.T)  # [s]
+        self.d = float(motion.d)  # [m]
+        samples = motion.samples(grid, sol.distribution)
+        self.starts = np.array(motion.starts, dtype=float)
+        self.ends = np.array(motion.ends, dtype=float)
+        self._blocks = self._phase_blocks(motion, grid)
+        self._tables = [self._table(samples, swap) for swap in (False, True)]
+        x = samples["q"][:, 0]  # the hip (base) x, relative to the stance footprint
+        self._x = np.maximum.accumulate(x)
+        self._x_time = samples["t"]
+        self.hip_height_min = float(samples["q"][:, 1].min())  # [m]
+        self.tau_swap = self._torque_swap()
+
+    # -- the tables --------------------------------------------------------------------
+
+    @staticmethod
+    def _phase_blocks(motion, grid: int) -> list[slice]:
+        """Rows of each phase in the samples (each phase has both its ends)."""
+        out, start = [], 0
+        for count in motion.sample_counts(grid):
+            out.append(slice(start, start + count))
+            start += count
+        return out
+
+    def _table(self, samples, swap: bool) -> dict[str, np.ndarray]:
+        """q, v, a, tau of the samples, the legs swapped when ``swap`` (eq. (7))."""
+        robot = self.robot
+        out = {"t": samples["t"]}
+        for key in ("q", "v", "a"):
+            values = samples[key]
+            if swap:
+                values = np.array([robot.from_paper(swap_paper(robot.to_paper(row)))
+                                   for row in values])
+            out[key] = values
+        out["tau"] = samples["tau"][:, self._torque_swap()] if swap else samples["tau"]
+        return out
+
+    def _torque_swap(self) -> np.ndarray:
+        """Column permutation of the torques that swaps the legs (same role, other side)."""
+        robot = self.robot
+        names = list(robot.actuated_joint_ids)
+        perm = []
+        for jid in names:
+            side = next(s for s in SIDES if jid in robot.joint_ids[s])
+            role = robot.joint_ids[side].index(jid)
+            other = robot.joint_ids[OTHER[side]][role]
+            if robot.joint_sign(jid) != robot.joint_sign(other):
+                raise NotImplementedError("legs whose joint axes differ in sign")
+            perm.append(names.index(other))
+        return np.array(perm)
+
+    # -- queries -----------------------------------------------------------------------
+
+    def stance_side(self, step: int) -> str:
+        """The stance foot of step ``step`` (left on even steps)."""
+        return "left" if step % 2 == 0 else "right"
+
+    def phase_of(self, time: float) -> int:
+        """Index of the phase holding ``time`` (the earlier phase at a boundary)."""
+        i = int(np.searchsorted(self.ends, time, side="left"))
+        return min(i, len(self.ends) - 1)
+
+    def phase_time(self, x_rel: float) -> float:
+        """The plan's time [s] at which its hip is ``x_rel`` ahead of the stance footprint.
+
+        Clamped to [0, T]: before the plan's first hip position the step has not begun,
+        past its last the landing is late.
+        """
+        return float(np.interp(x_rel, self._x, self._x_time))
+
+    def support(self, step: int, phase: int) -> dict[str, frozenset]:
+        """Foot points the plan has on the ground in ``phase`` of ``step`` (by world side)."""
+        hold = self.gait.phases[phase].configuration.support
+        swap = step % 2 == 1
+        out = {side: frozenset() for side in SIDES}
+        for side, foothold in hold.items():
+            out[OTHER[side] if swap else side] = frozenset(
+                p for p in FOOT_POINTS[foothold.point] if p != "sole")
+        return out
+
+    def at(self, step: int, time: float, origin: float) -> Reference:
+        """The plan of ``step`` at ``time`` [s], its stance footprint at x = ``origin`` [m]."""
+        time = float(np.clip(time, 0.0, self.T))
+        phase = self.phase_of(time)
+        table = self._tables[step % 2]
+        rows = self._blocks[phase]
+        t = table["t"][rows]
+        j = int(np.clip(np.searchsorted(t, time, side="right") - 1, 0, len(t) - 2))
+        w = (time - t[j]) / (t[j + 1] - t[j]) if t[j + 1] > t[j] else 0.0
+        k = rows.start + j
+        values = {key: (1.0 - w) * table[key][k] + w * table[key][k + 1]
+                  for key in ("q", "v", "a", "tau")}
+        values["q"] = values["q"].copy()
+        values["q"][0] += origin
+        return Reference(step, time, phase, values["q"], values["v"], values["a"],
+                         values["tau"], self.support(step, phase))
+
+    def footprint_origin(self, point: str, x: float) -> float:
+        """The footprint's sole-point x [m] of a foot whose ``point`` touches down at ``x``.
+
+        The footprint is where the sole point lies when the foot is flat: the heel
+        lands l_f behind it, the toe L_f - l_f ahead of it.
+        """
+        foot = self.robot.foot
+        return x + foot.heel if point == "heel" else x - foot.toe
+
+
+__all__ = ["GRID", "PlannedGait", "Reference"]

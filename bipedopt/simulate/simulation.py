@@ -1,0 +1,566 @@
+"""The simulation loop and its result, :class:`Simulation`.
+
+At every control tick (period dt) the controller sees the state (with sensor noise, if
+any), the plan's reference at the phase variable and the contacts; its torques are held
+over the tick while the contact dynamics (:mod:`bipedopt.simulate.contact`) advance the
+state, cut at every touch-down for its impact. The walk stops when the requested steps
+are walked (a step is walked when the swing foot touches the ground ahead of the stance
+foot) or when the robot falls (:data:`FALL_RULES`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
+from bipedopt.gait.catalog import SIDES
+from bipedopt.simulate.contact import (
+    ALPHA,
+    IMPACT_SPEED,
+    POINTS,
+    TOUCH_TOL,
+    _solve_kkt,
+    close_foot,
+    heights,
+    kinematics,
+    sole_wrenches,
+    solve_impact,
+    solve_step,
+)
+from bipedopt.simulate.controller import OpenLoopController, QPController
+from bipedopt.simulate.disturbances import World, apply_disturbances
+from bipedopt.simulate.reference import PlannedGait
+
+FORMAT = "bipedopt.Simulation/1"
+HIP_FRACTION = 0.7
+"""Fall: the hip lower than this fraction of the plan's lowest hip height."""
+TRACKING_BOUND = 0.5
+"""Fall: an actuated joint or the trunk pitch this far from the reference [rad]."""
+STEP_TIMEOUT = 2.0
+"""Fall: no step walked for this many planned step durations."""
+FALL_RULES = (f"hip below {HIP_FRACTION:.0%} of the plan's lowest hip height",
+              "a knee or ankle on the ground",
+              f"tracking error above {TRACKING_BOUND} rad",
+              f"no step walked in {STEP_TIMEOUT:g} step durations")
+CONTROLLERS = ("qp", "open-loop")
+MAX_SEGMENTS = 16
+"""Segments (cut by touch-downs) per tick at most."""
+
+
+@dataclass
+class Event:
+    """A contact event of a simulated walk.
+
+    Attributes:
+        time: [s].
+        kind: ``"touchdown"``, ``"liftoff"``, ``"impact"``, ``"slip"``, ``"stick"``,
+            ``"push"`` or ``"step"`` (a step walked).
+        side: the foot (``""`` when none).
+        point: ``"heel"``, ``"toe"``, ``"flat"`` or ``""``.
+        impulse: of an impact, side -> (i_x, i_z, i_my) at the sole [N.s, N.m.s]; of a
+            push, {"trunk": (i_x,)}.
+    """
+
+    time: float
+    kind: str
+    side: str = ""
+    point: str = ""
+    impulse: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """JSON-ready values."""
+        return {"time": self.time, "kind": self.kind, "side": self.side, "point": self.point,
+                "impulse": {k: list(map(float, v)) for k, v in self.impulse.items()}}
+
+
+@dataclass
+class Simulation:
+    """A simulated walk.
+
+    Rows are segments: a control tick, or the parts of a tick cut by touch-downs. Row i
+    starts at ``t[i]`` in state ``(q[i], v[i])`` and lasts ``h[i]``, with the constant
+    acceleration ``a[i] = (v_end - v[i]) / h[i]``, torque ``tau[i]`` and contact wrenches
+    ``wrench[side][i]``; an impact between rows changes v, not q.
+
+    Attributes:
+        gait, speed: of the plan.
+        controller: ``"qp"`` or ``"open-loop"``.
+        dt: control period [s].
+        steps_requested: steps asked for.
+        t, h: segment start times and lengths (N,) [s].
+        q, v, a: (N x nq) Pinocchio coordinates, velocities, accelerations.
+        tau: (N x na) torques [N.m], actuated-joint order.
+        wrench: side -> (N x 3) ``(f_x, f_z, m_y)`` at the sole frame, world axes [N, N.m].
+        closed: (N x 4) whether each point of
+            :data:`~bipedopt.simulate.contact.POINTS` is on the ground in the segment.
+        step: (N,) the step index (0: left stance).
+        phase_time: (N,) the plan's time the reference was taken at [s].
+        q_ref: (N x nq) the reference configuration.
+        tracking_error: (N,) max |q - q_ref| over the actuated joints [rad].
+        events: the :class:`Event` list.
+        steps_completed: steps walked.
+        fell: whether it fell; ``fell_reason`` which rule of :data:`FALL_RULES`, and
+            ``fell_time`` when [s] (NaN if it did not).
+        limit_use: ``"torque"`` / ``"power"`` -> per actuated joint max |tau| / limit,
+            max |tau qdot| / limit.
+        qp_failures: ticks at which the QP did not solve.
+        wall_time: seconds of computing; ``real_time_factor`` = simulated / wall.
+        disturbances: their descriptions.
+    """
+
+    gait: str
+    speed: float
+    controller: str
+    dt: float
+    steps_requested: int
+    t: np.ndarray
+    h: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    wrench: dict[str, np.ndarray]
+    closed: np.ndarray
+    step: np.ndarray
+    phase_time: np.ndarray
+    q_ref: np.ndarray
+    tracking_error: np.ndarray
+    events: list[Event]
+    steps_completed: int
+    fell: bool
+    fell_reason: str
+    fell_time: float
+    limit_use: dict[str, np.ndarray]
+    qp_failures: int
+    wall_time: float
+    disturbances: list[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]."""
+        return float(self.t[-1] + self.h[-1]) if len(self.t) else 0.0
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.duration / self.wall_time if self.wall_time > 0 else math.inf
+
+    def max_tracking_error(self, after_step: int = 1) -> float:
+        """Max tracking error [rad] once ``after_step`` steps are walked (NaN: none)."""
+        rows = self.step >= after_step
+        return float(self.tracking_error[rows].max()) if rows.any() else math.nan
+
+    def events_of(self, kind: str) -> list[Event]:
+        """The events of one kind."""
+        return [e for e in self.events if e.kind == kind]
+
+    def __repr__(self) -> str:
+        outcome = (f"fell at {self.fell_time:.3f} s ({self.fell_reason})" if self.fell
+                   else "walking")
+        return (f"Simulation({self.gait!r} {self.speed:.2f} m/s, {self.controller}, "
+                f"{self.steps_completed}/{self.steps_requested} steps, {outcome}, "
+                f"max tracking error after step 1 {self.max_tracking_error():.4f} rad)")
+
+    # -- persistence ----------------------------------------------------------------------
+
+    ARRAYS = ("t", "h", "q", "v", "a", "tau", "closed", "step", "phase_time", "q_ref",
+              "tracking_error")
+
+    def save(self, path: str | Path) -> Path:
+        """Save to a ``.npz`` file, written to a temporary file then renamed into place."""
+        path = Path(path)
+        meta = {"format": FORMAT, "gait": self.gait, "speed": self.speed,
+                "controller": self.controller, "dt": self.dt,
+                "steps_requested": self.steps_requested,
+                "steps_completed": self.steps_completed, "fell": self.fell,
+                "fell_reason": self.fell_reason, "fell_time": self.fell_time,
+                "qp_failures": self.qp_failures, "wall_time": self.wall_time,
+                "disturbances": self.disturbances,
+                "events": [e.to_json() for e in self.events]}
+        arrays = {name: getattr(self, name) for name in self.ARRAYS}
+        arrays |= {f"wrench_{s}": w for s, w in self.wrench.items()}
+        arrays |= {f"limit_use_{k}": u for k, u in self.limit_use.items()}
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with tmp.open("wb") as f:
+                np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return path
+
+
+def load_simulation(path: str | Path) -> Simulation:
+    """Load a :class:`Simulation` saved by :meth:`Simulation.save`.
+
+    Raises:
+        ParameterError: the file does not exist.
+        SolutionFileError: it is not a saved simulation.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError("path", str(path), "an existing file saved by Simulation.save")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] for k in data.files if k != "meta"}
+    except (OSError, ValueError, KeyError) as err:
+        raise SolutionFileError(str(path), f"not a readable simulation file ({err})",
+                                "save one with Simulation.save") from err
+    if meta.get("format") != FORMAT:
+        raise SolutionFileError(str(path), f"format {meta.get('format')!r}, not {FORMAT!r}",
+                                "save one with Simulation.save")
+    events = [Event(**{**e, "impulse": {k: np.array(v) for k, v in e["impulse"].items()}})
+              for e in meta.pop("events")]
+    meta.pop("format")
+    return Simulation(**meta, **{k: arrays[k] for k in Simulation.ARRAYS},
+                      wrench={s: arrays[f"wrench_{s}"] for s in SIDES},
+                      limit_use={k: arrays[f"limit_use_{k}"] for k in ("torque", "power")},
+                      events=events)
+
+
+# -- the loop -------------------------------------------------------------------------------
+
+
+@dataclass
+class _StepTracker:
+    """Steps walked, their stance footprints, and the step the reference follows.
+
+    A step is walked when the swing foot touches the ground ahead of the stance foot.
+    The reference moves on to that step once the hip has also passed the plan's landing
+    position (phase time T): a foot that lands early finishes the planned approach
+    (slowing to the plan's landing velocity) instead of jumping to the next step's plan.
+    """
+
+    plan: PlannedGait
+    origins: list = field(default_factory=lambda: [0.0])  # stance footprints' sole x [m]
+    reference_step: int = 0
+    since: float = 0.0  # time of the last step walked [s]
+
+    @property
+    def step(self) -> int:
+        """Steps walked."""
+        return len(self.origins) - 1
+
+    @property
+    def origin(self) -> float:
+        """The stance footprint of the step the reference follows [m]."""
+        return self.origins[self.reference_step]
+
+    def touchdown(self, side: str, point: str, x: float, t: float) -> bool:
+        """Count a touch-down of the swing foot ahead of the stance foot as a step walked."""
+        if side == self.plan.stance_side(self.step):
+            return False
+        origin = self.plan.footprint_origin(point, x)
+        if origin < self.origins[-1] + 0.5 * self.plan.d:
+            return False
+        self.origins.append(origin)
+        self.since = t
+        return True
+
+    def phase(self, x_hip: float) -> tuple[int, float, float]:
+        """(step, phase time [s], stance origin [m]) of the reference at hip position x."""
+        s = self.plan.phase_time(x_hip - self.origin)
+        if self.reference_step < self.step and s >= self.plan.T:
+            self.reference_step += 1
+            s = self.plan.phase_time(x_hip - self.origin)
+        return self.reference_step, s, self.origin
+
+
+class _Walk:
+    """The state of a walk in progress and its records (see :func:`simulate`)."""
+
+    def __init__(self, sol, plan: PlannedGait, controller, dt: float, world: World):
+        self.plan, self.controller, self.dt, self.world = plan, controller, dt, world
+        self.robot = world.robot  # the simulated robot (the controller has the plan's)
+        self.data = self.robot.model.createData()
+        self.mu = world.friction
+        self.rate = ALPHA / dt  # [1/s] drift removal, the same in every part of a tick
+        ref = plan.at(0, 0.0, 0.0)
+        self.q, self.v, self.t = ref.q.copy(), ref.v.copy(), 0.0
+        kin = kinematics(self.robot, self.data, self.q, self.v)
+        self.feet = [f for f in (close_foot(self.robot, kin, side, ref.support[side])
+                                 for side in SIDES) if f is not None]
+        self.tracker = _StepTracker(plan)
+        self.events: list[Event] = []
+        self.rows: dict[str, list] = {k: [] for k in (*Simulation.ARRAYS, "wrench_left",
+                                                      "wrench_right")}
+        self.qp_failures = 0
+        self.fell_reason = ""
+
+    # -- one tick -------------------------------------------------------------------------
+
+    def reference(self):
+        """The plan at the phase variable (QP) or at the clock (open loop)."""
+        plan = self.plan
+        if isinstance(self.controller, OpenLoopController):
+            k = int(self.t // plan.T)
+            return plan.at(k, self.t - k * plan.T, k * plan.d)
+        step, s, origin = self.tracker.phase(self.q[0])
+        return plan.at(step, s, origin)
+
+    def tick(self) -> None:
+        """Control, then advance the dynamics by dt."""
+        ref = self.reference()
+        q_seen, v_seen = self.world.sense(self.q, self.v)
+        held = [(f.contact, f.slide) for f in self.feet if ref.support[f.side]]
+        command = self.controller(q_seen, v_seen, ref, held)
+        if command.status not in ("solved", "open-loop"):
+            self.qp_failures += 1
+        self.context = (ref, self._tracking_error(ref))
+        self.advance(command.tau)
+
+    def _tracking_error(self, ref) -> float:
+        act = self.robot.actuated_v
+        return float(np.max(np.abs(self.q[act] - ref.q[act])))
+
+    def advance(self, tau) -> None:
+        """Advance by dt under ``tau``, cutting the tick at touch-downs for their impacts."""
+        remaining = self.dt
+        for k in range(MAX_SEGMENTS):
+            if remaining <= 1e-12:
+                return
+            kin = kinematics(self.robot, self.data, self.q, self.v)
+            sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
+                             rate=self.rate)
+            resting = self._resting(kin, self._crossing(sol, remaining))
+            if resting:
+                sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
+                                 touching=[POINTS[i] for i in resting], rate=self.rate)
+            self._note(sol.events)
+            # (the last segment a tick allows ends the tick: touch-downs wait for the next)
+            crossing = self._crossing(sol, remaining) if k < MAX_SEGMENTS - 1 else []
+            crossing = [i for i in crossing if i not in resting]
+            if not crossing:
+                self._segment(kin, sol.feet, sol.forces, sol.v_plus, tau, remaining)
+                return
+            h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
+            if h > 0.0:
+                v_plus, forces = _solve_kkt(self.robot, kin, sol.feet, tau, h, self.mu,
+                                            self.rate)
+                self._segment(kin, sol.feet, forces, v_plus, tau, h)
+            else:
+                self.feet = sol.feet
+            self._impact()
+            remaining -= h
+
+    def _open(self, feet) -> np.ndarray:
+        closed = {(f.side, p) for f in feet for p in f.points}
+        return np.array([p not in closed for p in POINTS])
+
+    def _crossing(self, sol, h) -> list[int]:
+        """Points off the ground that end the step below it."""
+        z = heights(self.robot, self.data, self.q + h * sol.v_plus, self.world.ground)
+        return [k for k in np.flatnonzero(self._open(sol.feet)) if z[k] < 0.0]
+
+    def _resting(self, kin, crossing) -> list[int]:
+        """Of the crossing points, those at the ground that do not approach it (no impact)."""
+        z = heights(self.robot, self.data, self.q, self.world.ground)
+        out = []
+        for i in crossing:
+            J = kin.frames[self.robot.frame_ids[POINTS[i][0]][POINTS[i][1]]][2]
+            if z[i] <= TOUCH_TOL and J[2] @ self.v >= -IMPACT_SPEED:
+                out.append(i)
+        return out
+
+    def _bisect(self, kin, sol, tau, h, crossing) -> float:
+        """The fraction of the step at which the first crossing point reaches the ground.
+
+        Bisection on the fraction theta until that point is within
+        :data:`~bipedopt.simulate.contact.TOUCH_TOL` above the ground (or theta is known
+        to 1e-12).
+        """
+        def lowest(theta):
+            if theta == 0.0:
+                q = self.q
+            else:
+                v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu,
+                                       self.rate)
+                q = self.q + theta * h * v_plus
+            return heights(self.robot, self.data, q, self.world.ground)[crossing].min()
+
+        lo, hi = 0.0, 1.0
+        if lowest(0.0) <= TOUCH_TOL:
+            return 0.0
+        while hi - lo > 1e-12:
+            mid = 0.5 * (lo + hi)
+            z = lowest(mid)
+            if z < 0.0:
+                hi = mid
+            else:
+                lo = mid
+                if z <= TOUCH_TOL:
+                    break
+        return lo
+
+    def _impact(self) -> None:
+        """Close the points at the ground and apply the impact (KKT impulse form)."""
+        robot = self.robot
+        kin = kinematics(robot, self.data, self.q, self.v)
+        z = heights(robot, self.data, self.q, self.world.ground)
+        new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet)) if z[k] <= TOUCH_TOL]
+        for side, point in new:
+            x = kin.frames[robot.frame_ids[side][point]][0][0]
+            self.events.append(Event(self.t, "touchdown", side, point))
+            if self.tracker.touchdown(side, point, x, self.t):
+                self.events.append(Event(self.t, "step", side, point))
+        held = {(f.side, p) for f in self.feet for p in f.points}
+        imp = solve_impact(robot, kin, self.feet, self.mu, held | set(new))
+        self.v, self.feet = imp.v_plus, imp.feet
+        wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
+        self.events.append(Event(self.t, "impact", impulse={
+            f.side: wrenches[f.side] for f in imp.feet}))
+        self._note(imp.events)
+
+    def _note(self, events) -> None:
+        for kind, side, point in events:
+            self.events.append(Event(self.t, kind, side, point))
+            if kind == "touchdown":  # (coming to rest on the ground, without impact)
+                x = self.robot.frame_position(self.q, self.robot.model.frames[
+                    self.robot.frame_ids[side][point]].name)[0]
+                if self.tracker.touchdown(side, point, x, self.t):
+                    self.events.append(Event(self.t, "step", side, point))
+
+    def _segment(self, kin, feet, forces, v_plus, tau, h) -> None:
+        """Record one segment and move to its end."""
+        ref, error = self.context
+        wrenches = sole_wrenches(self.robot, kin, feet, forces)
+        row = {"t": self.t, "h": h, "q": self.q.copy(), "v": self.v.copy(),
+               "a": (v_plus - self.v) / h, "tau": np.array(tau, dtype=float),
+               "closed": ~self._open(feet), "step": ref.step,
+               "phase_time": ref.time, "q_ref": ref.q, "tracking_error": error,
+               "wrench_left": wrenches["left"], "wrench_right": wrenches["right"]}
+        for key, value in row.items():
+            self.rows[key].append(value)
+        self.q = self.q + h * v_plus
+        self.v = v_plus
+        self.t += h
+        self.feet = feet
+
+    def push(self, push) -> None:
+        """An impulse on the trunk at the hip along x, with the contacts held (eq. (3))."""
+        robot = self.robot
+        kin = kinematics(robot, self.data, self.q, self.v)
+        kick = np.zeros_like(self.v)
+        kick[robot.base_v[0]] = push.impulse  # the base x joint moves the hip along x
+        kin.v = self.v + np.linalg.solve(kin.M, kick)
+        imp = solve_impact(robot, kin, self.feet, self.mu)
+        self.v, self.feet = imp.v_plus, imp.feet
+        self.events.append(Event(self.t, "push", impulse={"trunk": np.array([push.impulse])}))
+        self._note(imp.events)
+
+    # -- falling ------------------------------------------------------------------------
+
+    def fallen(self) -> str:
+        """The fall rule that holds now (``""``: none)."""
+        robot, q = self.robot, self.q
+        if q[1] < HIP_FRACTION * self.plan.hip_height_min:
+            return FALL_RULES[0]
+        data = self.data  # (joint placements of the last heights() call: q)
+        heights(robot, data, q, self.world.ground)
+        for side in SIDES:
+            for jid in robot.joint_ids[side][1:]:
+                p = data.oMi[jid].translation
+                if p[2] <= self.world.ground(p[0]):
+                    return FALL_RULES[1]
+        ref, _ = self.context
+        pitch = robot.base_v[2]
+        if self.context[1] > TRACKING_BOUND or abs(q[pitch] - ref.q[pitch]) > TRACKING_BOUND:
+            return FALL_RULES[2]
+        if self.t - self.tracker.since > STEP_TIMEOUT * self.plan.T:
+            return FALL_RULES[3]
+        return ""
+
+
+def _controller(controller, robot):
+    if controller == "qp":
+        return QPController(robot)
+    if controller == "open-loop":
+        return OpenLoopController()
+    if callable(controller) and hasattr(controller, "name"):
+        return controller
+    raise ChoiceError("controller", controller, CONTROLLERS)
+
+
+def _check_inputs(sol, steps, dt) -> None:
+    from bipedopt.solution import GaitSolution
+
+    if not isinstance(sol, GaitSolution):
+        raise ParameterError("sol", type(sol).__name__, "a GaitSolution (bipedopt.load_solution)")
+    if sol.status == "failed":
+        raise SolutionFileError(repr(sol), "the solve failed: it has no gait to walk",
+                                "simulate an optimal (certified) solution")
+    if sol.motion is None:
+        sol._motion()  # raises SolutionFileError with the fix
+    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 1):
+        raise ParameterError("steps", steps, "an integer >= 1")
+    if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= 0.01):
+        raise ParameterError("dt", dt, "in (0, 0.01] s", "the controller runs at 1/dt")
+
+
+def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
+             disturbances=()) -> Simulation:
+    """Walk ``steps`` steps of a gait in forward simulation under a controller.
+
+    Args:
+        sol: an optimal (or infeasible: its torques exceed the limits) :class:`GaitSolution`.
+        steps: steps to walk (each ends with a touch-down of the swing foot).
+        dt: control period and time step [s] (semi-implicit Euler, module
+            :mod:`bipedopt.simulate.contact`).
+        controller: ``"qp"`` (:class:`~bipedopt.simulate.controller.QPController`),
+            ``"open-loop"`` (the planned torques) or a controller object.
+        disturbances: :mod:`bipedopt.simulate.disturbances` objects (push, mass scale,
+            sensor noise, ground step).
+
+    Returns:
+        The :class:`Simulation`.
+
+    Raises:
+        ParameterError: a bad argument. SolutionFileError: a solution without a gait.
+        ChoiceError: an unknown controller.
+    """
+    _check_inputs(sol, steps, dt)
+    start = _time.perf_counter()
+    plan = PlannedGait(sol)
+    world = apply_disturbances(sol.robot, disturbances)
+    walk = _Walk(sol, plan, _controller(controller, sol.robot), float(dt), world)
+    end_time = (steps + STEP_TIMEOUT) * plan.T
+    while walk.tracker.step < steps and walk.t < end_time:
+        world.before_tick(walk)
+        walk.tick()
+        reason = walk.fallen()
+        if reason:
+            walk.fell_reason = reason
+            break
+    return _result(sol, walk, steps, _time.perf_counter() - start)
+
+
+def _result(sol, walk: _Walk, steps: int, wall: float) -> Simulation:
+    rows = walk.rows
+    arrays = {k: np.array(v) for k, v in rows.items()}
+    robot = sol.robot
+    tau, v = arrays["tau"], arrays["v"]
+    act = robot.actuated_v
+    limit_use = {"torque": np.abs(tau).max(axis=0) / robot.torque_limit,
+                 "power": np.abs(tau * v[:, act]).max(axis=0) / robot.power_limit}
+    if walk.fell_reason == "" and walk.tracker.step < steps:
+        walk.fell_reason = FALL_RULES[3]
+    fell = walk.fell_reason != ""
+    return Simulation(
+        gait=sol.gait, speed=sol.speed, controller=walk.controller.name, dt=walk.dt,
+        steps_requested=steps, **{k: arrays[k] for k in Simulation.ARRAYS},
+        wrench={s: arrays[f"wrench_{s}"] for s in SIDES}, events=walk.events,
+        steps_completed=walk.tracker.step, fell=fell, fell_reason=walk.fell_reason,
+        fell_time=walk.t if fell else math.nan, limit_use=limit_use,
+        qp_failures=walk.qp_failures, wall_time=wall,
+        disturbances=[str(d) for d in walk.world.disturbances])
+
+
+__all__ = ["FALL_RULES", "Event", "Simulation", "load_simulation", "simulate"]

@@ -159,6 +159,38 @@ def foot_rows(robot, kin: Kinematics, foot: FootContact):
     return J[[0, 2]], np.array([pos[0], pos[2]])
 
 
+def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
+    r"""``q`` moved back onto the held contacts: one Gauss-Newton step in the mass metric.
+
+    .. math::
+
+        q \leftarrow q - M^{-1} G^\top (G M^{-1} G^\top)^{-1} \phi(q)
+
+    with G the held rows at the step's start (``kin``) and phi their drift from the
+    anchors at q (a sliding foot: its normal rows only). Semi-implicit Euler keeps
+    ``G v = 0`` but moves a held point by O(h^2 |v|^2) per step (microns at walking
+    speeds); one step takes that back to O(h |v|) of it.
+    """
+    if not feet:
+        return q
+    pin.framesForwardKinematics(robot.model, data, q)
+    rows, drift = [], []
+    for foot in feet:
+        J, _ = foot_rows(robot, kin, foot)
+        fid = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
+        placement = data.oMf[fid]
+        value = [placement.translation[0], placement.translation[2]]
+        if foot.kind == "flat":
+            R = placement.rotation
+            value.append(float(np.arctan2(R[0, 2], R[0, 0])))
+        keep = slice(1 if foot.slide else 0, None)
+        rows.append(J[keep])
+        drift.append((np.array(value) - foot.anchor)[keep])
+    G, phi = np.vstack(rows), np.concatenate(drift)
+    MinvGT = np.linalg.solve(kin.M, G.T)
+    return q - MinvGT @ np.linalg.solve(G @ MinvGT, phi)
+
+
 def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
     """The contact of ``side`` with ``points`` down, anchored where it is now (None: none)."""
     points = frozenset(points)
@@ -301,17 +333,20 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
     docstring).
     """
     feet, events, slipped = list(feet), [], set()
-    v_plus, forces = _solve_kkt(robot, kin, feet, tau, h, mu, rate)
-    if touching or _opening(robot, kin, feet, forces) is not None:
-        before = _points(feet)
-        candidates = before | set(touching)
-        feet, (v_plus, forces) = choose_points(
-            robot, kin, feet, candidates,
-            lambda fs: _solve_kkt(robot, kin, fs, tau, h, mu, rate), mu)
-        after = _points(feet)
-        events += [("liftoff", side, point) for side, point in sorted(before - after)]
-        events += [("touchdown", side, point) for side, point in sorted(after - before)]
+
+    def solve(fs):
+        return _solve_kkt(robot, kin, fs, tau, h, mu, rate)
+
+    v_plus, forces = solve(feet)
     for _ in range(MAX_ACTIVE_SET):
+        if touching or _opening(robot, kin, feet, forces) is not None:
+            before = _points(feet)
+            feet, (v_plus, forces) = choose_points(robot, kin, feet, before | set(touching),
+                                                   solve, mu)
+            after = _points(feet)
+            events += [("liftoff", side, point) for side, point in sorted(before - after)]
+            events += [("touchdown", side, point) for side, point in sorted(after - before)]
+            touching = ()
         change = _friction_change(robot, kin, feet, forces, v_plus, mu, slipped)
         if change is None:
             break
@@ -320,7 +355,7 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
             slipped.add(feet[i].side)
         feet[i] = replace(close_foot(robot, kin, feet[i].side, feet[i].points), slide=slide)
         events.append((event, feet[i].side, feet[i].kind))
-        v_plus, forces = _solve_kkt(robot, kin, feet, tau, h, mu, rate)
+        v_plus, forces = solve(feet)
     return StepSolution(v_plus, forces, feet, events)
 
 
@@ -335,7 +370,8 @@ IMPACT_SPEED = 1e-6
 on it under contact forces (``touching`` of :func:`solve_step`)."""
 
 
-def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float):
+def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
+                  free=None):
     """The contacts on a subset of ``candidates`` that meets the contact conditions.
 
     The rigid-contact complementarity, by enumeration (at most 4 points: 16 subsets):
@@ -354,6 +390,8 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float):
         candidates: (side, point) pairs that may be held.
         solve: feet -> (v_plus, forces), the step or impact map.
         mu: friction coefficient.
+        free: the sides whose friction is checked and that may slide (default: both);
+            an impact keeps the feet that were on the ground sticking (eq. (3)).
 
     Returns:
         (the feet held, solve's result for them).
@@ -365,12 +403,12 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float):
             released = set(candidates) - set(subset)
             trial = _feet_of(robot, kin, by_side, set(subset))
             result = solve(trial)
-            if _admissible(robot, kin, trial, result, released, mu):
+            if _admissible(robot, kin, trial, result, released, mu, free):
                 return trial, result
-            trial = _sliding_where_needed(robot, kin, trial, result, mu)
+            trial = _sliding_where_needed(robot, kin, trial, result, mu, free)
             if trial is not None:
                 result = solve(trial)
-                if _admissible(robot, kin, trial, result, released, mu):
+                if _admissible(robot, kin, trial, result, released, mu, free):
                     return trial, result
     trial = list(feet)
     result = solve(trial)
@@ -382,12 +420,13 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float):
     return trial, result
 
 
-def _admissible(robot, kin, feet, result, released, mu) -> bool:
-    """Forces push, sticking forces lie in the cone, released points do not sink."""
+def _admissible(robot, kin, feet, result, released, mu, free=None) -> bool:
+    """Forces push, sticking forces lie in the cone (sides ``free``), released points rise."""
     v_plus, forces = result
     if _opening(robot, kin, feet, forces) is not None:
         return False
     if any(not f.slide and abs(w[0]) > mu * w[1] + FORCE_TOL
+           and (free is None or f.side in free)
            for f, w in zip(feet, forces, strict=True)):
         return False
     return _released_rise(robot, kin, released, v_plus)
@@ -405,12 +444,13 @@ def slide_direction(robot, kin: Kinematics, foot: FootContact, force) -> int:
     return int(np.sign(force[0])) or 1
 
 
-def _sliding_where_needed(robot, kin, feet, result, mu):
-    """``feet`` with those that pull or leave the cone sliding; None if none does."""
+def _sliding_where_needed(robot, kin, feet, result, mu, free=None):
+    """``feet`` (of sides ``free``) that pull or leave the cone made sliding; None if none."""
     out, changed = [], False
     for f, w in zip(feet, result[1], strict=True):
-        bad = (min(point_normals(robot, kin, f, w).values()) < -FORCE_TOL
-               or abs(w[0]) > mu * w[1] + FORCE_TOL)
+        bad = (free is None or f.side in free) and (
+            min(point_normals(robot, kin, f, w).values()) < -FORCE_TOL
+            or abs(w[0]) > mu * w[1] + FORCE_TOL)
         if bad and not f.slide:
             f = replace(f, slide=slide_direction(robot, kin, f, w))
             changed = True
@@ -469,14 +509,19 @@ def solve_impact(robot, kin: Kinematics, feet, mu: float,
 
     The contacts after it are the largest subset of ``candidates`` (default: the points
     of ``feet``) whose normal impulses are >= 0 and whose released points do not sink
-    (:func:`choose_points`).
+    (:func:`choose_points`). A landing foot whose sticking impulse would leave the
+    friction cone (or pull) slides; the feet already on the ground stick, a ``slip``
+    event reporting an impulse of theirs outside the cone.
     """
     feet = [replace(f, slide=0) for f in feet]
     candidates = _points(feet) if candidates is None else set(candidates)
+    landing = {side for side, point in candidates - _points(feet)}
     feet, (v_plus, impulses) = choose_points(
-        robot, kin, feet, candidates, lambda fs: _impact_kkt(robot, kin, fs, mu), mu)
+        robot, kin, feet, candidates, lambda fs: _impact_kkt(robot, kin, fs, mu), mu,
+        free=landing)
     events = [("liftoff", side, point) for side, point in sorted(candidates - _points(feet))]
-    events += [("slip", f.side, f.kind) for f in feet if f.slide]
+    events += [("slip", f.side, f.kind) for f, imp in zip(feet, impulses, strict=True)
+               if f.slide or abs(imp[0]) > mu * imp[1] + FORCE_TOL]
     return ImpactSolution(v_plus, feet, impulses, events)
 
 
@@ -498,5 +543,5 @@ def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]
 
 
 __all__ = ["ALPHA", "IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
-           "choose_points", "close_foot", "heights", "kinematics", "solve_impact", "solve_step",
-           "sole_wrenches"]
+           "choose_points", "close_foot", "heights", "kinematics", "project", "solve_impact",
+           "solve_step", "sole_wrenches"]

@@ -44,6 +44,12 @@ acceleration 0.1 rad/s^2 from a*: the plan's torques break ties (the double-supp
 distribution) without holding the tracking back."""
 WRENCH_WEIGHT = 1e-8
 """epsilon: keeps the QP strictly convex (lambda is fixed by a and Gamma already)."""
+LANDING_SPEED = 0.05
+"""[m/s] the descent speed the landing task asks of the swing foot's landing point."""
+LANDING_GAIN = 60.0
+"""[1/s] the landing task's velocity gain."""
+LANDING_WEIGHT = 10.0
+"""Weight of the landing task [(rad/s^2)^2 / (m/s^2)^2] against the joint tracking."""
 EPS_ABS = 1e-8
 """ProxSuite's absolute accuracy [N, N.m, rad/s^2]."""
 
@@ -113,6 +119,9 @@ class QPController:
         M, nle, B, G, drift, C_lam = self._terms(q, v, contacts)
         a_star = (reference.a + self.kd * (reference.v - v) + self.kp * (reference.q - q))
         H, g, A, b, C, lo, up = self._qp(M, nle, B, G, drift, C_lam, a_star, reference.tau)
+        if reference.landing is not None and reference.landing[0] not in {
+                c.side for c, _ in contacts}:
+            self._landing_task(q, v, reference.landing, H, g)
         solver, fresh = self._solver(contacts, H.shape[0], A.shape[0], C.shape[0])
         if fresh:  # (small, scaled QPs: no equilibration, as the distribution QP)
             solver.init(H, g, A, b, C, lo, up, compute_preconditioner=False)
@@ -153,6 +162,28 @@ class QPController:
         return (M, nle, np.hstack(B) if B else np.zeros((nv, 0)),
                 np.vstack(G) if G else np.zeros((0, nv)),
                 np.concatenate(drift) if drift else np.zeros(0), _block_diag(cones))
+
+    def _landing_task(self, q, v, landing, H, g) -> None:
+        r"""Add the landing task to the cost (in place): the landing point's descent.
+
+        .. math::
+
+            \tfrac{w}{2} (j a + \dot j v - k (-v_{down} - j v))^2
+
+        with j the point's vertical Jacobian row: in the last
+        :data:`~bipedopt.simulate.reference.LANDING_WINDOW` of the step, a swing foot not
+        yet down descends at :data:`LANDING_SPEED` (the plan's own approach slows to
+        zero at the ground, which a foot slightly behind it would never reach).
+        """
+        model, data = self.robot.model, self.data
+        side, role = landing
+        fid = self.robot.frame_ids[side][role]
+        j = pin.getFrameJacobian(model, data, fid, _LWA)[2]  # (data: this tick's terms)
+        jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[2]
+        target = LANDING_GAIN * (-LANDING_SPEED - j @ v) - jdot_v
+        nv = self.nv
+        H[:nv, :nv] += LANDING_WEIGHT * np.outer(j, j)
+        g[:nv] -= LANDING_WEIGHT * j * target
 
     def _force_map(self, contact, slide: int) -> np.ndarray:
         """T with wrench = T lambda: identity sticking; sliding, f_x = slide mu f_z."""

@@ -40,6 +40,8 @@ class Reference:
         tau: planned torques (na,) [N.m], in ``robot.actuated_joint_names`` order.
         support: side -> foot points the plan has on the ground (the side's set is empty
             for a swinging foot).
+        landing: (side, frame role) of the swing foot's landing point once the plan is
+            within :data:`LANDING_WINDOW` of the landing, else None.
     """
 
     step: int
@@ -50,6 +52,13 @@ class Reference:
     a: np.ndarray
     tau: np.ndarray
     support: dict[str, frozenset]
+    landing: tuple[str, str] | None = None
+
+
+LANDING_WINDOW = 0.03
+"""[s] before the planned landing in which the controller drives the swing foot down
+(:mod:`bipedopt.simulate.controller`): the plan lands with (almost) zero velocity, so a
+foot a little behind the plan would otherwise never reach the ground."""
 
 
 class PlannedGait:
@@ -76,6 +85,9 @@ class PlannedGait:
         self._x_time = samples["t"]
         self.hip_height_min = float(samples["q"][:, 1].min())  # [m]
         self.tau_swap = self._torque_swap()
+        lift = max(e for e, ph in zip(self.ends, self.gait.phases, strict=True)
+                   if len(ph.configuration.support) > 1)  # the rear foot's last support
+        self.landing_half = 0.5 * (lift + self.T)  # [s] the swing's second half begins
 
     # -- the tables --------------------------------------------------------------------
 
@@ -158,8 +170,14 @@ class PlannedGait:
                   for key in ("q", "v", "a", "tau")}
         values["q"] = values["q"].copy()
         values["q"][0] += origin
+        landing = None
+        if time >= self.T - LANDING_WINDOW:
+            hold = self.gait.landing.at.support
+            swing = next(s for s in hold if s != "left")  # the plan's swing side
+            side = swing if step % 2 == 0 else OTHER[swing]
+            landing = (side, hold[swing].point)
         return Reference(step, time, phase, values["q"], values["v"], values["a"],
-                         values["tau"], self.support(step, phase))
+                         values["tau"], self.support(step, phase), landing)
 
     def footprint_origin(self, point: str, x: float) -> float:
         """The footprint's sole-point x [m] of a foot whose ``point`` touches down at ``x``.
@@ -171,4 +189,4 @@ class PlannedGait:
         return x + foot.heel if point == "heel" else x - foot.toe
 
 
-__all__ = ["GRID", "PlannedGait", "Reference"]
+__all__ = ["GRID", "LANDING_WINDOW", "PlannedGait", "Reference"]

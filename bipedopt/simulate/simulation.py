@@ -30,6 +30,7 @@ from bipedopt.simulate.contact import (
     close_foot,
     heights,
     kinematics,
+    project,
     sole_wrenches,
     solve_impact,
     solve_step,
@@ -100,6 +101,7 @@ class Simulation:
         wrench: side -> (N x 3) ``(f_x, f_z, m_y)`` at the sole frame, world axes [N, N.m].
         closed: (N x 4) whether each point of
             :data:`~bipedopt.simulate.contact.POINTS` is on the ground in the segment.
+        sliding: (N x 2) whether the left / right foot slides in the segment.
         step: (N,) the step index (0: left stance).
         phase_time: (N,) the plan's time the reference was taken at [s].
         q_ref: (N x nq) the reference configuration.
@@ -128,6 +130,7 @@ class Simulation:
     tau: np.ndarray
     wrench: dict[str, np.ndarray]
     closed: np.ndarray
+    sliding: np.ndarray
     step: np.ndarray
     phase_time: np.ndarray
     q_ref: np.ndarray
@@ -170,8 +173,8 @@ class Simulation:
 
     # -- persistence ----------------------------------------------------------------------
 
-    ARRAYS = ("t", "h", "q", "v", "a", "tau", "closed", "step", "phase_time", "q_ref",
-              "tracking_error")
+    ARRAYS = ("t", "h", "q", "v", "a", "tau", "closed", "sliding", "step", "phase_time",
+              "q_ref", "tracking_error")
 
     def save(self, path: str | Path) -> Path:
         """Save to a ``.npz`` file, written to a temporary file then renamed into place."""
@@ -310,12 +313,24 @@ class _Walk:
         """Control, then advance the dynamics by dt."""
         ref = self.reference()
         q_seen, v_seen = self.world.sense(self.q, self.v)
-        held = [(f.contact, f.slide) for f in self.feet if ref.support[f.side]]
+        held = [(f.contact, f.slide) for f in self.feet if self._holds(f.side, ref)]
         command = self.controller(q_seen, v_seen, ref, held)
         if command.status not in ("solved", "open-loop"):
             self.qp_failures += 1
         self.context = (ref, self._tracking_error(ref))
         self.advance(command.tau)
+
+    def _holds(self, side: str, ref) -> bool:
+        """Whether the controller holds the contact of a foot on the ground.
+
+        It holds the feet the plan has on the ground, and the swing foot once the plan is
+        in the landing half of the swing (a foot that lands early stays down); it lets go
+        of a foot the plan lifts.
+        """
+        if ref.support[side]:
+            return True
+        plan = self.plan
+        return side != plan.stance_side(ref.step) and ref.time >= plan.landing_half
 
     def _tracking_error(self, ref) -> float:
         act = self.robot.actuated_v
@@ -406,6 +421,8 @@ class _Walk:
         kin = kinematics(robot, self.data, self.q, self.v)
         z = heights(robot, self.data, self.q, self.world.ground)
         new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet)) if z[k] <= TOUCH_TOL]
+        if not new:
+            return
         for side, point in new:
             x = kin.frames[robot.frame_ids[side][point]][0][0]
             self.events.append(Event(self.t, "touchdown", side, point))
@@ -434,12 +451,14 @@ class _Walk:
         wrenches = sole_wrenches(self.robot, kin, feet, forces)
         row = {"t": self.t, "h": h, "q": self.q.copy(), "v": self.v.copy(),
                "a": (v_plus - self.v) / h, "tau": np.array(tau, dtype=float),
-               "closed": ~self._open(feet), "step": ref.step,
+               "closed": ~self._open(feet),
+               "sliding": np.array([any(f.slide for f in feet if f.side == side)
+                                    for side in SIDES]), "step": ref.step,
                "phase_time": ref.time, "q_ref": ref.q, "tracking_error": error,
                "wrench_left": wrenches["left"], "wrench_right": wrenches["right"]}
         for key, value in row.items():
             self.rows[key].append(value)
-        self.q = self.q + h * v_plus
+        self.q = project(self.robot, self.data, kin, feet, self.q + h * v_plus)
         self.v = v_plus
         self.t += h
         self.feet = feet

@@ -14,14 +14,14 @@ system
 
     \begin{bmatrix} M & -B \\ G & 0 \end{bmatrix}
     \begin{bmatrix} v^+ \\ \Lambda \end{bmatrix} =
-    \begin{bmatrix} M v + h (S^\top \Gamma - n(q, v)) \\ -\alpha \phi / h \end{bmatrix},
+    \begin{bmatrix} M v + h (S^\top \Gamma - n(q, v)) \\ 0 \end{bmatrix},
     \qquad q^+ = q + h v^+,
 
 with M, n = C v + g and the Jacobians at the step's start. For a sticking contact
 ``G = J_c`` and ``B = J_c^T``; for a sliding one ``G`` is the contact's rows without the
 tangential one and its tangential force is ``s mu f_z`` (``B = J_n^T + s mu J_t^T e_z^T``).
-``phi`` is the drift of the contact rows from where the contact closed, removed at a rate
-``alpha`` per step. The contact force of the step is ``lambda = Lambda / h``; so
+After the step, q+ is projected back onto the held contacts (:func:`project`), which the
+update moves by O(h^2 |v|^2). The contact force of the step is ``lambda = Lambda / h``; so
 ``M a + n = S^T Gamma + J_c^T lambda`` holds for ``a = (v^+ - v) / h`` exactly:
 Pinocchio's ``rnea(q, v, a)`` reproduces the recorded torques and wrenches.
 
@@ -54,8 +54,6 @@ POINTS = (("left", "heel"), ("left", "toe"), ("right", "heel"), ("right", "toe")
 TOUCH_TOL = 1e-10
 """Height [m] to which bisection localises a touch-down (the impact happens at most this
 far above the ground)."""
-ALPHA = 0.2
-"""Fraction of a contact's drift removed per step (position-level stabilisation)."""
 FORCE_TOL = 1e-6
 """Normal force [N] (or impulse [N.s]) below -FORCE_TOL opens a contact; friction is
 checked to this margin. The plan's landings are nearly impactless (impulses of 1e-6 N.s
@@ -113,6 +111,7 @@ class Kinematics:
         M: mass matrix (nv x nv), both triangles.
         nle: n(q, v) [N, N.m].
         frames: frame id -> (position (3,), pitch [rad], 6 x nv Jacobian in world axes).
+        ground: the ground height [m] as a function of x [m].
     """
 
     q: np.ndarray
@@ -120,10 +119,16 @@ class Kinematics:
     M: np.ndarray
     nle: np.ndarray
     frames: dict
+    ground: object = None
 
 
-def kinematics(robot, data, q, v) -> Kinematics:
-    """The :class:`Kinematics` of (q, v) for the robot's foot frames."""
+def flat_ground(x: float) -> float:
+    """The level ground, z = 0."""
+    return 0.0
+
+
+def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
+    """The :class:`Kinematics` of (q, v) for the robot's foot frames over ``ground``."""
     model = robot.model
     pin.computeAllTerms(model, data, q, v)
     pin.updateFramePlacements(model, data)
@@ -134,7 +139,7 @@ def kinematics(robot, data, q, v) -> Kinematics:
             R = data.oMf[fid].rotation
             frames[fid] = (data.oMf[fid].translation.copy(), float(np.arctan2(R[0, 2], R[0, 0])),
                            pin.getFrameJacobian(model, data, fid, _LWA))
-    return Kinematics(q, v, M, data.nle.copy(), frames)
+    return Kinematics(q, v, M, data.nle.copy(), frames, ground)
 
 
 def heights(robot, data, q, ground) -> np.ndarray:
@@ -192,12 +197,23 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
 
 
 def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
-    """The contact of ``side`` with ``points`` down, anchored where it is now (None: none)."""
+    """The contact of ``side`` with ``points`` down (None: none).
+
+    Anchored where it is along the ground, on the ground: a point at height
+    ``max(z, ground)``, a flat sole at the ground with zero pitch (level ground under the
+    foot), so a contact that closes a little low is lifted back by :func:`project`.
+    """
     points = frozenset(points)
     if not points:
         return None
     foot = FootContact(side, points, np.zeros(3 if len(points) == 2 else 2))
-    return replace(foot, anchor=foot_rows(robot, kin, foot)[1])
+    anchor = foot_rows(robot, kin, foot)[1].copy()
+    ground = kin.ground(anchor[0])
+    if foot.kind == "flat":
+        anchor[1:] = ground, 0.0
+    else:
+        anchor[1] = max(anchor[1], ground)
+    return replace(foot, anchor=anchor)
 
 
 @dataclass
@@ -218,52 +234,44 @@ class StepSolution:
     events: list = field(default_factory=list)
 
 
-def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float, rate=None):
-    """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held.
-
-    ``rate`` [1/s]: the drift is removed at ``rate * drift`` (default ALPHA / h; a part of
-    a tick cut by a touch-down keeps its tick's rate, or a short part would kick).
-    """
+def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float):
+    """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held."""
     rhs_v = kin.M @ kin.v + h * (robot.S.T @ tau - kin.nle)
-    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, ALPHA / h if rate is None
-                                    else rate, mu)
+    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, mu)
     return v_plus, [i / h for i in impulses]
 
 
 def _impact_kkt(robot, kin: Kinematics, feet, mu: float):
     """v+ and the feet's impulses of an impact (eq. (3)) with contacts ``feet``."""
-    return _contact_kkt(robot, kin, feet, kin.M @ kin.v, 0.0, mu)
+    return _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
 
 
-def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, rate: float, mu: float):
-    """Solve ``M v+ - B Lambda = rhs_v``, ``G v+ = -rate * drift`` (module docstring).
+def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
+    """Solve ``M v+ - B Lambda = rhs_v``, ``G v+ = 0`` (module docstring).
 
     Returns v+ and per foot its impulse in contact coordinates (a sliding foot's
     tangential one is s mu times its normal one).
     """
     nv = kin.M.shape[0]
-    blocks_B, blocks_G, targets, sizes = [], [], [], []
+    blocks_B, blocks_G, sizes = [], [], []
     for foot in feet:
-        J, value = foot_rows(robot, kin, foot)
-        drift = (value - foot.anchor) * rate
+        J, _ = foot_rows(robot, kin, foot)
         if foot.slide:
             Jn, Jt = J[1:], J[0]
             B = Jn.T.copy()
             B[:, 0] += foot.slide * mu * Jt
             blocks_B.append(B)
             blocks_G.append(Jn)
-            targets.append(-drift[1:])
         else:
             blocks_B.append(J.T)
             blocks_G.append(J)
-            targets.append(-drift)
         sizes.append(foot.rows)
     m = sum(sizes)
     if m == 0:
         return np.linalg.solve(kin.M, rhs_v), []
     B, G = np.hstack(blocks_B), np.vstack(blocks_G)
     K = np.block([[kin.M, -B], [G, np.zeros((m, m))]])
-    z = np.linalg.solve(K, np.concatenate([rhs_v, np.concatenate(targets)]))
+    z = np.linalg.solve(K, np.concatenate([rhs_v, np.zeros(m)]))
     out, start = [], nv
     for foot, size in zip(feet, sizes, strict=True):
         part = z[start:start + size]
@@ -322,7 +330,7 @@ def _friction_change(robot, kin, feet, forces, v_plus, mu, slipped):
 
 
 def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
-               touching=(), rate=None) -> StepSolution:
+               touching=()) -> StepSolution:
     """One time step of length h [s] from ``kin``'s state under torque ``tau`` (held).
 
     Where a normal force would be negative, or points off the ground rest on it
@@ -335,7 +343,7 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
     feet, events, slipped = list(feet), [], set()
 
     def solve(fs):
-        return _solve_kkt(robot, kin, fs, tau, h, mu, rate)
+        return _solve_kkt(robot, kin, fs, tau, h, mu)
 
     v_plus, forces = solve(feet)
     for _ in range(MAX_ACTIVE_SET):
@@ -542,6 +550,6 @@ def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]
     return out
 
 
-__all__ = ["ALPHA", "IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
-           "choose_points", "close_foot", "heights", "kinematics", "project", "solve_impact",
-           "solve_step", "sole_wrenches"]
+__all__ = ["IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
+           "choose_points", "close_foot", "flat_ground", "heights", "kinematics", "project",
+           "solve_impact", "solve_step", "sole_wrenches"]

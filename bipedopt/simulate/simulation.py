@@ -22,7 +22,6 @@ import numpy as np
 from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
 from bipedopt.gait.catalog import SIDES
 from bipedopt.simulate.contact import (
-    ALPHA,
     IMPACT_SPEED,
     POINTS,
     TOUCH_TOL,
@@ -51,8 +50,9 @@ FALL_RULES = (f"hip below {HIP_FRACTION:.0%} of the plan's lowest hip height",
               f"tracking error above {TRACKING_BOUND} rad",
               f"no step walked in {STEP_TIMEOUT:g} step durations")
 CONTROLLERS = ("qp", "open-loop")
-MAX_SEGMENTS = 16
-"""Segments (cut by touch-downs) per tick at most."""
+MAX_SEGMENTS = 64
+"""Segments (cut by touch-downs) per tick at most; the last one holds every point that
+would sink (as a contact at rest) instead of cutting the tick again."""
 
 
 @dataclass
@@ -285,10 +285,9 @@ class _Walk:
         self.robot = world.robot  # the simulated robot (the controller has the plan's)
         self.data = self.robot.model.createData()
         self.mu = world.friction
-        self.rate = ALPHA / dt  # [1/s] drift removal, the same in every part of a tick
         ref = plan.at(0, 0.0, 0.0)
         self.q, self.v, self.t = ref.q.copy(), ref.v.copy(), 0.0
-        kin = kinematics(self.robot, self.data, self.q, self.v)
+        kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
         self.feet = [f for f in (close_foot(self.robot, kin, side, ref.support[side])
                                  for side in SIDES) if f is not None]
         self.tracker = _StepTracker(plan)
@@ -342,25 +341,26 @@ class _Walk:
         for k in range(MAX_SEGMENTS):
             if remaining <= 1e-12:
                 return
-            kin = kinematics(self.robot, self.data, self.q, self.v)
-            sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
-                             rate=self.rate)
+            kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
+            sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu)
             resting = self._resting(kin, self._crossing(sol, remaining))
             if resting:
                 sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
-                                 touching=[POINTS[i] for i in resting], rate=self.rate)
+                                 touching=[POINTS[i] for i in resting])
             self._note(sol.events)
-            # (the last segment a tick allows ends the tick: touch-downs wait for the next)
-            crossing = self._crossing(sol, remaining) if k < MAX_SEGMENTS - 1 else []
-            crossing = [i for i in crossing if i not in resting]
+            crossing = [i for i in self._crossing(sol, remaining) if i not in resting]
+            if crossing and k == MAX_SEGMENTS - 1:
+                sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
+                                 touching=[POINTS[i] for i in crossing + resting])
+                crossing = []
             if not crossing:
                 self._segment(kin, sol.feet, sol.forces, sol.v_plus, tau, remaining)
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
-            if h > 0.0:
-                v_plus, forces = _solve_kkt(self.robot, kin, sol.feet, tau, h, self.mu,
-                                            self.rate)
-                self._segment(kin, sol.feet, forces, v_plus, tau, h)
+            if h > 0.0:  # (the contacts decided afresh: a short step needs other forces)
+                part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
+                self._note(part.events)
+                self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
             else:
                 self.feet = sol.feet
             self._impact()
@@ -396,8 +396,7 @@ class _Walk:
             if theta == 0.0:
                 q = self.q
             else:
-                v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu,
-                                       self.rate)
+                v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu)
                 q = self.q + theta * h * v_plus
             return heights(self.robot, self.data, q, self.world.ground)[crossing].min()
 
@@ -418,7 +417,7 @@ class _Walk:
     def _impact(self) -> None:
         """Close the points at the ground and apply the impact (KKT impulse form)."""
         robot = self.robot
-        kin = kinematics(robot, self.data, self.q, self.v)
+        kin = kinematics(robot, self.data, self.q, self.v, self.world.ground)
         z = heights(robot, self.data, self.q, self.world.ground)
         new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet)) if z[k] <= TOUCH_TOL]
         if not new:
@@ -431,6 +430,7 @@ class _Walk:
         held = {(f.side, p) for f in self.feet for p in f.points}
         imp = solve_impact(robot, kin, self.feet, self.mu, held | set(new))
         self.v, self.feet = imp.v_plus, imp.feet
+        self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
         self.events.append(Event(self.t, "impact", impulse={
             f.side: wrenches[f.side] for f in imp.feet}))
@@ -466,7 +466,7 @@ class _Walk:
     def push(self, push) -> None:
         """An impulse on the trunk at the hip along x, with the contacts held (eq. (3))."""
         robot = self.robot
-        kin = kinematics(robot, self.data, self.q, self.v)
+        kin = kinematics(robot, self.data, self.q, self.v, self.world.ground)
         kick = np.zeros_like(self.v)
         kick[robot.base_v[0]] = push.impulse  # the base x joint moves the hip along x
         kin.v = self.v + np.linalg.solve(kin.M, kick)

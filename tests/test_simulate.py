@@ -1,0 +1,176 @@
+"""Forward simulation (bipedopt.simulate): the recorded walk checked against Pinocchio.
+
+The walk's physics is checked from its records alone, with Pinocchio: the equations of
+motion with the recorded torques and contact wrenches, held contacts that neither move
+nor sink, forces inside the friction cone; the impact map against
+:func:`bipedopt.dynamics.contact.impact`.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import bipedopt
+from bipedopt.dynamics.contact import contact_jacobian
+from bipedopt.dynamics.contact import impact as plan_impact
+from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
+from bipedopt.gait.catalog import SIDES
+from bipedopt.simulate import Simulation, load_simulation, simulate
+from bipedopt.simulate.contact import POINTS, close_foot, kinematics, solve_impact
+
+ROOT = Path(__file__).resolve().parents[1]
+FLAT_FOOT = ROOT / "bipedopt" / "data" / "atlas" / "flat-foot" / "v0.500.npz"
+HEEL_TOE = ROOT / "docs" / "data" / "heel_toe_0.9.npz"
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@pytest.fixture(scope="module")
+def flat_foot():
+    """The atlas's optimal flat-foot gait at 0.5 m/s."""
+    return bipedopt.load_solution(FLAT_FOOT)
+
+
+@pytest.fixture(scope="module")
+def walk(flat_foot) -> Simulation:
+    """Two steps of it under the QP controller (landings, a lift-off, impacts)."""
+    return simulate(flat_foot, steps=2)
+
+
+def _points(robot, q) -> np.ndarray:
+    """World (x, z) of every point of POINTS at q."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return np.array([data.oMf[robot.frame_ids[s][p]].translation[[0, 2]] for s, p in POINTS])
+
+
+def test_walk_keeps_the_equations_of_motion(walk, flat_foot):
+    """rnea(q, v, a) = S^T tau + sum of J_sole^T w over the feet, every recorded segment."""
+    robot = flat_foot.robot
+    model, data = robot.model, robot.model.createData()
+    worst = 0.0
+    for i in range(len(walk.t)):
+        q, v, a = walk.q[i], walk.v[i], walk.a[i]
+        lhs = pin.rnea(model, data, q, v, a).copy()
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rhs = robot.S.T @ walk.tau[i]
+        for side in SIDES:
+            fx, fz, my = walk.wrench[side][i]
+            J = pin.getFrameJacobian(model, data, robot.frame_ids[side]["sole"], _LWA)
+            rhs = rhs + J.T @ np.array([fx, 0.0, fz, 0.0, my, 0.0])
+        worst = max(worst, np.abs(lhs - rhs).max() / max(1.0, np.abs(lhs).max()))
+    assert worst < 1e-6
+
+
+def test_held_contacts_do_not_move_or_sink(walk, flat_foot):
+    """A held point moves < 1e-6 m per step (a sliding one only along the ground); none sinks."""
+    robot = flat_foot.robot
+    positions = np.array([_points(robot, q) for q in walk.q])  # (N, 4, 2)
+    assert positions[:, :, 1].min() > -1e-5
+    move = np.abs(np.diff(positions, axis=0))  # (N-1, 4, 2)
+    held = walk.closed[:-1]
+    sliding = walk.sliding[:-1][:, [0, 0, 1, 1]]
+    assert held.any() and held.sum() > len(walk.t)
+    assert move[held & ~sliding].max() < 1e-6
+    assert move[:, :, 1][held].max() < 1e-6
+
+
+def test_forces_lie_in_the_friction_cone(walk, flat_foot):
+    """|f_x| <= mu f_z and f_z >= 0 at every foot in every segment."""
+    mu = flat_foot.robot.friction
+    for side in SIDES:
+        fx, fz = walk.wrench[side][:, 0], walk.wrench[side][:, 1]
+        assert fz.min() > -1e-6
+        assert np.max(np.abs(fx) - mu * fz) < 1e-6
+
+
+def test_qp_walks_the_flat_foot_gait(walk, flat_foot):
+    """Two steps without falling; tracking within 0.02 rad after the first; torques in limits."""
+    assert not walk.fell, walk.fell_reason
+    assert walk.steps_completed == 2
+    assert walk.max_tracking_error(after_step=1) < 0.02
+    assert np.all(np.abs(walk.tau) <= flat_foot.robot.torque_limit + 1e-9)
+    assert walk.qp_failures == 0
+    assert walk.events_of("impact") and walk.events_of("liftoff")
+
+
+@pytest.mark.xfail(strict=True, reason="heel-toe 0.9 m/s: the grazing heel landing of the "
+                   "plan ends in contact chatter and a fall after the first step")
+def test_qp_walks_the_heel_toe_gait():
+    """Heel-toe at 0.9 m/s: two steps, tracking within 0.02 rad after the first, in limits."""
+    sol = bipedopt.load_solution(HEEL_TOE)
+    sim = simulate(sol, steps=2)
+    assert not sim.fell, sim.fell_reason
+    assert sim.steps_completed == 2
+    assert sim.max_tracking_error(after_step=1) < 0.02
+    assert np.all(np.abs(sim.tau) <= sol.robot.torque_limit + 1e-9)
+
+
+def test_impact_leaves_zero_contact_velocity(flat_foot):
+    """A landing that hits the ground: the held contacts stop; the map is eq. (3)'s."""
+    robot = flat_foot.robot
+    motion = flat_foot.motion
+    q, v, _ = motion.phase_motion(len(motion.gait.phases) - 1, np.array([1.0]))
+    q, v_minus = q[0], v[0].copy()
+    v_minus[robot.base_v[1]] -= 0.2  # the whole robot 0.2 m/s faster downward
+    data = robot.model.createData()
+    kin = kinematics(robot, data, q, v_minus)
+    stance = close_foot(robot, kin, "left", {"heel", "toe"})
+    out = solve_impact(robot, kin, [stance], robot.friction, set(POINTS))
+    held = {f.side: f.kind for f in out.feet}
+    assert held.get("right") == "flat"  # the landing foot holds
+    J = contact_jacobian(robot, q, held)
+    assert np.abs(J @ out.v_plus).max() < 1e-9
+    reference = plan_impact(robot, q, v_minus, held)
+    assert np.abs(reference.v_plus - out.v_plus).max() < 1e-9
+    assert reference.energy_loss > 0.0
+
+
+def test_save_and_load_round_trip(walk, tmp_path):
+    """Every array, event and field comes back; the write goes through a temporary file."""
+    path = walk.save(tmp_path / "walk.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.npz"]
+    back = load_simulation(path)
+    for name in Simulation.ARRAYS:
+        np.testing.assert_array_equal(getattr(back, name), getattr(walk, name))
+    for side in SIDES:
+        np.testing.assert_array_equal(back.wrench[side], walk.wrench[side])
+    assert [e.kind for e in back.events] == [e.kind for e in walk.events]
+    assert (back.steps_completed, back.fell, back.controller) == (2, False, "qp")
+
+
+def test_failed_save_keeps_the_previous_file(walk, tmp_path, monkeypatch):
+    """A save that fails midway leaves the earlier file whole and no temporary file."""
+    path = walk.save(tmp_path / "walk.npz")
+    before = path.read_bytes()
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", broken)
+    with pytest.raises(OSError, match="disk full"):
+        walk.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.npz"]
+
+
+def test_load_rejects_other_files(tmp_path, flat_foot):
+    """A solution file is not a simulation; a missing file is a ParameterError."""
+    with pytest.raises(SolutionFileError, match="not 'bipedopt.Simulation/1'"):
+        load_simulation(FLAT_FOOT)
+    with pytest.raises(ParameterError, match="existing file"):
+        load_simulation(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize(("kwargs", "error", "match"), [
+    ({"steps": 0}, ParameterError, "steps = 0"),
+    ({"dt": 0.0}, ParameterError, "dt = 0.0"),
+    ({"controller": "pid"}, ChoiceError, "unknown controller 'pid'"),
+    ({"disturbances": ["push"]}, ParameterError, "disturbance = 'push'"),
+])
+def test_bad_arguments(flat_foot, kwargs, error, match):
+    """Bad arguments raise before anything is simulated, naming the argument."""
+    with pytest.raises(error, match=match):
+        simulate(flat_foot, **kwargs)

@@ -40,6 +40,7 @@ the impulses on the other contacts opening those that would pull.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from itertools import combinations
 
@@ -122,6 +123,19 @@ class Kinematics:
     ground: object = None
 
 
+def symmetric(M: np.ndarray) -> np.ndarray:
+    """The full matrix of pin.crba's upper triangle."""
+    M = np.array(M)
+    lower = _lower(M.shape[0])
+    M[lower] = M.T[lower]
+    return M
+
+
+@functools.cache
+def _lower(n: int):
+    return np.tril_indices(n, -1)
+
+
 def flat_ground(x: float) -> float:
     """The level ground, z = 0."""
     return 0.0
@@ -130,9 +144,10 @@ def flat_ground(x: float) -> float:
 def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
     """The :class:`Kinematics` of (q, v) for the robot's foot frames over ``ground``."""
     model = robot.model
-    pin.computeAllTerms(model, data, q, v)
+    pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
-    M = np.triu(data.M) + np.triu(data.M, 1).T
+    M = symmetric(pin.crba(model, data, q))
+    pin.nonLinearEffects(model, data, q, v)
     frames = {}
     for side in SIDES:
         for fid in robot.frame_ids[side].values():
@@ -269,8 +284,10 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     m = sum(sizes)
     if m == 0:
         return np.linalg.solve(kin.M, rhs_v), []
-    B, G = np.hstack(blocks_B), np.vstack(blocks_G)
-    K = np.block([[kin.M, -B], [G, np.zeros((m, m))]])
+    K = np.zeros((nv + m, nv + m))
+    K[:nv, :nv] = kin.M
+    K[:nv, nv:] = -np.hstack(blocks_B)
+    K[nv:, :nv] = np.vstack(blocks_G)
     z = np.linalg.solve(K, np.concatenate([rhs_v, np.zeros(m)]))
     out, start = [], nv
     for foot, size in zip(feet, sizes, strict=True):

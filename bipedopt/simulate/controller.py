@@ -33,6 +33,7 @@ import proxsuite
 
 from bipedopt.dynamics.contact import ContactSet, contact_set
 from bipedopt.dynamics.distribution import distribution_constraints
+from bipedopt.simulate.contact import symmetric
 
 KP = 900.0
 """Proportional gain [1/s^2] on every coordinate: a natural frequency of 30 rad/s."""
@@ -141,10 +142,10 @@ class QPController:
     def _terms(self, q, v, contacts):
         """M, n(q, v) and per contact its force map B, rows G, drift G-dot v, cone rows."""
         model, data, robot = self.robot.model, self.data, self.robot
-        pin.computeAllTerms(model, data, q, v)
+        pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        M = np.triu(data.M) + np.triu(data.M, 1).T
-        nle = data.nle.copy()
+        M = symmetric(pin.crba(model, data, q))
+        nle = pin.nonLinearEffects(model, data, q, v).copy()
         fids = [robot.frame_ids[c.side][c.role] for c, _ in contacts]
         jacobians = [pin.getFrameJacobian(model, data, fid, _LWA)[_ROWS[c.kind]]
                      for fid, (c, _) in zip(fids, contacts, strict=True)]

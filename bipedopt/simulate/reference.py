@@ -103,13 +103,12 @@ class PlannedGait:
     def _table(self, samples, swap: bool) -> dict[str, np.ndarray]:
         """q, v, a, tau of the samples, the legs swapped when ``swap`` (eq. (7))."""
         robot = self.robot
+        # eq. (7) is linear in the paper's coordinates: one matrix for every sample
+        swap_map = np.array([robot.from_paper(swap_paper(robot.to_paper(e)))
+                             for e in np.eye(robot.model.nq)]).T
         out = {"t": samples["t"]}
         for key in ("q", "v", "a"):
-            values = samples[key]
-            if swap:
-                values = np.array([robot.from_paper(swap_paper(robot.to_paper(row)))
-                                   for row in values])
-            out[key] = values
+            out[key] = samples[key] @ swap_map.T if swap else samples[key]
         out["tau"] = samples["tau"][:, self._torque_swap()] if swap else samples["tau"]
         return out
 

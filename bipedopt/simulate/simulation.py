@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
 from bipedopt.gait.catalog import SIDES
@@ -377,6 +378,8 @@ class _Walk:
 
     def _resting(self, kin, crossing) -> list[int]:
         """Of the crossing points, those at the ground that do not approach it (no impact)."""
+        if not crossing:
+            return []
         z = heights(self.robot, self.data, self.q, self.world.ground)
         out = []
         for i in crossing:
@@ -482,8 +485,8 @@ class _Walk:
         robot, q = self.robot, self.q
         if q[1] < HIP_FRACTION * self.plan.hip_height_min:
             return FALL_RULES[0]
-        data = self.data  # (joint placements of the last heights() call: q)
-        heights(robot, data, q, self.world.ground)
+        data = self.data
+        pin.forwardKinematics(robot.model, data, q)
         for side in SIDES:
             for jid in robot.joint_ids[side][1:]:
                 p = data.oMi[jid].translation

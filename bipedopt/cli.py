@@ -4,6 +4,7 @@ Commands: ``optimize`` (solve one gait at one speed; optionally write the
 solution, an HTML animation and the figures), ``info [sol.npz]`` (the robot, or
 a saved solution), ``verify sol.npz`` (re-certify), ``plot sol.npz`` (the
 paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``),
+``simulate sol.npz`` (forward simulation under the QP controller or open loop),
 ``sweep`` (speed sweeps, Fig. 8), ``compile`` (the NLP kernels, once per machine).
 
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
@@ -286,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_verify(commands, solution)
     _add_plot(commands, solution)
     _add_play(commands, solution)
+    _add_simulate(commands, solution)
     _add_sweep(commands)
     _add_atlas(commands)
     _add_compile(commands)
@@ -391,6 +393,68 @@ def _add_play(commands: argparse._SubParsersAction, solution: argparse.ArgumentP
     play.add_argument("--html", default=None, metavar="PAGE.html",
                       help="write a self-contained HTML animation instead of serving")
     play.set_defaults(func=_cmd_play)
+
+
+def _push(text: str):
+    """``IMPULSE@TIME`` [N.s, s] -> a :class:`~bipedopt.simulate.Push`."""
+    from bipedopt.simulate import Push
+
+    impulse, sep, at = text.partition("@")
+    try:
+        if not sep:
+            raise ValueError
+        return Push(float(impulse), float(at))
+    except (ValueError, ParameterError) as err:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not IMPULSE@TIME (e.g. 5@0.3: 5 N.s forward at 0.3 s)") from err
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    """Walk a saved solution in forward simulation; print the outcome (a fall is a result)."""
+    from bipedopt.simulate import MassScale, simulate
+
+    sol = _load(args.solution)
+    disturbances = list(args.push) + ([MassScale(args.mass_scale)]
+                                      if args.mass_scale != 1.0 else [])
+    sim = simulate(sol, steps=args.steps, dt=args.dt, controller=args.controller,
+                   disturbances=disturbances)
+    print(sim)
+    kinds = ("step", "touchdown", "liftoff", "impact", "slip")
+    print("events: " + ", ".join(f"{len(sim.events_of(k))} {k}" for k in kinds))
+    print("limit use (max |torque| / limit): " + " ".join(
+        f"{n} {u:.2f}" for n, u in zip(sol.robot.actuated_joint_names,
+                                       sim.limit_use["torque"], strict=True)))
+    print(f"{sim.duration:.3f} s simulated in {sim.wall_time:.2f} s "
+          f"(real-time factor {sim.real_time_factor:.2f})")
+    if args.out:
+        print(f"wrote {sim.save(args.out)}")
+    return 0
+
+
+def _add_simulate(commands: argparse._SubParsersAction,
+                  solution: argparse.ArgumentParser) -> None:
+    """``simulate SOL.npz``: forward simulation under the QP controller or open loop."""
+    sim = commands.add_parser(
+        "simulate", parents=[solution],
+        help="walk a saved solution in forward simulation (QP controller or open loop)",
+        description="Simulate the gait with rigid contacts (touch-downs, lift-offs, "
+        "impacts, slips detected by the simulation) under the ProxSuite tracking QP or "
+        "the planned torques alone, with optional pushes and mass mismatch; print the "
+        "steps walked, whether and why it fell, the tracking error and the limit use.",
+    )
+    sim.add_argument("--steps", type=_positive_int, default=20, help="steps to walk (20)")
+    sim.add_argument("--dt", type=_positive_float, default=1e-3,
+                     help="control period and time step [s] (0.001)")
+    sim.add_argument("--controller", choices=("qp", "open-loop"), default="qp",
+                     help="qp (tracking QP) or open-loop (planned torques) (qp)")
+    sim.add_argument("--push", type=_push, action="append", default=[],
+                     metavar="IMPULSE@TIME",
+                     help="a push on the trunk along x [N.s] at a time [s]; repeatable")
+    sim.add_argument("--mass-scale", type=_positive_float, default=1.0,
+                     help="scale every link's mass and inertia in the simulated robot (1)")
+    sim.add_argument("--out", default=None, metavar="SIM.npz",
+                     help="save the simulation")
+    sim.set_defaults(func=_cmd_simulate)
 
 
 def _add_sweep(commands: argparse._SubParsersAction) -> None:

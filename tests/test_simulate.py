@@ -174,3 +174,24 @@ def test_bad_arguments(flat_foot, kwargs, error, match):
     """Bad arguments raise before anything is simulated, naming the argument."""
     with pytest.raises(error, match=match):
         simulate(flat_foot, **kwargs)
+
+
+def test_cli_simulates_and_saves(tmp_path, capsys):
+    """``bipedopt simulate SOL --steps 1 --out F`` prints the outcome and writes F."""
+    from bipedopt.cli import main
+
+    out = tmp_path / "sim.npz"
+    assert main(["simulate", str(FLAT_FOOT), "--steps", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "1/1 steps" in printed and "real-time factor" in printed
+    assert load_simulation(out).steps_completed == 1
+
+
+def test_cli_rejects_a_malformed_push(capsys):
+    """``--push 5`` (no time) is a usage error naming the expected form."""
+    from bipedopt.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["simulate", str(FLAT_FOOT), "--push", "5"])
+    assert exit_info.value.code == 2
+    assert "IMPULSE@TIME" in capsys.readouterr().err

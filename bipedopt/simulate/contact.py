@@ -369,6 +369,7 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
             feet, (v_plus, forces) = choose_points(robot, kin, feet, before | set(touching),
                                                    solve, mu)
             after = _points(feet)
+            slipped |= {f.side for f in feet if f.slide}  # (chosen sliding: no stick now)
             events += [("liftoff", side, point) for side, point in sorted(before - after)]
             events += [("touchdown", side, point) for side, point in sorted(after - before)]
             touching = ()

@@ -171,10 +171,10 @@ class QPController:
 
             \tfrac{w}{2} (j a + \dot j v - k (-v_{down} - j v))^2
 
-        with j the point's vertical Jacobian row: in the last
-        :data:`~bipedopt.simulate.reference.LANDING_WINDOW` of the step, a swing foot not
-        yet down descends at :data:`LANDING_SPEED` (the plan's own approach slows to
-        zero at the ground, which a foot slightly behind it would never reach).
+        with j the point's vertical Jacobian row: a swing foot not down when the plan has
+        landed (:attr:`~bipedopt.simulate.reference.Reference.landing`) descends at
+        :data:`LANDING_SPEED` (the plan's own approach slows to zero at the ground,
+        which a foot slightly behind it would never reach).
         """
         model, data = self.robot.model, self.data
         side, role = landing

@@ -55,10 +55,12 @@ class Reference:
     landing: tuple[str, str] | None = None
 
 
-LANDING_WINDOW = 0.03
-"""[s] before the planned landing in which the controller drives the swing foot down
-(:mod:`bipedopt.simulate.controller`): the plan lands with (almost) zero velocity, so a
-foot a little behind the plan would otherwise never reach the ground."""
+LANDING_WINDOW = 0.0
+"""[s] before the planned landing from which the controller drives a swing foot that is
+not down yet to the ground (:mod:`bipedopt.simulate.controller`): the plan lands with
+(almost) zero velocity, so a foot a little behind it would never reach the ground. Zero:
+only a late foot is driven down; driving it down earlier makes it land early, moving
+along the ground (a scuff)."""
 
 
 class PlannedGait:
@@ -169,14 +171,15 @@ class PlannedGait:
                   for key in ("q", "v", "a", "tau")}
         values["q"] = values["q"].copy()
         values["q"][0] += origin
-        landing = None
-        if time >= self.T - LANDING_WINDOW:
-            hold = self.gait.landing.at.support
-            swing = next(s for s in hold if s != "left")  # the plan's swing side
-            side = swing if step % 2 == 0 else OTHER[swing]
-            landing = (side, hold[swing].point)
+        landing = self.landing_point(step) if time >= self.T - LANDING_WINDOW else None
         return Reference(step, time, phase, values["q"], values["v"], values["a"],
                          values["tau"], self.support(step, phase), landing)
+
+    def landing_point(self, step: int) -> tuple[str, str]:
+        """(side, frame role) of the point the swing foot of ``step`` lands on."""
+        hold = self.gait.landing.at.support
+        swing = next(s for s in hold if s != "left")  # the plan's swing side
+        return (swing if step % 2 == 0 else OTHER[swing]), hold[swing].point
 
     def footprint_origin(self, point: str, x: float) -> float:
         """The footprint's sole-point x [m] of a foot whose ``point`` touches down at ``x``.

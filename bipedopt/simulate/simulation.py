@@ -14,7 +14,7 @@ import json
 import math
 import os
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +51,10 @@ FALL_RULES = (f"hip below {HIP_FRACTION:.0%} of the plan's lowest hip height",
               f"tracking error above {TRACKING_BOUND} rad",
               f"no step walked in {STEP_TIMEOUT:g} step durations")
 CONTROLLERS = ("qp", "open-loop")
+MIN_SEGMENT = 1e-6
+"""[s] a part of a tick before a touch-down shorter than this is not a step of its own:
+its forces (impulse / length) would be impulses, the velocity mismatch of the held
+contacts divided by a vanishing length."""
 MAX_SEGMENTS = 64
 """Segments (cut by touch-downs) per tick at most; the last one holds every point that
 would sink (as a contact at rest) instead of cutting the tick again."""
@@ -235,44 +239,52 @@ def load_simulation(path: str | Path) -> Simulation:
 
 @dataclass
 class _StepTracker:
-    """Steps walked, their stance footprints, and the step the reference follows.
+    """Steps walked, the stance footprints, and the step the reference follows.
 
     A step is walked when the swing foot touches the ground ahead of the stance foot.
-    The reference moves on to that step once the hip has also passed the plan's landing
+    The reference moves on to the next step when the hip passes the plan's landing
     position (phase time T): a foot that lands early finishes the planned approach
-    (slowing to the plan's landing velocity) instead of jumping to the next step's plan.
+    (slowing to the plan's landing velocity); one that lands late is followed into the
+    next step, its footprint taken as planned (d ahead) until it lands.
     """
 
     plan: PlannedGait
     origins: list = field(default_factory=lambda: [0.0])  # stance footprints' sole x [m]
+    step: int = 0  # steps walked
     reference_step: int = 0
     since: float = 0.0  # time of the last step walked [s]
-
-    @property
-    def step(self) -> int:
-        """Steps walked."""
-        return len(self.origins) - 1
 
     @property
     def origin(self) -> float:
         """The stance footprint of the step the reference follows [m]."""
         return self.origins[self.reference_step]
 
+    @property
+    def late(self) -> bool:
+        """Whether the reference has moved on to a step whose stance foot is not down yet."""
+        return self.reference_step > self.step
+
     def touchdown(self, side: str, point: str, x: float, t: float) -> bool:
         """Count a touch-down of the swing foot ahead of the stance foot as a step walked."""
         if side == self.plan.stance_side(self.step):
             return False
         origin = self.plan.footprint_origin(point, x)
-        if origin < self.origins[-1] + 0.5 * self.plan.d:
+        if origin < self.origins[self.step] + 0.5 * self.plan.d:
             return False
-        self.origins.append(origin)
+        self.step += 1
+        if len(self.origins) > self.step:
+            self.origins[self.step] = origin  # (a late landing: the footprint it took)
+        else:
+            self.origins.append(origin)
         self.since = t
         return True
 
     def phase(self, x_hip: float) -> tuple[int, float, float]:
         """(step, phase time [s], stance origin [m]) of the reference at hip position x."""
         s = self.plan.phase_time(x_hip - self.origin)
-        if self.reference_step < self.step and s >= self.plan.T:
+        if s >= self.plan.T and self.reference_step <= self.step:
+            if self.reference_step == self.step:  # late: the planned footprint for now
+                self.origins.append(self.origin + self.plan.d)
             self.reference_step += 1
             s = self.plan.phase_time(x_hip - self.origin)
         return self.reference_step, s, self.origin
@@ -307,7 +319,10 @@ class _Walk:
             k = int(self.t // plan.T)
             return plan.at(k, self.t - k * plan.T, k * plan.d)
         step, s, origin = self.tracker.phase(self.q[0])
-        return plan.at(step, s, origin)
+        ref = plan.at(step, s, origin)
+        if self.tracker.late:  # the stance foot of the reference is still to land
+            ref = replace(ref, landing=plan.landing_point(step - 1))
+        return ref
 
     def tick(self) -> None:
         """Control, then advance the dynamics by dt."""
@@ -358,10 +373,12 @@ class _Walk:
                 self._segment(kin, sol.feet, sol.forces, sol.v_plus, tau, remaining)
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
-            if h > 0.0:  # (the contacts decided afresh: a short step needs other forces)
+            if h >= MIN_SEGMENT:  # (the contacts decided afresh: a short step needs other forces)
                 part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
                 self._note(part.events)
                 self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
+            elif h > 0.0:  # (too short for forces: the state drifts there, then the impact)
+                self.q, self.t, self.feet = self.q + h * self.v, self.t + h, sol.feet
             else:
                 self.feet = sol.feet
             self._impact()

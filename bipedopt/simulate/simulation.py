@@ -358,31 +358,45 @@ class _Walk:
             if remaining <= 1e-12:
                 return
             kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
-            sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu)
-            resting = self._resting(kin, self._crossing(sol, remaining))
-            if resting:
-                sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
-                                 touching=[POINTS[i] for i in resting])
-            self._note(sol.events)
-            crossing = [i for i in self._crossing(sol, remaining) if i not in resting]
-            if crossing and k == MAX_SEGMENTS - 1:
-                sol = solve_step(self.robot, kin, self.feet, tau, remaining, self.mu,
-                                 touching=[POINTS[i] for i in crossing + resting])
-                crossing = []
+            sol, crossing = self._step(kin, tau, remaining, last=k == MAX_SEGMENTS - 1)
             if not crossing:
+                self._note(sol.events)
                 self._segment(kin, sol.feet, sol.forces, sol.v_plus, tau, remaining)
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
-            if h >= MIN_SEGMENT:  # (the contacts decided afresh: a short step needs other forces)
-                part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
-                self._note(part.events)
-                self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
-            elif h > 0.0:  # (too short for forces: the state drifts there, then the impact)
-                self.q, self.t, self.feet = self.q + h * self.v, self.t + h, sol.feet
-            else:
-                self.feet = sol.feet
+            self._before_touchdown(kin, sol, tau, h)
             self._impact()
             remaining -= h
+
+    def _step(self, kin, tau, h: float, last: bool):
+        """The step of length h and the points that would cross the ground in it.
+
+        Points at the ground that do not approach it are held as contacts at rest
+        (``touching``); in the last segment a tick allows, so is every crossing point.
+        """
+        sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
+        resting = self._resting(kin, self._crossing(sol, h))
+        if resting:
+            sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
+                             touching=[POINTS[i] for i in resting])
+        crossing = [i for i in self._crossing(sol, h) if i not in resting]
+        if crossing and last:
+            sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
+                             touching=[POINTS[i] for i in crossing + resting])
+            crossing = []
+        return sol, crossing
+
+    def _before_touchdown(self, kin, sol, tau, h: float) -> None:
+        """Advance to a touch-down h [s] ahead, its contacts decided afresh for that length.
+
+        Shorter than :data:`MIN_SEGMENT`, the state only drifts there at its velocity.
+        """
+        if h >= MIN_SEGMENT:
+            part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
+            self._note(part.events)
+            self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
+        else:
+            self.q, self.t, self.feet = self.q + h * self.v, self.t + h, sol.feet
 
     def _open(self, feet) -> np.ndarray:
         closed = {(f.side, p) for f in feet for p in f.points}
@@ -412,20 +426,12 @@ class _Walk:
         :data:`~bipedopt.simulate.contact.TOUCH_TOL` above the ground (or theta is known
         to 1e-12).
         """
-        def lowest(theta):
-            if theta == 0.0:
-                q = self.q
-            else:
-                v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu)
-                q = self.q + theta * h * v_plus
-            return heights(self.robot, self.data, q, self.world.ground)[crossing].min()
-
         lo, hi = 0.0, 1.0
-        if lowest(0.0) <= TOUCH_TOL:
+        if self._lowest(kin, sol, tau, h, crossing, 0.0) <= TOUCH_TOL:
             return 0.0
         while hi - lo > 1e-12:
             mid = 0.5 * (lo + hi)
-            z = lowest(mid)
+            z = self._lowest(kin, sol, tau, h, crossing, mid)
             if z < 0.0:
                 hi = mid
             else:
@@ -433,6 +439,14 @@ class _Walk:
                 if z <= TOUCH_TOL:
                     break
         return lo
+
+    def _lowest(self, kin, sol, tau, h: float, crossing, theta: float) -> float:
+        """The lowest crossing point's height [m] after the fraction theta of the step."""
+        q = self.q
+        if theta > 0.0:
+            v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu)
+            q = self.q + theta * h * v_plus
+        return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
     def _impact(self) -> None:
         """Close the points at the ground and apply the impact (KKT impulse form)."""

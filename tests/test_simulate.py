@@ -195,3 +195,25 @@ def test_cli_rejects_a_malformed_push(capsys):
         main(["simulate", str(FLAT_FOOT), "--push", "5"])
     assert exit_info.value.code == 2
     assert "IMPULSE@TIME" in capsys.readouterr().err
+
+
+def test_push_speeds_the_hip_up(walk, flat_foot):
+    """A forward push on the trunk at 0.1 s: recorded, and the hip is faster just after."""
+    from bipedopt.simulate import Push
+
+    pushed = simulate(flat_foot, steps=1, disturbances=[Push(3.0, 0.1)])
+    (event,) = pushed.events_of("push")
+    assert 0.099 <= event.time <= 0.1
+    i = int(np.searchsorted(pushed.t, 0.1005))
+    assert pushed.t[i] == pytest.approx(walk.t[i])
+    assert pushed.v[i, 0] > walk.v[i, 0] + 0.02  # 3 N.s on about 45 kg: ~0.07 m/s
+
+
+def test_mass_scale_scales_the_simulated_robot_only(flat_foot):
+    """MassScale(1.1): the simulated model weighs 10 % more; the plan's robot is untouched."""
+    from bipedopt.simulate.disturbances import MassScale, apply_disturbances
+
+    mass = flat_foot.robot.total_mass
+    world = apply_disturbances(flat_foot.robot, [MassScale(1.1)])
+    assert world.robot.total_mass == pytest.approx(1.1 * mass, rel=1e-12)
+    assert flat_foot.robot.total_mass == mass

@@ -96,8 +96,8 @@ def test_qp_walks_the_flat_foot_gait(walk, flat_foot):
     assert walk.events_of("impact") and walk.events_of("liftoff")
 
 
-@pytest.mark.xfail(strict=True, reason="heel-toe 0.9 m/s: the grazing heel landing of the "
-                   "plan ends in contact chatter and a fall after the first step")
+@pytest.mark.xfail(strict=True, reason="heel-toe 0.9 m/s walks, but its late heel landings "
+                   "leave a tracking error of about 0.036 rad after the first step")
 def test_qp_walks_the_heel_toe_gait():
     """Heel-toe at 0.9 m/s: two steps, tracking within 0.02 rad after the first, in limits."""
     sol = bipedopt.load_solution(HEEL_TOE)

@@ -49,7 +49,7 @@ LANDING_SPEED = 0.05
 """[m/s] the descent speed the landing task asks of the swing foot's landing point."""
 LANDING_GAIN = 60.0
 """[1/s] the landing task's velocity gain."""
-LANDING_WEIGHT = 10.0
+LANDING_WEIGHT = 30.0
 """Weight of the landing task [(rad/s^2)^2 / (m/s^2)^2] against the joint tracking."""
 EPS_ABS = 1e-8
 """ProxSuite's absolute accuracy [N, N.m, rad/s^2]."""
@@ -165,26 +165,28 @@ class QPController:
                 np.concatenate(drift) if drift else np.zeros(0), _block_diag(cones))
 
     def _landing_task(self, q, v, landing, H, g) -> None:
-        r"""Add the landing task to the cost (in place): the landing point's descent.
+        r"""Add the landing task to the cost (in place): the landing point's approach.
 
         .. math::
 
-            \tfrac{w}{2} (j a + \dot j v - k (-v_{down} - j v))^2
+            \tfrac{w}{2} \| J_p a + \dot J_p v - k (v_{land} - J_p v) \|^2,
+            \qquad v_{land} = (0, -v_{down}),
 
-        with j the point's vertical Jacobian row: a swing foot not down when the plan has
-        landed (:attr:`~bipedopt.simulate.reference.Reference.landing`) descends at
-        :data:`LANDING_SPEED` (the plan's own approach slows to zero at the ground,
-        which a foot slightly behind it would never reach).
+        with J_p the point's (x, z) Jacobian rows. Near the planned landing
+        (:attr:`~bipedopt.simulate.reference.Reference.landing`) a swing foot not yet down
+        stops moving along the ground and descends at :data:`LANDING_SPEED`: the plan's
+        own approach slows to zero velocity at the ground, so a foot a little behind it
+        would never land, and one a little ahead would land moving along the ground.
         """
         model, data = self.robot.model, self.data
         side, role = landing
         fid = self.robot.frame_ids[side][role]
-        j = pin.getFrameJacobian(model, data, fid, _LWA)[2]  # (data: this tick's terms)
-        jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[2]
-        target = LANDING_GAIN * (-LANDING_SPEED - j @ v) - jdot_v
+        J = pin.getFrameJacobian(model, data, fid, _LWA)[[0, 2]]  # (data: this tick's terms)
+        jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[[0, 2]]
+        target = LANDING_GAIN * (np.array([0.0, -LANDING_SPEED]) - J @ v) - jdot_v
         nv = self.nv
-        H[:nv, :nv] += LANDING_WEIGHT * np.outer(j, j)
-        g[:nv] -= LANDING_WEIGHT * j * target
+        H[:nv, :nv] += LANDING_WEIGHT * J.T @ J
+        g[:nv] -= LANDING_WEIGHT * J.T @ target
 
     def _force_map(self, contact, slide: int) -> np.ndarray:
         """T with wrench = T lambda: identity sticking; sliding, f_x = slide mu f_z."""

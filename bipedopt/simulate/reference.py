@@ -41,7 +41,7 @@ class Reference:
         support: side -> foot points the plan has on the ground (the side's set is empty
             for a swinging foot).
         landing: (side, frame role) of the swing foot's landing point once the plan is
-            within :data:`LANDING_WINDOW` of the landing, else None.
+            within :data:`LANDING_WINDOW` of the landing (or past it), else None.
     """
 
     step: int
@@ -55,12 +55,13 @@ class Reference:
     landing: tuple[str, str] | None = None
 
 
-LANDING_WINDOW = 0.0
-"""[s] before the planned landing from which the controller drives a swing foot that is
-not down yet to the ground (:mod:`bipedopt.simulate.controller`): the plan lands with
-(almost) zero velocity, so a foot a little behind it would never reach the ground. Zero:
-only a late foot is driven down; driving it down earlier makes it land early, moving
-along the ground (a scuff)."""
+LANDING_WINDOW = {"heel": 0.005, "sole": 0.0}
+"""[s] before the planned landing, by landing point, from which the controller drives a
+swing foot that is not down yet onto the ground (the landing task of
+:mod:`bipedopt.simulate.controller`); at 0 only a foot late for the landing. The plan's
+last milliseconds are where its foot slows to rest at the ground: driving it down much
+earlier makes it land early; a heel landing (the foot pitched, the heel the only point
+near the ground) is driven for the last 5 ms, a flat landing only when late."""
 
 
 class PlannedGait:
@@ -171,7 +172,9 @@ class PlannedGait:
                   for key in ("q", "v", "a", "tau")}
         values["q"] = values["q"].copy()
         values["q"][0] += origin
-        landing = self.landing_point(step) if time >= self.T - LANDING_WINDOW else None
+        landing = self.landing_point(step)
+        if time < self.T - LANDING_WINDOW[landing[1]]:
+            landing = None
         return Reference(step, time, phase, values["q"], values["v"], values["a"],
                          values["tau"], self.support(step, phase), landing)
 

@@ -35,10 +35,11 @@ from bipedopt.dynamics.contact import ContactSet, contact_set
 from bipedopt.dynamics.distribution import distribution_constraints
 from bipedopt.simulate.contact import symmetric
 
-KP = 900.0
-"""Proportional gain [1/s^2] on every coordinate: a natural frequency of 30 rad/s."""
-KD = 60.0
-"""Derivative gain [1/s]: critical damping (2 x 30 rad/s)."""
+KP = 2500.0
+"""Proportional gain [1/s^2] on every coordinate: a natural frequency of 50 rad/s (a
+twentieth of the 1 kHz control rate)."""
+KD = 100.0
+"""Derivative gain [1/s]: critical damping (2 x 50 rad/s)."""
 TORQUE_WEIGHT = 1e-4
 """w_Gamma [(rad/s^2)^2 / (N.m)^2]: a torque 10 N.m from the plan costs as much as an
 acceleration 0.1 rad/s^2 from a*: the plan's torques break ties (the double-support

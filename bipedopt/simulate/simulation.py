@@ -51,6 +51,9 @@ FALL_RULES = (f"hip below {HIP_FRACTION:.0%} of the plan's lowest hip height",
               f"tracking error above {TRACKING_BOUND} rad",
               f"no step walked in {STEP_TIMEOUT:g} step durations")
 CONTROLLERS = ("qp", "open-loop")
+CLEARANCE = 1e-3
+"""[m] a point whose first-order height at the end of a step exceeds this cannot cross the
+ground in it (a step's second-order motion is microns)."""
 MIN_SEGMENT = 1e-6
 """[s] a part of a tick before a touch-down shorter than this is not a step of its own:
 its forces (impulse / length) would be impulses, the velocity mismatch of the held
@@ -375,11 +378,11 @@ class _Walk:
         (``touching``); in the last segment a tick allows, so is every crossing point.
         """
         sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
-        resting = self._resting(kin, self._crossing(sol, h))
+        resting = self._resting(kin, self._crossing(kin, sol, h))
         if resting:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in resting])
-        crossing = [i for i in self._crossing(sol, h) if i not in resting]
+        crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
         if crossing and last:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in crossing + resting])
@@ -402,10 +405,23 @@ class _Walk:
         closed = {(f.side, p) for f in feet for p in f.points}
         return np.array([p not in closed for p in POINTS])
 
-    def _crossing(self, sol, h) -> list[int]:
-        """Points off the ground that end the step below it."""
+    def _crossing(self, kin, sol, h) -> list[int]:
+        """Points off the ground that end the step below it.
+
+        Points whose first-order end height ``z + h J_z v+`` clears the ground by
+        :data:`CLEARANCE` are not looked at further (the second-order term is below
+        h^2 |a| / 2, microns); the others' end heights are computed exactly.
+        """
+        open_points = np.flatnonzero(self._open(sol.feet))
+        near = []
+        for k in open_points:
+            pos, _, J = kin.frames[self.robot.frame_ids[POINTS[k][0]][POINTS[k][1]]]
+            if pos[2] - self.world.ground(pos[0]) + h * (J[2] @ sol.v_plus) < CLEARANCE:
+                near.append(k)
+        if not near:
+            return []
         z = heights(self.robot, self.data, self.q + h * sol.v_plus, self.world.ground)
-        return [k for k in np.flatnonzero(self._open(sol.feet)) if z[k] < 0.0]
+        return [k for k in near if z[k] < 0.0]
 
     def _resting(self, kin, crossing) -> list[int]:
         """Of the crossing points, those at the ground that do not approach it (no impact)."""

@@ -229,3 +229,32 @@ def test_mass_scale_scales_the_simulated_robot_only(flat_foot):
     world = apply_disturbances(flat_foot.robot, [MassScale(1.1)])
     assert world.robot.total_mass == pytest.approx(1.1 * mass, rel=1e-12)
     assert flat_foot.robot.total_mass == mass
+
+
+def test_ground_step_is_walked_onto(flat_foot):
+    """A 2 mm step up under the landing foot: it lands on the higher ground, none sinks."""
+    from bipedopt.simulate import GroundStep
+
+    step = GroundStep(x=0.15, height=0.002)  # (between the stance toe and the landing heel)
+    sim = simulate(flat_foot, steps=1, disturbances=[step])
+    assert sim.steps_completed == 1
+    positions = np.array([_points(flat_foot.robot, q) for q in sim.q])  # (N, 4, 2)
+    ground = np.where(positions[:, :, 0] >= step.x, step.height, 0.0)
+    assert (positions[:, :, 1] - ground).min() > -1e-5
+    assert sim.events_of("step")[0].side == "right"
+    right = [k for k, p in enumerate(POINTS) if p[0] == "right"]
+    clearance = positions[-1, right, 1] - step.height  # (the last tick ends at the landing)
+    assert clearance.min() < 1e-3
+
+
+def test_sensor_noise_is_seeded(flat_foot):
+    """The same seed gives the same walk (to rounding), another seed another one."""
+    from bipedopt.simulate import SensorNoise
+
+    def walk_with(seed):
+        sim = simulate(flat_foot, steps=1, disturbances=[SensorNoise(1e-4, 1e-3, seed)])
+        return sim.q[:200]
+
+    first = walk_with(1)
+    np.testing.assert_allclose(first, walk_with(1), rtol=0.0, atol=1e-9)
+    assert np.abs(first - walk_with(2)).max() > 1e-6

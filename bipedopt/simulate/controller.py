@@ -18,7 +18,10 @@ flat foot, the centre of pressure within the sole (the rows of
 :func:`bipedopt.dynamics.distribution.distribution_constraints`, eqs. (29), (31)); and
 ``|Gamma| <= Gamma_max`` (Table IV). The reference (q, v, a, Gamma) is the plan at the
 phase variable's time (:mod:`bipedopt.simulate.reference`). The contacts it holds are the
-ground contacts of the feet the plan has on the ground; a foot the plan lifts is let go.
+ground contacts of the feet the plan has on the ground, and of a swing foot that lands
+early; a foot the plan lifts is let go. A sliding contact is held along its normal, its
+friction force ``s mu f_z``. Near the planned landing a swing foot not yet down is driven
+onto the ground by a landing task in the cost (:meth:`QPController._landing_task`).
 
 :class:`OpenLoopController` applies the planned torques alone.
 """

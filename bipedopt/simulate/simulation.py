@@ -6,6 +6,12 @@ over the tick while the contact dynamics (:mod:`bipedopt.simulate.contact`) adva
 state, cut at every touch-down for its impact. The walk stops when the requested steps
 are walked (a step is walked when the swing foot touches the ground ahead of the stance
 foot) or when the robot falls (:data:`FALL_RULES`).
+
+The phase variable is the hip's x over the stance footprint; the reference moves on to
+the next step (legs swapped, eq. (7)) when it passes the plan's landing position, whether
+or not the swing foot is down (a foot that lands early stays held; one that lands late is
+driven down and its footprint taken as planned until it lands). The open-loop replay
+indexes the plan by the clock instead.
 """
 
 from __future__ import annotations

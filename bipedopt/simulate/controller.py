@@ -85,7 +85,7 @@ class OpenLoopController:
 
     name = "open-loop"
 
-    def __call__(self, q, v, reference, contacts) -> Command:
+    def __call__(self, q, v, reference, contacts, kin=None) -> Command:
         """The planned torques of ``reference``; the state is not looked at."""
         return Command(np.array(reference.tau, dtype=float), "open-loop")
 
@@ -113,20 +113,26 @@ class QPController:
         nv, na = robot.model.nv, len(robot.actuated_v)
         self.nv, self.na = nv, na
 
-    def __call__(self, q, v, reference, contacts) -> Command:
+    def __call__(self, q, v, reference, contacts, kin=None) -> Command:
         """Torques at state (q, v) tracking ``reference`` holding ``contacts``.
 
-        ``contacts``: (Contact, slide) pairs; a sliding contact (slide = +1 / -1: the
-        friction force along +x / -x) is held along its normal only, its tangential force
-        ``slide mu f_z``.
+        Args:
+            q: the configuration the controller sees.
+            v: the velocity it sees.
+            reference: the :class:`~bipedopt.simulate.reference.Reference`.
+            contacts: (Contact, slide) pairs; a sliding contact (slide = +1 / -1: the
+                friction force along +x / -x) is held along its normal only, its
+                tangential force ``slide mu f_z``.
+            kin: Pinocchio's terms of this very model at (q, v)
+                (:class:`~bipedopt.simulate.contact.Kinematics`), if already computed.
         """
         contacts = tuple((c, int(slide)) for c, slide in contacts)
-        M, nle, B, G, drift, C_lam = self._terms(q, v, contacts)
+        M, nle, B, G, drift, C_lam = self._terms(q, v, contacts, kin)
         a_star = (reference.a + self.kd * (reference.v - v) + self.kp * (reference.q - q))
         H, g, A, b, C, lo, up = self._qp(M, nle, B, G, drift, C_lam, a_star, reference.tau)
         if reference.landing is not None and reference.landing[0] not in {
                 c.side for c, _ in contacts}:
-            self._landing_task(q, v, reference.landing, H, g)
+            self._landing_task(v, reference.landing, H, g, kin)
         solver, fresh = self._solver(contacts, H.shape[0], A.shape[0], C.shape[0])
         if fresh:  # (small, scaled QPs: no equilibration, as the distribution QP)
             solver.init(H, g, A, b, C, lo, up, compute_preconditioner=False)
@@ -143,15 +149,18 @@ class QPController:
         status = "solved" if info.status == _SOLVED else info.status.name
         return Command(tau, status, int(info.iter))
 
-    def _terms(self, q, v, contacts):
+    def _terms(self, q, v, contacts, kin=None):
         """M, n(q, v) and per contact its force map B, rows G, drift G-dot v, cone rows."""
         model, data, robot = self.robot.model, self.data, self.robot
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        M = symmetric(pin.crba(model, data, q))
-        nle = pin.nonLinearEffects(model, data, q, v).copy()
+        if kin is None:
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            M = symmetric(pin.crba(model, data, q))
+            nle = pin.nonLinearEffects(model, data, q, v).copy()
+        else:
+            M, nle = kin.M, kin.nle
         fids = [robot.frame_ids[c.side][c.role] for c, _ in contacts]
-        jacobians = [pin.getFrameJacobian(model, data, fid, _LWA)[_ROWS[c.kind]]
+        jacobians = [self._jacobian(fid, kin)[_ROWS[c.kind]]
                      for fid, (c, _) in zip(fids, contacts, strict=True)]
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
         B, G, drift, cones = [], [], [], []
@@ -168,7 +177,13 @@ class QPController:
                 np.vstack(G) if G else np.zeros((0, nv)),
                 np.concatenate(drift) if drift else np.zeros(0), _block_diag(cones))
 
-    def _landing_task(self, q, v, landing, H, g) -> None:
+    def _jacobian(self, fid: int, kin=None) -> np.ndarray:
+        """The frame's 6 x nv Jacobian in world axes (from ``kin``, or this tick's data)."""
+        if kin is not None:
+            return kin.frames[fid][2]
+        return pin.getFrameJacobian(self.robot.model, self.data, fid, _LWA)
+
+    def _landing_task(self, v, landing, H, g, kin=None) -> None:
         r"""Add the landing task to the cost (in place): the landing point's approach.
 
         .. math::
@@ -185,7 +200,7 @@ class QPController:
         model, data = self.robot.model, self.data
         side, role = landing
         fid = self.robot.frame_ids[side][role]
-        J = pin.getFrameJacobian(model, data, fid, _LWA)[[0, 2]]  # (data: this tick's terms)
+        J = self._jacobian(fid, kin)[[0, 2]]
         jdot_v = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[[0, 2]]
         target = LANDING_GAIN * (np.array([0.0, -LANDING_SPEED]) - J @ v) - jdot_v
         nv = self.nv

@@ -338,11 +338,14 @@ class _Walk:
         ref = self.reference()
         q_seen, v_seen = self.world.sense(self.q, self.v)
         held = [(f.contact, f.slide) for f in self.feet if self._holds(f.side, ref)]
-        command = self.controller(q_seen, v_seen, ref, held)
+        kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
+        # the controller shares Pinocchio's terms when it sees the true state of its model
+        shared = q_seen is self.q and getattr(self.controller, "robot", None) is self.robot
+        command = self.controller(q_seen, v_seen, ref, held, kin if shared else None)
         if command.status not in ("solved", "open-loop"):
             self.qp_failures += 1
         self.context = (ref, self._tracking_error(ref))
-        self.advance(command.tau)
+        self.advance(command.tau, kin)
 
     def _holds(self, side: str, ref) -> bool:
         """Whether the controller holds the contact of a foot on the ground.
@@ -360,13 +363,17 @@ class _Walk:
         act = self.robot.actuated_v
         return float(np.max(np.abs(self.q[act] - ref.q[act])))
 
-    def advance(self, tau) -> None:
-        """Advance by dt under ``tau``, cutting the tick at touch-downs for their impacts."""
+    def advance(self, tau, kin=None) -> None:
+        """Advance by dt under ``tau``, cutting the tick at touch-downs for their impacts.
+
+        ``kin``: Pinocchio's terms at the tick's start, if computed.
+        """
         remaining = self.dt
         for k in range(MAX_SEGMENTS):
             if remaining <= 1e-12:
                 return
-            kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
+            if kin is None or k > 0:
+                kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
             sol, crossing = self._step(kin, tau, remaining, last=k == MAX_SEGMENTS - 1)
             if not crossing:
                 self._note(sol.events)
@@ -590,7 +597,9 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
         dt: control period and time step [s] (semi-implicit Euler, module
             :mod:`bipedopt.simulate.contact`).
         controller: ``"qp"`` (:class:`~bipedopt.simulate.controller.QPController`),
-            ``"open-loop"`` (the planned torques) or a controller object.
+            ``"open-loop"`` (the planned torques) or a controller object: a ``name`` and
+            ``__call__(q, v, reference, contacts, kin)`` returning a
+            :class:`~bipedopt.simulate.controller.Command`, as those two.
         disturbances: :mod:`bipedopt.simulate.disturbances` objects (push, mass scale,
             sensor noise, ground step).
 

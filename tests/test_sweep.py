@@ -774,3 +774,15 @@ def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):
     assert calls[3]["options"].problem == replace(SolveOptions().problem, lift_dynamics=True)
 
 
+
+
+def test_the_progress_line_counts_the_listed_speeds_and_the_bisection_apart(capsys):
+    """15 listed speeds; bisecting both range ends of [LOW, HIGH] to 0.005 from 0.05
+    intervals adds 4 speeds per end (0.05 / 2^4 < 0.005): the last line counts 15/15
+    listed speeds and the 8 bisection speeds apart (never more done than listed)."""
+    res = sweep_speeds("heel-toe", SPEEDS, resolution=0.005, solver=fake_solver,
+                       progress=True, chain_length=6, relax=False)
+    extra = len(res.points) - len(SPEEDS)
+    assert extra == 8
+    last = capsys.readouterr().err.strip().split("\r")[-1]
+    assert last.startswith(f"heel-toe: {len(SPEEDS)}/{len(SPEEDS)} speeds (+{extra} bisection)")

@@ -343,10 +343,16 @@ def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
 
 
 class _Progress:
-    """The progress line on stderr: points done, feasible, the stage, elapsed, time left."""
+    """The progress line on stderr: speeds done, feasible, the stage, elapsed, time left.
 
-    def __init__(self, total: int, enabled: bool, gait: str):
-        self.total, self.enabled, self.gait = total, enabled, gait
+    It counts the speeds of the list (``speeds``), which the sweep solves whatever
+    happens, out of their number; the speeds bisection adds between them are counted
+    apart, as their number is known only when the range ends are.
+    """
+
+    def __init__(self, speeds, enabled: bool, gait: str):
+        self.grid = {round(float(v), 9) for v in speeds}
+        self.total, self.enabled, self.gait = len(self.grid), enabled, gait
         self.start = time.perf_counter()
         self.stage = ""  # e.g. "relaxation round 2" (the chains: none)
 
@@ -354,12 +360,14 @@ class _Progress:
         """Redraw the line for ``points`` (nothing if disabled)."""
         if not self.enabled:
             return
-        n = len(points)
+        on_grid = [p for p in points if round(p.speed, 9) in self.grid]
+        n, extra = len(on_grid), len(points) - len(on_grid)
         feasible = sum(p.status == "optimal" for p in points)
         elapsed = time.perf_counter() - self.start
         eta = elapsed / n * max(self.total - n, 0) if n else math.nan
         stage = f", {self.stage}" if self.stage else ""
-        print(f"\r{self.gait}: {n}/{self.total} points, {feasible} feasible{stage}, "
+        bisected = f" (+{extra} bisection)" if extra else ""
+        print(f"\r{self.gait}: {n}/{self.total} speeds{bisected}, {feasible} feasible{stage}, "
               f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s   ", end="", file=sys.stderr,
               flush=True)
 
@@ -580,7 +588,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     own = _local_pool(jobs) if executor is None and jobs and jobs > 1 else None
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
     sweep = _Sweep(g, chains, resolution, relax, own if own is not None else executor,
-                   _Progress(len(speeds), progress, g), knots, robot, out, solver)
+                   _Progress(speeds, progress, g), knots, robot, out, solver)
     try:
         return sweep.run()
     except KeyboardInterrupt:

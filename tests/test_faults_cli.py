@@ -238,6 +238,7 @@ def wait_closed(port: int, seconds: float = 5.0) -> bool:
     return True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 0), (signal.SIGTERM, 143),
                                            (signal.SIGHUP, 129)])
 def test_play_listens_on_loopback_only_and_stops_its_server_on_a_signal(sig, code):
@@ -257,6 +258,7 @@ def test_play_listens_on_loopback_only_and_stops_its_server_on_a_signal(sig, cod
         s.connect(("127.0.0.1", port))
 
 
+@pytest.mark.slow
 def test_the_server_stops_when_play_is_killed():
     """SIGKILL runs no handler: the server sees its parent gone and stops by itself."""
     port = free_port()
@@ -266,6 +268,7 @@ def test_the_server_stops_when_play_is_killed():
     assert wait_closed(port, 5.0), f"port {port} still open after SIGKILL of play"
 
 
+@pytest.mark.slow
 def test_play_on_another_host_warns_in_one_line():
     port = free_port()
     proc = start_play(port, "--host", "0.0.0.0")

@@ -209,6 +209,7 @@ def test_cli_rejects_a_malformed_push(capsys):
     assert "IMPULSE@TIME" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_push_speeds_the_hip_up(walk, flat_foot):
     """A forward push on the trunk at 0.1 s: recorded, and the hip is faster just after."""
     from bipedopt.simulate import Push
@@ -247,6 +248,7 @@ def test_ground_step_is_walked_onto(flat_foot):
     assert clearance.min() < 1e-3
 
 
+@pytest.mark.slow
 def test_sensor_noise_is_seeded(flat_foot):
     """The same seed gives the same walk (to rounding), another seed another one."""
     from bipedopt.simulate import SensorNoise

@@ -285,14 +285,18 @@ def _take_lock(lock: Path) -> bool:
 
 
 def compiling(name: str) -> bool:
-    """Whether kernel ``name`` is being compiled: locked, neither compiled nor failed.
+    """Whether kernel ``name`` is being compiled: its lock is held and not stale.
 
-    The compiler removes the lock only after writing the kernel's record or its
-    ``.failed`` marker, so a kernel without a lock and without a record is not compiling.
+    The compiler removes its lock last, after the kernel's record or ``.failed`` marker
+    and its temporary files: until then it is still at work (a caller waiting for it
+    would find its files half cleaned up). A lock older than :data:`STALE_LOCK` is a
+    dead compiler's, and a kernel without a lock is not compiling.
     """
-    folder = cache_dir()
-    return (folder / f"{name}.lock").exists() and not any(
-        (folder / f"{name}{e}").exists() for e in (".done", ".failed"))
+    try:
+        age = time.time() - (cache_dir() / f"{name}.lock").stat().st_mtime
+    except OSError:  # (no lock, or no readable cache)
+        return False
+    return age < STALE_LOCK
 
 
 def compiler() -> str | None:

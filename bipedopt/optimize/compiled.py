@@ -398,8 +398,11 @@ def _compile(name: str) -> None:
                           "".join(f"{attr} {status}\n" for attr, status in
                                   zip(ATTRIBUTES, record, strict=True)).encode())
     except Exception:  # noqa: BLE001 -- any failure: the virtual machine stays in use
+        # (a concurrent compiler that finished first removed the signature this one
+        # reads: its record stands, and this failure is none)
         try:
-            (folder / f"{name}.failed").touch()
+            if not (folder / f"{name}.done").exists():
+                (folder / f"{name}.failed").touch()
         except OSError:
             pass
     finally:

@@ -236,6 +236,14 @@ def time_workers(v: float, jobs: int, gait: str = "heel-toe") -> None:
               f"{time.perf_counter() - t:.1f} s ({sol.status}, {sol.cost:.1f})", flush=True)
 
 
+def print_missed(missed: list[str], t_all: float) -> None:
+    """The run's time and every missed target, one line each."""
+    print(f"\n{time.perf_counter() - t_all:.0f} s in all; "
+          + ("every target met" if not missed else f"{len(missed)} targets missed:"))
+    for line in missed:
+        print("  " + line)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2)
@@ -257,11 +265,7 @@ def main() -> None:
     speeds = QUICK if args.quick else SPEEDS
     t_all = time.perf_counter()
     if args.robustness_only:
-        missed = robustness(args.jobs, args.seeds, args.robust_step)
-        print(f"\n{time.perf_counter() - t_all:.0f} s; "
-              + ("every target met" if not missed else f"{len(missed)} targets missed:"))
-        for line in missed:
-            print("  " + line)
+        print_missed(robustness(args.jobs, args.seeds, args.robust_step), t_all)
         return
     paths: dict[str, dict] = {}
     if args.sweep:
@@ -285,10 +289,7 @@ def main() -> None:
         time_workers(args.time_workers, args.jobs)
     if not args.no_robustness:
         missed += robustness(args.jobs, args.seeds, args.robust_step)
-    print(f"\n{time.perf_counter() - t_all:.0f} s in all; "
-          + ("every target met" if not missed else f"{len(missed)} targets missed:"))
-    for line in missed:
-        print("  " + line)
+    print_missed(missed, t_all)
 
 
 if __name__ == "__main__":

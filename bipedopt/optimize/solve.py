@@ -597,7 +597,16 @@ def _inherit_samples(options: ProblemOptions, guess, gait, knots) -> ProblemOpti
         return options
     if guess.knots != knots:
         return options
-    added = tuple(tuple(p) for p in guess.problem_options.extra_samples)
+    return with_samples_of(options, [guess])
+
+
+def with_samples_of(options: ProblemOptions, solutions) -> ProblemOptions:
+    """``options`` with the samples certification added to each of ``solutions``.
+
+    The solutions are of the same gait and knots; the samples follow ``options``' own,
+    each once, in order.
+    """
+    added = [tuple(p) for sol in solutions for p in sol.problem_options.extra_samples]
     extra = tuple(dict.fromkeys((*options.extra_samples, *added)))
     return replace(options, extra_samples=extra)
 

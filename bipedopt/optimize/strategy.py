@@ -48,6 +48,7 @@ from bipedopt.optimize.solve import (
     check_robot_and_options,
     check_speed,
     solve_from,
+    with_samples_of,
 )
 from bipedopt.optimize.starts import StartSpec, resolve_starts
 from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
@@ -175,9 +176,7 @@ def with_atlas_samples(options: SolveOptions | None, near: list[GaitSolution]):
     if not near:
         return options
     options = options or SolveOptions()
-    added = [tuple(p) for sol in near for p in sol.problem_options.extra_samples]
-    extra = tuple(dict.fromkeys((*options.problem.extra_samples, *added)))
-    return replace(options, problem=replace(options.problem, extra_samples=extra))
+    return replace(options, problem=with_samples_of(options.problem, near))
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:

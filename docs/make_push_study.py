@@ -5,7 +5,8 @@ Run:  python docs/make_push_study.py [--steps 8] [--resolution 0.25] [--out docs
 For each gait below, a horizontal impulse on the trunk at the hip (``Push``) is applied in
 the middle of the third step's single support; the push is recovered when the QP
 controller still walks all ``--steps`` steps. Per direction the magnitude is doubled from
-1 N.s until a push is not recovered, then bisected to ``--resolution`` N.s. Every
+1 N.s until a push is not recovered, then bisected to ``--resolution`` N.s; a gait that
+does not walk the steps unpushed recovers none (NaN). Every
 simulation is a row of ``push_runs.csv`` (kept: a rerun simulates only what is missing);
 the largest recovered pushes go to ``push_study.csv``.
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 from pathlib import Path
 
 import bipedopt
@@ -79,7 +81,12 @@ def _key(gait: str, speed: float, impulse: float) -> tuple:
 
 
 def largest_recovered(runs: Runs, sol, sign: float, steps: int, resolution: float) -> float:
-    """The largest push magnitude [N.s] along ``sign`` recovered, to ``resolution``."""
+    """The largest push magnitude [N.s] along ``sign`` recovered, to ``resolution``.
+
+    NaN when the gait does not walk the steps unpushed: no push is recovered then.
+    """
+    if not runs.recovered(sol, 0.0, steps):
+        return math.nan
     good, bad = 0.0, 1.0
     while bad <= LARGEST and runs.recovered(sol, sign * bad, steps):
         good, bad = bad, 2.0 * bad
@@ -108,8 +115,9 @@ def main() -> None:
         rows.append({"gait": sol.gait, "speed": f"{sol.speed:.2f}",
                      "push_time": f"{push_time(sol):.3f}", "forward": f"{forward:.2f}",
                      "backward": f"{backward:.2f}"})
-        print(f"{sol.gait} {sol.speed:.2f} m/s: forward {forward:.2f} N.s, "
-              f"backward {backward:.2f} N.s", flush=True)
+        outcome = ("falls unpushed" if math.isnan(forward) else
+                   f"forward {forward:.2f} N.s, backward {backward:.2f} N.s")
+        print(f"{sol.gait} {sol.speed:.2f} m/s: {outcome}", flush=True)
     with (args.out / "push_study.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()

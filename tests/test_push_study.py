@@ -5,6 +5,7 @@ the run store against a CSV written beforehand: a rerun reads it and simulates n
 """
 
 import importlib.util
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -22,7 +23,7 @@ def study():
 
 
 class Oracle:
-    """Recovers every push of magnitude below ``threshold`` along its sign."""
+    """Recovers every push of magnitude below ``threshold`` (none at all if it is 0)."""
 
     def __init__(self, threshold: float):
         self.threshold, self.asked = threshold, []
@@ -39,6 +40,12 @@ def test_the_search_brackets_the_threshold_to_the_resolution(study, threshold, s
     found = study.largest_recovered(oracle, None, sign, 8, 0.25)
     assert found < threshold <= found + 0.25
     assert all(a * sign >= 0 for a in oracle.asked)  # one direction only
+
+
+def test_a_gait_that_falls_unpushed_recovers_no_push(study):
+    oracle = Oracle(0.0)
+    assert math.isnan(study.largest_recovered(oracle, None, 1.0, 8, 0.25))
+    assert oracle.asked == [0.0]
 
 
 def test_a_push_beyond_the_largest_tried_is_reported_as_the_largest(study):

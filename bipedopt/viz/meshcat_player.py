@@ -292,8 +292,12 @@ class MeshcatPlayer:
 
     # -- scene ---------------------------------------------------------------------------
 
-    def setup_scene(self, camera: SideCamera) -> None:
-        """White background, ground plane, the side ``camera``, contact markers, forces."""
+    def setup_scene(self, camera: SideCamera, ground_y: tuple[float, float] = (-0.3, 0.3)
+                    ) -> None:
+        """White background, ground plane, the side ``camera``, contact markers, forces.
+
+        ``ground_y``: the ground plane's extent across the walking plane [m].
+        """
         import meshcat.geometry as mg
 
         v = self.viewer
@@ -304,9 +308,10 @@ class MeshcatPlayer:
         v["/Axes"].set_property("visible", False)
         half_width = camera.distance * math.tan(math.radians(camera.fov) / 2) * 2.5
         v[f"{ROOT}/ground"].set_object(
-            mg.Box([2 * half_width, 0.6, 0.02]),
+            mg.Box([2 * half_width, ground_y[1] - ground_y[0], 0.02]),
             mg.MeshLambertMaterial(color=_colour(GROUND_COLOUR)))
-        v[f"{ROOT}/ground"].set_transform(_translation([camera.centre[0], 0.0, -0.01]))
+        v[f"{ROOT}/ground"].set_transform(
+            _translation([camera.centre[0], (ground_y[0] + ground_y[1]) / 2, -0.01]))
         # meshcat's orbit camera always looks at the world origin: move the scene
         # (robot, ground, markers under /meshcat) so that the view's centre is there.
         # The camera sits at /Cameras/default/rotated/<object>, in three.js axes
@@ -324,9 +329,13 @@ class MeshcatPlayer:
                 bar.set_transform(_translation([0.0, 0.5, 0.0]))  # from 0 to 1 along y
         self._placed = True
 
-    def visual_poses(self, q) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        """(meshcat node, world pose 4 x 4, mesh scale) of each visual at ``q``."""
-        viz = self.viz
+    def visual_poses(self, q, viz=None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """(meshcat node, pose 4 x 4 in its parent, mesh scale) of each visual at ``q``.
+
+        ``viz``: the visualizer whose nodes are posed (default: the robot's, whose poses
+        are in the world).
+        """
+        viz = viz or self.viz
         pin.forwardKinematics(viz.model, viz.data, q)
         pin.updateGeometryPlacements(viz.model, viz.data, viz.visual_model, viz.visual_data)
         out = []
@@ -379,9 +388,8 @@ class MeshcatPlayer:
         points = self._prepare(traj)
         dt = 1.0 / fps
         start = time.perf_counter()
-        for i, q in enumerate(traj.q):
-            self.display(q, {s: points[s][i] for s in SIDES},
-                         {s: traj.foot_wrench[s][i] for s in SIDES})
+        for i in range(len(traj.q)):
+            self.show_frame(traj, i, points)
             delay = start + (i + 1) * dt - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
@@ -393,21 +401,30 @@ class MeshcatPlayer:
 
         points = points if points is not None else self._prepare(traj)
         anim = Animation(default_framerate=fps)
-        for i, q in enumerate(traj.q):
+        for i in range(len(traj.q)):
             with anim.at_frame(self.viewer, i) as frame:
-                for name, T, scale in self.visual_poses(q):
-                    frame[name].set_transform(T)
-                    if not np.allclose(scale, 1.0):
-                        frame[name].set_property("scale", "vector3", scale.tolist())
-                for side in SIDES:
-                    poses = self._contact_poses(points[side][i], traj.foot_wrench[side][i])
-                    for kind, (T, scale) in poses.items():
-                        if kind == "forces" and not self.forces:
-                            continue
-                        node = frame[f"{ROOT}/{kind}/{side}"]
-                        node.set_transform(T)
-                        node.set_property("scale", "vector3", scale)
+                self.animate_frame(frame, traj, i, points)
         return anim
+
+    def show_frame(self, traj: WalkTrajectory, i: int, points) -> None:
+        """Show frame i of ``traj`` live (``points``: side -> the CoP of every frame)."""
+        self.display(traj.q[i], {s: points[s][i] for s in SIDES},
+                     {s: traj.foot_wrench[s][i] for s in SIDES})
+
+    def animate_frame(self, frame, traj: WalkTrajectory, i: int, points) -> None:
+        """Key frame i of ``traj`` into an animation ``frame`` (robot, contacts, forces)."""
+        for name, T, scale in self.visual_poses(traj.q[i]):
+            frame[name].set_transform(T)
+            if not np.allclose(scale, 1.0):
+                frame[name].set_property("scale", "vector3", scale.tolist())
+        for side in SIDES:
+            poses = self._contact_poses(points[side][i], traj.foot_wrench[side][i])
+            for kind, (T, scale) in poses.items():
+                if kind == "forces" and not self.forces:
+                    continue
+                node = frame[f"{ROOT}/{kind}/{side}"]
+                node.set_transform(T)
+                node.set_property("scale", "vector3", scale)
 
     def static_html(self, traj: WalkTrajectory, fps: float = 30.0, *, autoplay: bool = True,
                     start_time: float | None = None, title: str = "") -> str:
@@ -518,12 +535,21 @@ def to_html(solution, path: str | Path, steps: int = 4, rate: float = 1.0, *,
     Returns:
         The path written.
     """
-    path = Path(path)
     traj = walk(solution, steps, fps, rate)
     with MeshcatPlayer(traj.robot, forces=forces, quiet=True) as player:
         player.setup_scene(SideCamera.for_walk(traj, _check_aspect(aspect)))
         html = player.static_html(traj, fps, autoplay=autoplay, start_time=start_time,
                                   title=_title(solution))
+    return write_page(path, html)
+
+
+def write_page(path: str | Path, html: str) -> Path:
+    """Write ``html`` to ``path`` (parent directories are created); return the path.
+
+    Raises:
+        ParameterError: the file cannot be written.
+    """
+    path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(html, encoding="utf-8")

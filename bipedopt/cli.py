@@ -559,6 +559,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
           f"(real-time factor {sim.real_time_factor:.2f})")
     if args.out:
         print(f"wrote {sim.save(args.out)}")
+    if args.html:
+        print(f"wrote {sim.to_html(args.html)}")
     return 0
 
 
@@ -585,6 +587,9 @@ def _add_simulate(commands: argparse._SubParsersAction,
                      help="scale every link's mass and inertia in the simulated robot (1)")
     sim.add_argument("--out", default=None, metavar="SIM.npz",
                      help="save the simulation")
+    sim.add_argument("--html", default=None, metavar="PAGE.html",
+                     help="write a self-contained HTML animation of the walk, the plan "
+                     "drawn beside it as a translucent ghost")
     sim.set_defaults(func=_cmd_simulate)
 
 

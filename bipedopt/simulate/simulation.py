@@ -129,6 +129,8 @@ class Simulation:
         qp_failures: ticks at which the QP did not solve.
         wall_time: seconds of computing; ``real_time_factor`` = simulated / wall.
         disturbances: their descriptions.
+        robot: the plan's :class:`~bipedopt.Biped` (the one drawn; a mass scale changes
+            the simulated robot's inertias, not its shape).
     """
 
     gait: str
@@ -158,6 +160,7 @@ class Simulation:
     qp_failures: int
     wall_time: float
     disturbances: list[str] = field(default_factory=list)
+    robot: object = field(default=None, repr=False)
 
     @property
     def duration(self) -> float:
@@ -185,6 +188,32 @@ class Simulation:
                 f"{self.steps_completed}/{self.steps_requested} steps, {outcome}, "
                 f"max tracking error after step 1 {self.max_tracking_error():.4f} rad)")
 
+    # -- seeing it ------------------------------------------------------------------------
+
+    def play(self, rate: float = 1.0, **kwargs):
+        """Play in meshcat beside the plan's ghost; see :func:`bipedopt.viz.play_simulation`."""
+        from bipedopt.viz import play_simulation
+
+        return play_simulation(self, rate, **kwargs)
+
+    def to_html(self, path: str | Path, rate: float = 1.0, **kwargs) -> Path:
+        """Write a page, the plan as a ghost; see :func:`bipedopt.viz.simulation_to_html`."""
+        from bipedopt.viz import simulation_to_html
+
+        return simulation_to_html(self, path, rate, **kwargs)
+
+    def plot_tracking_error(self, **kwargs):
+        """Tracking error against time; see :func:`bipedopt.viz.plot_tracking_error`."""
+        from bipedopt.viz import plot_tracking_error
+
+        return plot_tracking_error(self, **kwargs)
+
+    def plot_torques(self, fig=None):
+        """Torques against Table IV limits; see :func:`bipedopt.viz.plot_simulation_torques`."""
+        from bipedopt.viz import plot_simulation_torques
+
+        return plot_simulation_torques(self, fig)
+
     # -- persistence ----------------------------------------------------------------------
 
     ARRAYS = ("t", "h", "q", "v", "a", "tau", "closed", "sliding", "step", "phase_time",
@@ -192,6 +221,8 @@ class Simulation:
 
     def save(self, path: str | Path) -> Path:
         """Save to a ``.npz`` file, written to a temporary file then renamed into place."""
+        from bipedopt.solution import _robot_meta
+
         path = Path(path)
         meta = {"format": FORMAT, "gait": self.gait, "speed": self.speed,
                 "controller": self.controller, "dt": self.dt,
@@ -199,7 +230,7 @@ class Simulation:
                 "steps_completed": self.steps_completed, "fell": self.fell,
                 "fell_reason": self.fell_reason, "fell_time": self.fell_time,
                 "qp_failures": self.qp_failures, "wall_time": self.wall_time,
-                "disturbances": self.disturbances,
+                "disturbances": self.disturbances, "robot": _robot_meta(self.robot),
                 "events": [e.to_json() for e in self.events]}
         arrays = {name: getattr(self, name) for name in self.ARRAYS}
         arrays |= {f"wrench_{s}": w for s, w in self.wrench.items()}
@@ -221,6 +252,8 @@ def load_simulation(path: str | Path) -> Simulation:
         ParameterError: the file does not exist.
         SolutionFileError: it is not a saved simulation.
     """
+    from bipedopt.solution import _robot_from_meta
+
     path = Path(path)
     if not path.is_file():
         raise ParameterError("path", str(path), "an existing file saved by Simulation.save")
@@ -237,6 +270,7 @@ def load_simulation(path: str | Path) -> Simulation:
     events = [Event(**{**e, "impulse": {k: np.array(v) for k, v in e["impulse"].items()}})
               for e in meta.pop("events")]
     meta.pop("format")
+    meta["robot"] = _robot_from_meta(meta.get("robot", {}))
     return Simulation(**meta, **{k: arrays[k] for k in Simulation.ARRAYS},
                       wrench={s: arrays[f"wrench_{s}"] for s in SIDES},
                       limit_use={k: arrays[f"limit_use_{k}"] for k in ("torque", "power")},
@@ -644,7 +678,7 @@ def _result(sol, walk: _Walk, steps: int, wall: float) -> Simulation:
         steps_completed=walk.tracker.step, fell=fell, fell_reason=walk.fell_reason,
         fell_time=walk.t if fell else math.nan, limit_use=limit_use,
         qp_failures=walk.qp_failures, wall_time=wall,
-        disturbances=[str(d) for d in walk.world.disturbances])
+        disturbances=[str(d) for d in walk.world.disturbances], robot=sol.robot)
 
 
 __all__ = ["FALL_RULES", "Event", "Simulation", "load_simulation", "simulate"]

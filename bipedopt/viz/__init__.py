@@ -8,6 +8,9 @@
   :func:`save_figures` to write them all;
 * :func:`plot_sweeps`, :func:`plot_sweep` -- Fig. 8, the criterion against speed of
   speed sweeps' results;
+* :func:`play_simulation`, :func:`simulation_to_html` -- a forward simulation
+  (:class:`~bipedopt.simulate.Simulation`) live or as a page, the plan drawn as a ghost
+  beside it; :func:`plot_tracking_error`, :func:`plot_simulation_torques` -- its figures;
 * :func:`screenshot` -- render a page with headless Chromium (tests, docs).
 """
 
@@ -23,12 +26,24 @@ from bipedopt.viz.plots import (
     sole_centre_of_pressure,
     stick_points,
 )
+from bipedopt.viz.simulation_page import (
+    SimulationPlayer,
+    play_simulation,
+    simulation_frames,
+    simulation_to_html,
+)
+from bipedopt.viz.simulation_plots import (
+    TRACKING_TARGET,
+    plot_simulation_torques,
+    plot_tracking_error,
+)
 from bipedopt.viz.sweep_plots import plot_sweep, plot_sweeps
 from bipedopt.viz.trajectory import WalkTrajectory, walk
 
 __all__ = [
-    "FIGURES", "MeshcatPlayer", "SideCamera", "ViewerError", "WalkTrajectory", "find_chromium",
-    "play", "plot_feet", "plot_reactions", "plot_stick", "plot_sweep", "plot_sweeps",
-    "plot_torques", "save_figures", "screenshot", "sole_centre_of_pressure", "stick_points",
-    "to_html", "walk",
+    "FIGURES", "TRACKING_TARGET", "MeshcatPlayer", "SideCamera", "SimulationPlayer",
+    "ViewerError", "WalkTrajectory", "find_chromium", "play", "play_simulation", "plot_feet",
+    "plot_reactions", "plot_simulation_torques", "plot_stick", "plot_sweep", "plot_sweeps",
+    "plot_torques", "plot_tracking_error", "save_figures", "screenshot", "simulation_frames",
+    "simulation_to_html", "sole_centre_of_pressure", "stick_points", "to_html", "walk",
 ]

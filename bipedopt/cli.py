@@ -4,7 +4,8 @@ Commands: ``optimize`` (solve one gait at one speed; optionally write the
 solution, an HTML animation and the figures), ``info [sol.npz]`` (the robot, or
 a saved solution), ``verify sol.npz`` (re-certify), ``plot sol.npz`` (the
 paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``),
-``simulate sol.npz`` (forward simulation under the QP controller or open loop),
+``simulate sol.npz`` (forward simulation under the QP controller or open loop; its
+page or meshcat playback beside the plan's ghost),
 ``sweep`` (speed sweeps, Fig. 8), ``compile`` (the NLP kernels, once per machine).
 
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
@@ -18,6 +19,7 @@ number (130, 143); a sweep keeps every finished point in its ``--out`` file.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import signal
@@ -279,12 +281,27 @@ def _cmd_play(args: argparse.Namespace) -> int:
         return 0
     from bipedopt.viz import play
 
+    return _serve(functools.partial(play, sol, steps=args.steps, rate=args.rate,
+                                    forces=not args.no_forces, open=args.open,
+                                    host=args.host, port=args.port), args.once)
+
+
+def _serve(start, once: bool) -> int:
+    """Play in meshcat with ``start()`` (it returns the player), then serve until Ctrl-C.
+
+    Ctrl-C, SIGTERM or SIGHUP, while it plays or serves, stops the server it started.
+    Returns 128 + the number of a SIGTERM or SIGHUP that stopped it, else 0 (Ctrl-C is how
+    a user ends the serving).
+
+    Args:
+        start: starts the server, plays, returns the player.
+        once: stop the server once it has played.
+    """
     stopped = _StopSignals()
     try:
-        player = play(sol, steps=args.steps, rate=args.rate, forces=not args.no_forces,
-                      open=args.open, host=args.host, port=args.port)
+        player = start()
         try:
-            if not args.once:
+            if not once:
                 print("serving the animation (replay it from the viewer's Animations panel); "
                       "press Ctrl-C to stop", flush=True)
                 while player.running:
@@ -561,6 +578,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"wrote {sim.save(args.out)}")
     if args.html:
         print(f"wrote {sim.to_html(args.html)}")
+    if args.play:
+        return _serve(functools.partial(sim.play, host=args.host, port=args.port),
+                      args.once)
     return 0
 
 
@@ -590,6 +610,17 @@ def _add_simulate(commands: argparse._SubParsersAction,
     sim.add_argument("--html", default=None, metavar="PAGE.html",
                      help="write a self-contained HTML animation of the walk, the plan "
                      "drawn beside it as a translucent ghost")
+    sim.add_argument("--play", action="store_true",
+                     help="then play the walk and its ghost in meshcat on 127.0.0.1 (--host) "
+                     "and serve until Ctrl-C")
+    sim.add_argument("--once", action="store_true",
+                     help="with --play: play once and stop the server")
+    sim.add_argument("--host", default="127.0.0.1",
+                     help="with --play: the address the viewer listens on; another than "
+                     "127.0.0.1 lets anyone who reaches this machine watch, and warns")
+    sim.add_argument("--port", type=_port, default=None,
+                     help="with --play: the viewer's web port (default: the first free one "
+                     "from 7000)")
     sim.set_defaults(func=_cmd_simulate)
 
 

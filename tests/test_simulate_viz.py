@@ -8,6 +8,8 @@ kinematics of the recorded arrays; screenshots need headless Chromium.
 
 import base64
 import re
+import signal
+import subprocess
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -355,3 +357,51 @@ def test_a_page_to_an_unwritable_place_is_a_parameter_error(tmp_path):
     with pytest.raises(ParameterError, match="a writable file path"):
         write_page(blocker / "sim.html", "<html></html>")
     assert blocker.read_text() == ""
+
+
+@pytest.mark.slow
+def test_cli_simulate_play_once_serves_and_stops_the_server(monkeypatch, capsys):
+    """``--play --once``: the viewer on 127.0.0.1 plays the walk with its ghost, then stops."""
+    from bipedopt.cli import main
+
+    players = []
+    close = SimulationPlayer.close
+
+    def recording_close(self):
+        players.append((self, self.viewer.window.server_proc))
+        close(self)
+
+    monkeypatch.setattr(SimulationPlayer, "close", recording_close)
+    assert main(["simulate", str(FLAT_FOOT), "--steps", "1", "--play", "--once"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"meshcat viewer: http://127\.0\.0\.1:\d+/static/", out), out
+    ((player, server),) = players
+    assert player.ghost is not None and server.poll() is not None  # started, then stopped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 0), (signal.SIGTERM, 143)])
+def test_cli_simulate_play_listens_on_loopback_and_stops_on_a_signal(sig, code):
+    """``simulate --play --port P`` serves on 127.0.0.1 only; a signal stops the server."""
+    from test_faults_cli import bipedopt_process, free_port, listening, loopback_v4, wait_closed
+
+    if not Path("/proc/net/tcp").exists():
+        pytest.skip("no /proc/net/tcp: cannot see which addresses a server listens on")
+    port = free_port()
+    proc = bipedopt_process("simulate", str(FLAT_FOOT), "--steps", "1", "--play", "--port",
+                            str(port), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        lines = []
+        while not lines or "serving the animation" not in lines[-1]:
+            lines.append(proc.stdout.readline())
+            assert lines[-1], "".join(lines) + proc.stderr.read()
+        assert f"meshcat viewer: http://127.0.0.1:{port}/static/" in "".join(lines)
+        addresses = listening(port)
+        assert addresses and all(loopback_v4(a) for a in addresses), addresses
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == code and "Traceback" not in err, err
+    assert wait_closed(port, 2.0), f"port {port} still open after {sig.name}"

@@ -1,12 +1,15 @@
 """Seeing a simulation: the page with the plan's ghost, the live viewer, the figures, the CLI.
 
 The walk drawn is one step of the atlas's flat-foot gait at 0.5 m/s under the QP
-controller, pushed forward at 0.2 s (a push mark, touch-downs). The page's content is
+controller, pushed forward at 0.2 s (a push mark, touch-downs), simulated, saved and
+drawn by ``bipedopt simulate``. The page's content is
 read back from its meshcat commands (msgpack in data URLs) and compared with Pinocchio's
 kinematics of the recorded arrays; screenshots need headless Chromium.
 """
 
 import base64
+import contextlib
+import io
 import re
 import signal
 import subprocess
@@ -54,15 +57,30 @@ def flat_foot():
 
 
 @pytest.fixture(scope="module")
-def sim(flat_foot):
-    """One step, pushed forward by 3 N.s at 0.2 s (about 1 s of computing)."""
-    return simulate(flat_foot, steps=1, disturbances=[Push(3.0, 0.2)])
+def cli_run(tmp_path_factory):
+    """``bipedopt simulate FILE --steps 1 --push 3@0.2 --out F --html P``: exit code,
+    output, F and P (one step pushed forward at 0.2 s: about 1 s of computing)."""
+    from bipedopt.cli import main
+
+    folder = tmp_path_factory.mktemp("cli")
+    out, html = folder / "sim.npz", folder / "pages" / "sim.html"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["simulate", str(FLAT_FOOT), "--steps", "1", "--push", "3@0.2",
+                     "--out", str(out), "--html", str(html)])
+    return code, printed.getvalue(), out, html
 
 
 @pytest.fixture(scope="module")
-def page(sim, tmp_path_factory):
-    """The simulation's page and its meshcat commands."""
-    path = sim.to_html(tmp_path_factory.mktemp("page") / "sim.html")
+def sim(cli_run):
+    """The simulation the CLI saved."""
+    return load_simulation(cli_run[2])
+
+
+@pytest.fixture(scope="module")
+def page(cli_run):
+    """The simulation's page the CLI wrote, and its meshcat commands."""
+    path = cli_run[3]
     return path, _commands(path.read_text(encoding="utf-8"))
 
 
@@ -324,23 +342,21 @@ def test_simulation_methods_delegate_to_viz(sim):
 # -- persistence and CLI -----------------------------------------------------------------
 
 
-def test_a_loaded_simulation_keeps_its_robot_and_draws_the_same_frames(sim, tmp_path):
-    back = load_simulation(sim.save(tmp_path / "sim.npz"))
-    assert back.robot.name == sim.robot.name
-    assert back.robot.visual_model.ngeoms == sim.robot.visual_model.ngeoms
-    a, b = simulation_frames(sim), simulation_frames(back)
-    np.testing.assert_array_equal(a.q_plan, b.q_plan)
+def test_a_loaded_simulation_keeps_its_robot_and_draws_the_same_frames(sim, flat_foot):
+    """The CLI's saved walk, loaded, draws as the same walk simulated here."""
+    here = simulate(flat_foot, steps=1, disturbances=[Push(3.0, 0.2)])
+    assert sim.robot.name == here.robot.name == flat_foot.robot.name
+    assert sim.robot.visual_model.ngeoms == here.robot.visual_model.ngeoms > 0
+    a, b = simulation_frames(here), simulation_frames(sim)
+    np.testing.assert_allclose(a.q, b.q, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(a.q_plan, b.q_plan, rtol=0.0, atol=1e-12)
     assert [(m.kind, m.first) for m in a.marks] == [(m.kind, m.first) for m in b.marks]
 
 
-def test_cli_simulate_writes_the_page(tmp_path, capsys):
-    """``bipedopt simulate SOL --steps 1 --out F --html P``: both files, the ghost on the page."""
-    from bipedopt.cli import main
-
-    out, html = tmp_path / "sim.npz", tmp_path / "pages" / "sim.html"
-    assert main(["simulate", str(FLAT_FOOT), "--steps", "1", "--out", str(out),
-                 "--html", str(html)]) == 0
-    printed = capsys.readouterr().out
+def test_cli_simulate_writes_the_page(cli_run):
+    """``--out F --html P``: both files, the outcome printed, the ghost on the page."""
+    code, printed, out, html = cli_run
+    assert code == 0
     assert "1/1 steps" in printed and f"wrote {html}" in printed and f"wrote {out}" in printed
     commands = _commands(html.read_text(encoding="utf-8"))
     assert any(c["path"] == GHOST_PATH for c in commands)

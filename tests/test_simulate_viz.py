@@ -36,11 +36,11 @@ from bipedopt.viz import (
     simulation_frames,
 )
 from bipedopt.viz.simulation_page import (
-    GHOST_OFFSET,
     GHOST_RGBA,
     PUSH_SCALE,
     PUSH_SHOWN,
     event_marks,
+    ghost_offset,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,11 +127,15 @@ def test_page_is_self_contained_with_caption(page, sim):
 
 
 def test_ghost_is_the_plan_at_the_same_phase_translucent_behind_the_robot(page, sim):
-    """The ghost's visuals are keyed at q_ref of each frame's record, GHOST_OFFSET behind."""
+    """The ghost's visuals are keyed at q_ref of each frame's record, behind the robot."""
     _, commands = page
     robot = sim.robot
     (root,) = [c for c in commands if c["type"] == "set_transform" and c["path"] == GHOST_PATH]
-    np.testing.assert_allclose(np.reshape(root["matrix"], (4, 4)).T[:3, 3], [0, GHOST_OFFSET, 0])
+    offset = np.reshape(root["matrix"], (4, 4)).T[:3, 3]
+    assert offset[[0, 2]].tolist() == [0.0, 0.0]
+    assert offset[1] == pytest.approx(0.3)  # the Hydroid is 0.24 m wide; a 0.06 m gap
+    y = _visual_corners(robot, sim.q[0])[:, 1]
+    assert y.min() + offset[1] > y.max() + 0.05  # the ghost never meets the robot
     objects = {c["path"]: c["object"] for c in commands if c["type"] == "set_object"
                and c["path"].startswith(f"{GHOST_PATH}/visuals/")}
     names = [g.name for g in robot.visual_model.geometryObjects]
@@ -274,7 +278,8 @@ def test_simulation_page_renders_the_robot_and_its_ghost_in_headless_chromium(si
         count = int(masks[colour].sum())
         assert count > 300, (colour, count)
         assert masks[colour][robot_box].sum() >= 0.97 * count, colour
-    ghost_corners = _visual_corners(sim.robot, frames.q_plan[frame]) + [0, GHOST_OFFSET, 0]
+    behind = [0, ghost_offset(sim.robot), 0]
+    ghost_corners = _visual_corners(sim.robot, frames.q_plan[frame]) + behind
     violet = _violet(shots[True])
     assert violet.sum() > 300
     assert violet[inside(ghost_corners)].sum() >= 0.97 * violet.sum()

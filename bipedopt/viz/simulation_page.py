@@ -2,10 +2,11 @@
 
 The simulated robot is drawn as a gait is (:class:`~bipedopt.viz.meshcat_player.MeshcatPlayer`:
 ground, centre-of-pressure markers, reaction forces from the recorded sole wrenches).
-Beside it, :data:`GHOST_OFFSET` behind (+y, away from the camera), a translucent violet
-ghost shows the plan at the same phase: the reference the controller tracked at that
-instant (``Simulation.q_ref``: the planned step the walk is in, at the phase variable, on
-the walk's footprints), so the difference of their poses is the tracking error.
+Beside it, one robot's width and :data:`GHOST_GAP` behind (+y, away from the camera;
+0.3 m for the Hydroid), a translucent violet ghost shows the plan at the same phase: the
+reference the controller tracked at that instant (``Simulation.q_ref``: the planned step
+the walk is in, at the phase variable, on the walk's footprints), so where the two poses
+differ the ghost shows.
 Events are marked: a touch-down by a dark dot where the point landed (kept: the
 footprints), a push by an orange bar into the hip, :data:`PUSH_SCALE` long per N.s, for
 :data:`PUSH_SHOWN` seconds.
@@ -50,9 +51,8 @@ GHOST = f"{ROOT}/plan"
 """Meshcat path of the ghost robot."""
 GHOST_RGBA = (0.55, 0.30, 0.85, 0.35)
 """The ghost's colour and opacity: violet, neither a leg's nor the trunk's colour."""
-GHOST_OFFSET = 0.3
-"""[m] the ghost stands this far behind the simulated robot (+y): the robot spans
-|y| < 0.12 m, so the two never intersect."""
+GHOST_GAP = 0.06
+"""[m] between the simulated robot and the ghost behind it (:func:`ghost_offset`)."""
 TOUCHDOWN_COLOUR = (0.15, 0.15, 0.15)
 PUSH_COLOUR = (0.95, 0.55, 0.10)
 PUSH_SCALE = 0.05
@@ -123,6 +123,26 @@ class SimulationFrames:
     title: str = ""
 
     centre_of_pressure = WalkTrajectory.centre_of_pressure
+
+
+def ghost_offset(robot) -> float:
+    """[m] how far behind the robot (+y) its ghost stands: its width plus :data:`GHOST_GAP`.
+
+    The width is twice the largest |y| of the visuals' bounding-box corners; the legs
+    move in the x-z plane, so one configuration (the neutral one) gives it.
+    """
+    model, data = robot.model, robot.model.createData()
+    gdata = robot.visual_model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    pin.updateGeometryPlacements(model, data, robot.visual_model, gdata)
+    half = 0.0
+    for g, placement in zip(robot.visual_model.geometryObjects, gdata.oMg, strict=True):
+        g.geometry.computeLocalAABB()
+        lo = np.asarray(g.geometry.aabb_local.min_) * g.meshScale
+        hi = np.asarray(g.geometry.aabb_local.max_) * g.meshScale
+        for corner in np.array(np.meshgrid(*zip(lo, hi, strict=True))).T.reshape(-1, 3):
+            half = max(half, abs(float(placement.act(corner)[1])))
+    return 2.0 * half + GHOST_GAP
 
 
 def simulation_frames(sim, fps: float = 30.0, rate: float = 1.0, robot=None
@@ -216,6 +236,7 @@ class SimulationPlayer(MeshcatPlayer):
     def __init__(self, robot, viewer=None, *, ghost: bool = True, **kwargs):
         super().__init__(robot, viewer, **kwargs)
         self.ghost = None
+        self.ghost_offset = ghost_offset(robot)  # [m]
         self.marks: list[Mark] = []
         if ghost:
             try:
@@ -235,10 +256,10 @@ class SimulationPlayer(MeshcatPlayer):
     def setup_scene(self, camera: SideCamera, ground_y=None) -> None:
         """The gait's scene, its ground deep enough for the ghost, the ghost placed behind."""
         if ground_y is None:
-            ground_y = (-0.3, GHOST_OFFSET + 0.2 if self.ghost is not None else 0.3)
+            ground_y = (-0.3, 0.3 + (self.ghost_offset if self.ghost is not None else 0.0))
         super().setup_scene(camera, ground_y)
         if self.ghost is not None:
-            self.viewer[GHOST].set_transform(_translation([0.0, GHOST_OFFSET, 0.0]))
+            self.viewer[GHOST].set_transform(_translation([0.0, self.ghost_offset, 0.0]))
 
     def _prepare(self, traj: SimulationFrames):
         points = super()._prepare(traj)
@@ -380,6 +401,6 @@ def simulation_to_html(sim, path: str | Path, rate: float = 1.0, *, fps: float =
     return write_page(path, html)
 
 
-__all__ = ["GHOST_OFFSET", "GHOST_RGBA", "Mark", "SimulationFrames", "SimulationPlayer",
-           "event_marks", "play_simulation", "simulation_frames", "simulation_to_html",
-           "title"]
+__all__ = ["GHOST_GAP", "GHOST_RGBA", "Mark", "SimulationFrames", "SimulationPlayer",
+           "event_marks", "ghost_offset", "play_simulation", "simulation_frames",
+           "simulation_to_html", "title"]

@@ -46,6 +46,7 @@ def test_failed_solutions_are_left_out_and_an_empty_atlas_is_an_error():
         Atlas.from_solutions([failed])
 
 
+@pytest.mark.slow
 def test_save_load_round_trip_keeps_each_entry(tmp_path, hydroid):
     atlas = Atlas.from_solutions(_entries() + _entries((0.4,), "flat-foot"))
     back = Atlas.load(atlas.save(tmp_path / "atlas"))

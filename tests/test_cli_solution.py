@@ -76,6 +76,7 @@ def test_a_npz_without_metadata_is_rejected(tmp_path, capsys):
 # -- verify ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_verify_prints_the_report_and_exits_3_when_a_check_fails(saved, capsys):
     from bipedopt.constraints import FAMILIES
 
@@ -136,6 +137,7 @@ def test_plot_into_an_uncreatable_directory_is_one_line(saved, tmp_path, capsys)
 # -- play --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_play_html_writes_a_page(saved, tmp_path, capsys):
     page = tmp_path / "walk.html"
     assert main(["play", str(saved), "--html", str(page), "--steps", "1"]) == 0
@@ -143,6 +145,7 @@ def test_play_html_writes_a_page(saved, tmp_path, capsys):
     assert f"wrote {page}" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_play_once_serves_plays_and_stops_the_server(saved, monkeypatch, capsys):
     servers = []
     close = MeshcatPlayer.close
@@ -161,6 +164,7 @@ def test_play_once_serves_plays_and_stops_the_server(saved, monkeypatch, capsys)
 # -- optimize (optimize_gait replaced by the guess) ----------------------------------------
 
 
+@pytest.mark.slow
 def test_optimize_writes_solution_page_and_figures(monkeypatch, tmp_path, capsys):
     calls = []
 
@@ -221,6 +225,7 @@ def test_console_entry_point_on_a_saved_solution(saved):
     assert "peak |torque| per joint" in result.stdout
 
 
+@pytest.mark.slow
 def test_a_file_without_motion_is_verified_on_the_motion_of_its_decision_vector(saved, tmp_path,
                                                                                  capsys):
     """Files of format /1 carry x but no motion: it is recomputed from x through the NLP.

@@ -20,7 +20,7 @@ def test_every_example_is_listed_in_the_examples_readme():
 
 @pytest.mark.parametrize(("script", "expected"), [
     pytest.param("01_optimize.py", ["heel_toe_0.9.npz"], marks=pytest.mark.slow),
-    ("02_sweep.py", []),
+    pytest.param("02_sweep.py", [], marks=pytest.mark.slow),
     pytest.param("03_playback.py", ["walk.html"], marks=pytest.mark.slow),
     pytest.param("04_figures.py", [f"figures/{n}.png" for n in ("stick", "feet", "torques",
                                                                 "reactions")],

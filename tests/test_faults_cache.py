@@ -201,6 +201,7 @@ def test_a_chmod_read_only_cache_compiles_nothing(cache, caplog):
     assert len(_warnings(caplog)) == 1
 
 
+@pytest.mark.slow
 def test_concurrent_compilers_of_one_kernel_leave_a_consistent_cache(cache, caplog):
     """Three compilers at once (as when a stale lock is retaken): each builds in its own
     folder, so the record always matches the libraries in place."""

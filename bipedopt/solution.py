@@ -414,6 +414,8 @@ def problem_options_from(meta: dict) -> ProblemOptions:
     """The :class:`ProblemOptions` saved in a file's metadata (JSON has no tuples)."""
     opts = dict(meta.get("problem_options", {}))
     opts["extra_samples"] = tuple(tuple(p) for p in opts.get("extra_samples", ()))
+    if opts.get("scaled_limits") is not None:
+        opts["scaled_limits"] = tuple(opts["scaled_limits"])
     if "distribution" in meta:
         opts.setdefault("distribution", meta["distribution"])
     return ProblemOptions(**opts)

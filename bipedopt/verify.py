@@ -41,6 +41,7 @@ from bipedopt.dynamics.contact import contact_set, jacobian_rows
 from bipedopt.dynamics.distribution import distribution_constraints
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import SIDES
+from bipedopt.robot.limits import LIMIT_ATTRIBUTES, distribution_limits, joint_kinds
 
 MIN_SAMPLES = 20
 """Smallest grid of one phase."""
@@ -100,6 +101,8 @@ class VerificationReport:
         grid_values: grid family -> its value at every grid sample (``grid_points`` order).
         grid_points: (phase key, tau) of every grid sample.
         limit_scale: the scale s of the Table IV limits checked (1: the printed limits).
+        scaled_limits: the limit cells s multiplies (None: all; the others are checked at
+            their printed values).
     """
 
     checks: dict[str, Check] = field(default_factory=dict)
@@ -107,6 +110,7 @@ class VerificationReport:
     grid_values: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     grid_points: list[tuple[str, float]] = field(default_factory=list, repr=False)
     limit_scale: float = 1.0
+    scaled_limits: tuple[str, ...] | None = None
 
     @property
     def violations(self) -> dict[str, list[tuple[str, float, float]]]:
@@ -151,6 +155,8 @@ class VerificationReport:
 
     def __str__(self) -> str:
         scaled = "" if self.limit_scale == 1.0 else f" at limit scale {self.limit_scale:.4f}"
+        if scaled and self.scaled_limits is not None:
+            scaled += f" of {', '.join(self.scaled_limits)}"
         lines = [f"verification on {self.n} samples{scaled}: "
                  f"{'PASSED' if self.passed else 'FAILED'}",
                  "  margin of each family at its worst sample (>= 0 satisfied; ok when "
@@ -183,7 +189,9 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
             samples is advised; the default is ~40 x the paper's).
         limit_scale: the scale s of the Table IV torque, velocity and power limits to
             check against (the limit families on the grid, the distribution QP on the grid
-            and at the NLP's samples; every other family is unscaled). Default
+            and at the NLP's samples; every other family is unscaled) -- of the limits the
+            solution's NLP scales (``problem_options.scaled_limits``; None: all), the
+            others at their printed values. Default
             (:func:`judged_scale`): the scale the gait was solved at -- ``solution.limit_scale``
             (λ*) for an infeasible solution, 1 (the printed limits) otherwise.
 
@@ -208,10 +216,10 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
     numeric = isinstance(s, int | float | np.number) and not isinstance(s, bool)
     if not (numeric and np.isfinite(s) and s > 0):
         raise ParameterError("limit_scale", s, "a finite number > 0 (1: the printed limits)")
-    s = float(s)
-    report = VerificationReport(n=n, limit_scale=s)
-    check_samples(report, motion, solution.nlp_samples, solution.problem_options, s)
-    check_grid(report, [phase_grid(motion, i, n, solution.problem_options.distribution, s)
+    s, options = float(s), solution.problem_options
+    report = VerificationReport(n=n, limit_scale=s, scaled_limits=options.scaled_limits)
+    check_samples(report, motion, solution.nlp_samples, options, s)
+    check_grid(report, [phase_grid(motion, i, n, options.distribution, s, options.scaled_limits)
                         for i in range(len(motion.gait.phases))])
     check_events(report, motion)
     check_stored(report, solution)
@@ -258,11 +266,13 @@ def check_samples(report: VerificationReport, motion, claims, options,
 
 
 def phase_grid(motion, i: int, n: int, distribution: str = "qp",
-               limit_scale: float = 1.0) -> PhaseGrid:
+               limit_scale: float = 1.0, scaled_limits: tuple[str, ...] | None = None
+               ) -> PhaseGrid:
     """Phase ``i`` of ``motion`` on a grid of its share of ``n`` samples per step.
 
     The double-support wrenches are the distribution QP's under the Table IV torque and
-    power limits times ``limit_scale``, as :meth:`GaitMotion.samples` computes them.
+    power limits times ``limit_scale`` (those of the limit cells ``scaled_limits``; None:
+    all), as :meth:`GaitMotion.samples` computes them.
     """
     robot = motion.robot
     phase = motion.gait.phases[i]
@@ -271,7 +281,7 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp",
     q, v, a = motion.phase_motion(i, tau)
     contacts = motion.contacts(i)
     C, row_families, _ = distribution_constraints(robot, contacts)
-    limits = (limit_scale * robot.torque_limit, limit_scale * robot.power_limit)
+    limits = distribution_limits(robot, limit_scale, scaled_limits)
     ds = motion.distributions(i, q, v, a, distribution, limits)
     lam = np.array([dd.lam for dd in ds]).reshape(m, C.shape[1])
     anchors = motion.anchors(i)
@@ -292,7 +302,7 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp",
         labels=[f"{phase.name} t={t:.4f}s" for t in times], q=q, v=v, a=a,
         torque=np.array([dd.tau for dd in ds]), contact_rows=lam @ C.T,
         row_families=tuple(row_families), failing=[dd.failing for dd in ds], closure=closure,
-        heights=heights, limit_scale=limit_scale)
+        heights=heights, limit_scale=limit_scale, scaled_limits=scaled_limits)
 
 
 def check_grid(report: VerificationReport, grids: list[PhaseGrid]) -> None:
@@ -354,7 +364,9 @@ def check_stored(report: VerificationReport, solution) -> None:
     scale = solution.limit_scale if status == "infeasible" and \
         np.isfinite(solution.limit_scale) else 1.0
     dense = motion.samples(distribution=solution.problem_options.distribution,
-                           limit_scale=scale, counts=counts) if counts else None
+                           limit_scale=scale, counts=counts,
+                           scaled_limits=solution.problem_options.scaled_limits) \
+        if counts else None
     found = {
         "stored motion": _differences(solution, dense, ("t", "q", "v", "a")),
         "stored torque": _differences(solution, dense, ("tau", "foot_wrench")),
@@ -463,14 +475,23 @@ def _scale_difference(solution, status: str) -> tuple[float, str]:
     if not (np.isfinite(s) and s > 1.0):
         return np.inf, f"λ* {s:.6g} of an infeasible gait (> 1)"
     robot, margin = solution.robot, solution.problem_options.limit_margin
-    ratio = max(max(np.max(np.abs(c.torque) / robot.torque_limit, initial=0.0),
-                    np.max(np.abs(c.v[:, robot.actuated_v]) / robot.velocity_limit, initial=0.0),
-                    np.max(np.abs(c.torque * c.v[:, robot.actuated_v]) / robot.power_limit,
-                           initial=0.0))
+    cells = solution.problem_options.scaled_limits
+    ratio = max(max(_scaled_ratio(robot, "torque", np.abs(c.torque), cells),
+                    _scaled_ratio(robot, "velocity", np.abs(c.v[:, robot.actuated_v]), cells),
+                    _scaled_ratio(robot, "power", np.abs(c.torque * c.v[:, robot.actuated_v]),
+                                  cells))
                 for c in solution.nlp_samples)
     implied = ratio / (1.0 - margin)
     return abs(s - implied) / (1.0 + implied), \
         f"λ* {s:.6g}, implied by the limits at the samples {implied:.6g}"
+
+
+def _scaled_ratio(robot, name: str, values: np.ndarray, cells) -> float:
+    """The largest ``values / limit`` of the ``name`` limits scaled by λ* (``cells``; None: all)."""
+    ratios = values / getattr(robot, LIMIT_ATTRIBUTES[name])
+    if cells is not None:
+        ratios = ratios[:, [f"{name}.{k}" in cells for k in joint_kinds(robot)]]
+    return np.max(ratios, initial=0.0)
 
 
 def _grid_kinematics(robot, data, q, v, a, contacts, frames):

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from bipedopt.robot.limits import limit_factors
+
 CHECKS = ("samples", "grid", "events")
 """Where certification checks a family (``None``: the NLP's rows only)."""
-
 
 @dataclass
 class SampleExpressions:
@@ -107,6 +108,9 @@ class PhaseGrid:
         limit_scale: the scale s of the Table IV limits the phase is judged against (the
             distribution's and the limit families'): 1 for the printed limits, λ* for a
             gait solved at s = λ*.
+        scaled_limits: the limit cells (:data:`~bipedopt.robot.limits.LIMIT_CELLS`) s
+            multiplies; None: all (the others are judged at their printed value), as
+            :attr:`~bipedopt.gait.transcription.ProblemOptions.scaled_limits`.
     """
 
     robot: object
@@ -125,6 +129,7 @@ class PhaseGrid:
     closure: np.ndarray
     heights: np.ndarray
     limit_scale: float = 1.0
+    scaled_limits: tuple[str, ...] | None = None
 
     @property
     def joint_velocity(self) -> np.ndarray:
@@ -252,16 +257,19 @@ class JointLimitFamily(ConstraintFamily):
 
         .. math:: -1 \le \frac{x_j}{s\,(1 - m)\,x_{max,j}} \le 1
 
-        with s the limit scale (an NLP parameter) and m ``options.limit_margin``.
+        with s the limit scale (an NLP parameter; 1 for the limits it does not multiply,
+        ``options.scaled_limits``) and m ``options.limit_margin``.
         """
         keep = 1.0 - nlp.options.limit_margin
+        scale = limit_factors(nlp.robot, self.name, nlp.scale, nlp.options.scaled_limits)
         nlp.add(self.name, s.label,
-                self.expression(s) / (nlp.scale * keep * ca.DM(self.limits(nlp.robot))),
+                self.expression(s) / (scale * keep * ca.DM(self.limits(nlp.robot))),
                 -1.0, 1.0)
 
     def ratios(self, grid: PhaseGrid) -> np.ndarray:
         """``|value| / (s limit)`` per sample and joint (s: the grid's limit scale)."""
-        return np.abs(self.joint_values(grid)) / (grid.limit_scale * self.limits(grid.robot))
+        scale = limit_factors(grid.robot, self.name, grid.limit_scale, grid.scaled_limits)
+        return np.abs(self.joint_values(grid)) / (scale * self.limits(grid.robot))
 
     def grid_values(self, grid: PhaseGrid) -> np.ndarray:
         """Worst violation per grid sample."""

@@ -6,6 +6,7 @@ import numpy as np
 
 from bipedopt.constraints.base import ConstraintFamily
 from bipedopt.dynamics.distribution import distribute_batch
+from bipedopt.robot.limits import limit_factors
 
 ROW_TOLERANCE = 1e-6
 """IPOPT's constraint tolerance on the NLP's normalised rows (``constr_viol_tol``)."""
@@ -43,14 +44,16 @@ class Distribution(ConstraintFamily):
         """Largest torque difference per weighted double-support sample, and its location.
 
         ``limit_scale``: the scale s of the limits the NLP was solved at (its limits are
-        ``s (1 - margin)`` times Table IV).
+        ``s (1 - margin)`` times Table IV; s of the cells ``options.scaled_limits`` only).
         """
         robot = motion.robot
         act = robot.actuated_v
         values, where = [], []
         if options.distribution != "qp":
             return values, where
-        keep = limit_scale * (1.0 - options.limit_margin) * (1.0 + ROW_TOLERANCE)
+        keep = {name: limit_factors(robot, name, limit_scale, options.scaled_limits)
+                * (1.0 - options.limit_margin) * (1.0 + ROW_TOLERANCE)
+                for name in ("torque", "power")}
         for i, s in enumerate(claims):
             contacts = motion.contacts(i)
             if len(contacts) < 2:
@@ -58,10 +61,10 @@ class Distribution(ConstraintFamily):
             weighted = s.weights > 0  # constraint-only samples do not enter the cost
             q, v, a, tau = s.q[weighted], s.v[weighted], s.a[weighted], s.torque[weighted]
             limits = tuple(
-                np.where(np.abs(used) >= (1.0 - NEAR_ACTIVE) * keep * limit,
-                         np.minimum(np.abs(used), keep * limit), keep * limit)
-                for used, limit in ((tau, robot.torque_limit),
-                                    (tau * v[:, act], robot.power_limit)))
+                np.where(np.abs(used) >= (1.0 - NEAR_ACTIVE) * keep[name] * limit,
+                         np.minimum(np.abs(used), keep[name] * limit), keep[name] * limit)
+                for name, used, limit in (("torque", tau, robot.torque_limit),
+                                          ("power", tau * v[:, act], robot.power_limit)))
             for k, dd in enumerate(distribute_batch(robot, q, v, a, contacts, limits=limits)):
                 values.append(np.abs(dd.tau - tau[k]).max())
                 where.append(f"{s.key}[{k}] ({dd.status})")

@@ -24,6 +24,7 @@ from bipedopt.gait.catalog import LEG_SWAP, PAPER_ORDER, SIDES, Gait
 from bipedopt.gait.parametrization import ChainKinematics
 from bipedopt.gait.splines import basis
 from bipedopt.gait.transcription import Knots
+from bipedopt.robot.limits import distribution_limits
 
 _KINEMATICS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -157,18 +158,20 @@ class GaitMotion:
         return [max(8, int(round(n * Ti / self.T))) for Ti in self.durations]
 
     def samples(self, n: int = 400, distribution: str = "qp", limit_scale: float = 1.0,
-                counts: list[int] | None = None) -> dict:
+                counts: list[int] | None = None,
+                scaled_limits: tuple[str, ...] | None = None) -> dict:
         """Dense samples of one step (about ``n`` points, each phase's ends included).
 
         Double-support wrenches are the distribution QP's with the torque and power
-        limits scaled by ``limit_scale`` (the scale the gait was solved at). ``counts``:
-        the samples of each phase, evenly spread over it (default :meth:`sample_counts`).
+        limits scaled by ``limit_scale`` (the scale the gait was solved at; of the limit
+        cells ``scaled_limits`` only, None: all). ``counts``: the samples of each phase,
+        evenly spread over it (default :meth:`sample_counts`).
 
         Returns:
             dict with ``t, q, v, a, tau, phase, foot_wrench, distributions, impulses``.
         """
         robot = self.robot
-        limits = (limit_scale * robot.torque_limit, limit_scale * robot.power_limit)
+        limits = distribution_limits(robot, limit_scale, scaled_limits)
         out = {k: [] for k in ("t", "q", "v", "a", "tau", "phase")}
         wrench = {side: [] for side in SIDES}
         dists = []

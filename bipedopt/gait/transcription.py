@@ -14,6 +14,7 @@ import numpy as np
 
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.gait.catalog import Gait
+from bipedopt.robot.limits import LIMIT_CELLS, limit_cells
 
 DISTRIBUTIONS = ("qp", "paper")
 """Double-support wrench models of the NLP: the per-sample QP's, or the paper's closed form."""
@@ -103,6 +104,12 @@ class ProblemOptions:
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
+        scaled_limits: the Table IV limits the limit scale s (the NLP's parameter, λ* of
+            the companion problem) multiplies, as limit cells
+            (:data:`~bipedopt.robot.limits.LIMIT_CELLS`, e.g. ``"torque.knee"``) or the
+            names of their families (``"torque"``) or joint kinds (``"knee"``), stored as
+            cells; the others keep their printed values. None (and every cell) means all:
+            λ* is then the uniform scale.
     """
 
     nodes_per_interval: int = 7
@@ -117,6 +124,7 @@ class ProblemOptions:
     extra_samples: tuple[tuple[str, float], ...] = ()
     lifted: bool = True
     lift_dynamics: bool = False
+    scaled_limits: tuple[str, ...] | None = None
 
     def __post_init__(self):
         if self.rear_toe_impulse not in ("zero", "cone"):
@@ -125,6 +133,22 @@ class ProblemOptions:
             raise ChoiceError("distribution", self.distribution, DISTRIBUTIONS)
         if not 0.0 <= self.limit_margin < 0.5:
             raise ParameterError("limit_margin", self.limit_margin, "in [0, 0.5)")
+        if self.scaled_limits is not None:
+            object.__setattr__(self, "scaled_limits", _scaled_cells(self.scaled_limits))
+
+
+def _scaled_cells(names) -> tuple[str, ...] | None:
+    """``ProblemOptions.scaled_limits`` as limit cells (None: every cell).
+
+    Raises:
+        ParameterError: not a non-empty sequence of names.
+        ChoiceError: a name is no limit cell, family or joint kind.
+    """
+    if isinstance(names, str) or not isinstance(names, tuple | list) or not names:
+        raise ParameterError("scaled_limits", names, "None or a non-empty tuple of limit "
+                             "names, e.g. ('knee',), ('torque',) or ('torque.knee',)")
+    cells = limit_cells(names)
+    return None if cells == LIMIT_CELLS else cells
 
 
 __all__ = ["DISTRIBUTIONS", "Knots", "ProblemOptions"]

@@ -25,6 +25,7 @@ from bipedopt.dynamics.distribution import distribute_batch, distribution_qp
 from bipedopt.optimize.ipopt import Result, Solvers
 from bipedopt.optimize.problem import GaitProblem
 from bipedopt.optimize.refine import WRENCH_DIGITS, warm_point
+from bipedopt.robot.limits import limit_factors
 from bipedopt.solution import GaitSolution
 from bipedopt.verify import VerificationReport, verify
 
@@ -234,8 +235,9 @@ def distributed_at_scale(problem: GaitProblem, x, v: float, scale: float) -> np.
     if problem.options.distribution != "qp":
         return x
     robot = problem.robot
-    keep = scale * (1.0 - problem.options.limit_margin)
-    limits = (keep * robot.torque_limit, keep * robot.power_limit)
+    limits = tuple(limit_factors(robot, name, scale, problem.options.scaled_limits)
+                   * (1.0 - problem.options.limit_margin) * getattr(robot, f"{name}_limit")
+                   for name in ("torque", "power"))
     out = problem.functions["samples"](x, [v, 1.0])
     weight = robot.total_mass * 9.81  # [N], the wrench variables' unit
     for i, lay in enumerate(problem.phases):

@@ -62,7 +62,8 @@ def phase_motion(problem, x, v: float, i: int, tau: np.ndarray):
 
 def dense_samples(problem, x, v: float, n: int = 400, limit_scale: float = 1.0) -> dict:
     """Dense samples of one step; see :meth:`GaitMotion.samples`."""
-    return motion_of(problem, x, v).samples(n, problem.options.distribution, limit_scale)
+    return motion_of(problem, x, v).samples(n, problem.options.distribution, limit_scale,
+                                            scaled_limits=problem.options.scaled_limits)
 
 
 def transition_impacts(problem, x, v: float) -> list[dict]:

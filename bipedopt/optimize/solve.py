@@ -666,7 +666,8 @@ def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
     violated = [f for f, (m, _) in margins.items() if m < -1e-6]
     scale = limit_scale if status == "infeasible" and math.isfinite(limit_scale) else 1.0
     motion = motion_of(problem, x, v)
-    dense = motion.samples(n, problem.options.distribution, scale)
+    dense = motion.samples(n, problem.options.distribution, scale,
+                           scaled_limits=problem.options.scaled_limits)
     impulses = [{"time": e["time"], "label": e["label"], "left": e["left"],
                  "right": e["right"]} for e in dense["impulses"]]
     return GaitSolution(

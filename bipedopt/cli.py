@@ -5,7 +5,9 @@ solution, an HTML animation and the figures), ``info [sol.npz]`` (the robot, or
 a saved solution), ``verify sol.npz`` (re-certify), ``plot sol.npz`` (the
 paper's figures), ``play sol.npz`` (meshcat on localhost, or ``--html``),
 ``simulate sol.npz`` (forward simulation under the QP controller or open loop),
-``sweep`` (speed sweeps, Fig. 8), ``compile`` (the NLP kernels, once per machine).
+``scales`` (each joint's limit scale alone at a speed), ``size`` (actuators sized for
+every speed up to a target), ``sweep`` (speed sweeps, Fig. 8), ``compile`` (the NLP
+kernels, once per machine).
 
 Each command is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`. Errors that a user can cause (:class:`BipedOptError`) are
@@ -152,6 +154,55 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     if args.figures:
         _write_figures(sol, args.figures, ("png",))
     return 0 if sol.status in ("optimal", "infeasible") else 3
+
+
+def _cmd_scales(args: argparse.Namespace) -> int:
+    """The smallest scale of each joint's (or family's) limits alone at one speed."""
+    import logging
+
+    from bipedopt.optimize.sizing import check_out_path, limit_scales
+
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="  %(message)s")
+    check_out_path(args.out)
+    print(f"limit scales of {args.gait} at {args.speed} m/s by {args.by} ...", flush=True)
+    res = limit_scales(args.speed, args.gait, by=args.by, knots=args.knots)
+    print(res.table())
+    if args.out:
+        print(f"wrote {res.save(args.out)}")
+    known = all(math.isfinite(g.scale) or g.scale == math.inf for g in res.groups.values())
+    return 0 if known else 3
+
+
+def _cmd_size(args: argparse.Namespace) -> int:
+    """Size the actuators so that every speed up to ``--speed`` is feasible."""
+    import logging
+
+    from bipedopt.optimize.sizing import check_out_path, size_actuators
+
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="  %(message)s")
+    print(f"sizing the actuators of {args.gait} up to {args.speed} m/s ...", flush=True)
+    check_out_path(args.out)
+    res = size_actuators(args.gait, args.speed, knots=args.knots,
+                         weights=dict(args.weight) or None, certify=not args.no_certify)
+    print(res.table())
+    if args.out:
+        print(f"wrote {res.save(args.out)}")
+    return 0 if res.status in ("certified", "sized", "infeasible") else 3
+
+
+def _weight(text: str) -> tuple[str, float]:
+    """``NAME=W``: a limit cell, family or joint kind and its weight."""
+    name, sep, value = text.partition("=")
+    try:
+        weight = float(value)
+    except ValueError:
+        weight = math.nan
+    if not sep or not name or not (math.isfinite(weight) and weight > 0):
+        raise argparse.ArgumentTypeError(f"expected NAME=WEIGHT with a weight > 0, such as "
+                                         f"torque=1 or velocity.hip=0.5; got {text!r}")
+    return name, weight
 
 
 def _write_figures(sol, directory: str, formats) -> None:
@@ -411,6 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot(commands, solution)
     _add_play(commands, solution)
     _add_simulate(commands, solution)
+    _add_scales(commands)
+    _add_size(commands)
     _add_sweep(commands)
     _add_atlas(commands)
     _add_compile(commands)
@@ -469,6 +522,53 @@ def _add_optimize(commands: argparse._SubParsersAction) -> None:
                      help="write the paper's figures (stick, feet, torques, reactions) here")
     opt.add_argument("--quiet", action="store_true", help="no progress lines")
     opt.set_defaults(func=_cmd_optimize)
+
+
+def _add_scales(commands: argparse._SubParsersAction) -> None:
+    """``scales``: the limit scale of each joint (or family) alone at one speed."""
+    sc = commands.add_parser(
+        "scales", help="which actuator holds a speed back: each joint's limit scale alone",
+        description="For each joint kind (hip, knee, ankle: its torque, velocity and power "
+        "limits, both legs) or each family (torque, velocity, power), the smallest scale of "
+        "that group's limits alone, the others printed, under which the speed is feasible "
+        "(inf: none suffices), certified like λ*. Exit code 0 when every scale is known, "
+        "3 when a solve failed.",
+    )
+    sc.add_argument("--speed", type=float, default=0.9, help="walking speed [m/s]")
+    sc.add_argument("--gait", default="flat-foot", help="heel-toe (gait 2) or flat-foot (gait 1)")
+    sc.add_argument("--by", default="joint", choices=("joint", "family"),
+                    help="group the limits by joint kind or by family")
+    sc.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
+                    help="spline knots of single and double support (default: the paper's)")
+    sc.add_argument("--out", default=None, metavar="FILE",
+                    help="write the table to this .csv or .json file")
+    sc.add_argument("--quiet", action="store_true", help="no progress lines")
+    sc.set_defaults(func=_cmd_scales)
+
+
+def _add_size(commands: argparse._SubParsersAction) -> None:
+    """``size``: actuator limits under which every speed up to a target walks."""
+    sz = commands.add_parser(
+        "size", help="size the actuators: the smallest limits for every speed up to a target",
+        description="The smallest weighted set of per-joint torque, velocity and power "
+        "limits (both legs alike) under which every speed up to --speed is feasible, "
+        "certified on the sized robot (optimal at every checked speed, not with any binding "
+        "limit 2 % lower). Exit code 0 for a certified, uncertified-by-request or "
+        "infeasible result, 3 when the sizing or its certification failed.",
+    )
+    sz.add_argument("--speed", type=float, default=1.0, help="target walking speed [m/s]")
+    sz.add_argument("--gait", default="flat-foot", help="heel-toe (gait 2) or flat-foot (gait 1)")
+    sz.add_argument("--weight", type=_weight, action="append", default=[], metavar="NAME=W",
+                    help="weight of a limit cell, family or joint kind in the objective "
+                    "(repeatable; default: 1 each)")
+    sz.add_argument("--knots", type=_knots, default=None, metavar="SS,DS",
+                    help="spline knots of single and double support (default: the paper's)")
+    sz.add_argument("--no-certify", action="store_true",
+                    help="skip the solves on the sized robot")
+    sz.add_argument("--out", default=None, metavar="FILE",
+                    help="write the table to this .csv or .json file")
+    sz.add_argument("--quiet", action="store_true", help="no progress lines")
+    sz.set_defaults(func=_cmd_size)
 
 
 def _add_verify(commands: argparse._SubParsersAction, solution: argparse.ArgumentParser) -> None:

@@ -84,5 +84,41 @@ def cell_limit(robot, cell: str) -> float:
     return float(max(v for v, k in zip(values, joint_kinds(robot), strict=True) if k == kind))
 
 
+def with_limits(robot, limits: dict[str, float], name: str | None = None):
+    """A copy of ``robot`` whose limit cells ``limits`` have the given values (both legs).
+
+    The values go in as :class:`~bipedopt.robot.biped.BipedSpec` overrides
+    (``torque_limits``, ``velocity_limits``, ``power_limits``); the other limits are
+    ``robot``'s own.
+
+    Args:
+        robot: a :class:`~bipedopt.robot.biped.Biped`.
+        limits: limit cell (``"torque.knee"``) -> its value [N.m, rad/s, W].
+        name: the copy's name (default: ``robot``'s).
+
+    Raises:
+        ChoiceError: a key is not a limit cell.
+    """
+    from dataclasses import replace
+
+    from bipedopt.robot.biped import Biped
+
+    overrides = {f"{fam}_limits": {n: float(v) for n, v in
+                                   zip(robot.actuated_joint_names,
+                                       getattr(robot, LIMIT_ATTRIBUTES[fam]), strict=True)}
+                 for fam in LIMIT_FAMILIES}
+    for cell in limits:
+        if cell not in LIMIT_CELLS:
+            raise ChoiceError("limit cell", cell, LIMIT_CELLS)
+        fam, kind = cell.split(".")
+        for joint, k in zip(robot.actuated_joint_names, joint_kinds(robot), strict=True):
+            if k == kind:
+                overrides[f"{fam}_limits"][joint] = float(limits[cell])
+    spec = replace(robot.spec, **overrides)
+    return Biped(robot.model.copy(), spec, robot.visual_model, name=name or robot.name,
+                 urdf=robot.urdf)
+
+
 __all__ = ["JOINT_KINDS", "LIMIT_ATTRIBUTES", "LIMIT_CELLS", "LIMIT_FAMILIES", "cell_limit",
-           "distribution_limits", "joint_kinds", "limit_cells", "limit_factors"]
+           "distribution_limits", "joint_kinds", "limit_cells", "limit_factors",
+           "with_limits"]

@@ -10,18 +10,22 @@ Run from anywhere: ``python docs/make_figures.py [--no-solve] [--solution SOL.np
 2. draw the four figures of ``bipedopt.viz`` (stick, feet, torques, reactions) of the
    heel-toe gait (or of ``--solution``) into docs/img/heel_toe_0.9/ (or ``--out``);
 3. take ``walk.png``, a headless-Chromium screenshot of the self-contained meshcat page
-   (needs ``chromium``; skipped with a message otherwise).
+   (needs ``chromium``; skipped with a message otherwise);
+4. draw the Fig. 8 companion, docs/img/fig8_scales.png: λ*(v) of the docs sweep
+   (docs/data/sweep_0.01.csv) and each joint's limit scale alone about the ranges' ends
+   (docs/data/joint_scales.csv, from ``python docs/joint_scales.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 import tempfile
 from pathlib import Path
 
-from bipedopt import load_solution, optimize_gait
-from bipedopt.viz import find_chromium, save_figures, screenshot, to_html
+from bipedopt import SweepResult, load_solution, optimize_gait
+from bipedopt.viz import find_chromium, plot_limit_scales, save_figures, screenshot, to_html
 
 HERE = Path(__file__).resolve().parent
 SPEED = 0.9  # [m/s] the speed the paper details (its Figs. 9-14)
@@ -57,6 +61,17 @@ def draw_figures(source: Path, out: Path) -> None:
     print(f"wrote {png}")
 
 
+def draw_scales_figure(out: Path = HERE / "img" / "fig8_scales.png") -> None:
+    """The Fig. 8 companion: λ*(v) of the docs sweep and the joint scales near its ends."""
+    sweeps = [SweepResult.load(HERE / "data" / "sweep_0.01.csv", g) for g in GAITS]
+    with (HERE / "data" / "joint_scales.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    fig = plot_limit_scales(sweeps, rows, path=out)
+    fig.axes[0].set_xlim(0.5, 1.05)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    print(f"wrote {out}")
+
+
 def main(argv: list[str]) -> None:
     """Solve and save (unless ``--no-solve``), then draw the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -70,6 +85,7 @@ def main(argv: list[str]) -> None:
     if not args.no_solve:
         solve_and_save()
     draw_figures(args.solution, args.out)
+    draw_scales_figure()
 
 
 if __name__ == "__main__":

@@ -205,11 +205,16 @@ def group_scale(base: GaitSolution, group: str,
 
     The solve is :func:`~bipedopt.optimize_gait` on the variant of ``base``'s problem
     whose limit scale multiplies the group's limit cells only; its result is certified
-    at that scale of the group's limits.
+    at that scale of the group's limits. It has no homotopy fallback: the companion
+    starts from ``base``'s λ* solve, a few iterations from a group's scale when one
+    exists; where none exists IPOPT ends locally infeasible (scale ``inf``), and a
+    homotopy on s -- which scales this group only -- would only repeat that, at the cost
+    of four more solves.
     """
     cells = limit_cells((group,))
     options = options or SolveOptions()
-    variant = replace(options, problem=replace(base.problem_options, scaled_limits=cells))
+    variant = replace(options, problem=replace(base.problem_options, scaled_limits=cells),
+                      homotopy=(1.0,))
     sol = optimize_gait(base.speed, base.gait, robot=base.robot, knots=base.knots,
                         initial_guess=base, distribution=base.distribution, options=variant)
     scale = _scale_of(sol)
@@ -297,9 +302,11 @@ class SizingNLP:
     with the limit rows' multipliers summed; the coupling rows are linear in c.
     """
 
-    def __init__(self, speeds: list[_Speed], weights: np.ndarray):
+    def __init__(self, speeds: list[_Speed], weights: np.ndarray, cell_bounds=None):
         self.speeds, self.weights = speeds, np.asarray(weights, dtype=float)
         self.nc = self.weights.size
+        self.cell_bounds = np.tile(SCALE_BOUNDS, (self.nc, 1)) if cell_bounds is None \
+            else np.asarray(cell_bounds, dtype=float)
         sizes = [sp.problem.nx + 1 for sp in speeds]  # (x, s) of each speed; s fixed to 1
         self.offsets = np.r_[0, np.cumsum(sizes)].astype(int)
         self.nz = int(self.offsets[-1]) + self.nc
@@ -368,8 +375,8 @@ class SizingNLP:
             lo[sp.rows], hi[sp.rows] = -np.inf, 0.0  # g - c <= 0
             lbg += [lo, np.zeros(len(sp.rows))]  # g + c >= 0
             ubg += [hi, np.full(len(sp.rows), np.inf)]
-        lbx.append(np.full(self.nc, SCALE_BOUNDS[0]))
-        ubx.append(np.full(self.nc, SCALE_BOUNDS[1]))
+        lbx.append(self.cell_bounds[:, 0])
+        ubx.append(self.cell_bounds[:, 1])
         return {k: np.concatenate(v) for k, v in
                 (("lbx", lbx), ("ubx", ubx), ("lbg", lbg), ("ubg", ubg))}
 
@@ -379,18 +386,24 @@ class SizingNLP:
         for sp in self.speeds:
             ratios = np.abs(self.limit_rows(sp, sp.x0))
             np.maximum.at(c, sp.cells, ratios)
-        return np.concatenate([*(np.r_[sp.x0, 1.0] for sp in self.speeds), 1.001 * c])
+        c = np.clip(1.001 * c, self.cell_bounds[:, 0], self.cell_bounds[:, 1])
+        return np.concatenate([*(np.r_[sp.x0, 1.0] for sp in self.speeds), c])
 
     @staticmethod
     def limit_rows(sp: _Speed, x: np.ndarray) -> np.ndarray:
         """The limit rows of speed ``sp``'s g at ``x`` (value over margined printed limit)."""
         return np.array(sp.problem.functions["g"](x, [sp.v, 1.0])).ravel()[sp.rows]
 
-    def solve(self) -> tuple[np.ndarray, list[np.ndarray], dict]:
-        """Solve from :meth:`start`: the cells' scales, each speed's gait, IPOPT's statistics."""
+    def solve(self, z0=None) -> tuple[np.ndarray, list[np.ndarray], dict]:
+        """Solve from ``z0`` (default :meth:`start`).
+
+        Returns:
+            The cells' scales, each speed's gait and IPOPT's statistics.
+        """
+        z0 = self.start() if z0 is None else z0
         with _deferred_interrupts():
-            res = self.solver(x0=self.start(), **self.bounds())
-        z = np.array(res["x"]).ravel()
+            res = self.solver(x0=z0, **self.bounds())
+        z = self.z = np.array(res["x"]).ravel()
         xs = [z[int(self.offsets[k]):int(self.offsets[k]) + sp.problem.nx]
               for k, sp in enumerate(self.speeds)]
         return z[self.nz - self.nc:], xs, dict(self.solver.stats())
@@ -788,5 +801,71 @@ def _margin(margin) -> float:
     return float(margin)
 
 
-__all__ = ["GROUPINGS", "ActuatorSizing", "GroupScale", "LimitScales", "SizingNLP",
-           "certify_sizing", "group_scale", "limit_scales", "size_actuators"]
+@dataclass(frozen=True)
+class TradeOff:
+    """The least limit of one cell for each value of another, the other limits printed.
+
+    Attributes:
+        gait: gait name.
+        speed: walking speed [m/s].
+        x_cell, y_cell: the two limit cells.
+        x, y: the limits [N.m, rad/s, W]: ``y[k]`` is the least ``y_cell`` limit with
+            ``x_cell`` at ``x[k]`` (NaN where the NLP did not converge, inf where no
+            limit suffices).
+        status: IPOPT's return status of each point.
+    """
+
+    gait: str
+    speed: float
+    x_cell: str
+    y_cell: str
+    x: np.ndarray
+    y: np.ndarray
+    status: tuple[str, ...]
+
+
+def trade_off(gait: str, v: float, x_scales, x_cell: str = "torque.knee",
+              y_cell: str = "torque.hip", robot=None, knots=None) -> TradeOff:
+    """The least ``y_cell`` limit at each scale of ``x_cell``'s, every other limit printed.
+
+    One :class:`SizingNLP` at ``v`` whose only free cell is ``y_cell`` (weight 1), the
+    ``x_cell`` scale fixed in turn to each of ``x_scales`` (each point warm from the
+    previous one), the others at 1: the curve of limit pairs a designer trades between.
+
+    Raises:
+        ParameterError: bad speed or scales.
+        ChoiceError: unknown gait or cell.
+    """
+    v = check_speed(v)
+    for cell in (x_cell, y_cell):
+        if cell not in LIMIT_CELLS:
+            raise ChoiceError("limit cell", cell, LIMIT_CELLS)
+    scales = [float(x) for x in x_scales]
+    if not scales or not all(math.isfinite(x) and x > 0 for x in scales):
+        raise ParameterError("x_scales", x_scales, "scales > 0")
+    robot = robot or default_robot()
+    base = optimize_gait(v, get_gait(gait).name, robot=robot, knots=knots)
+    ix, iy = LIMIT_CELLS.index(x_cell), LIMIT_CELLS.index(y_cell)
+    bounds = np.ones((len(LIMIT_CELLS), 2))
+    bounds[iy] = SCALE_BOUNDS
+    weights = np.zeros(len(LIMIT_CELLS))
+    weights[iy] = 1.0
+    nlp = SizingNLP([_speed(base, LIMIT_CELLS)], weights, bounds)
+    ys, statuses, z = [], [], None
+    for x in scales:
+        nlp.cell_bounds[ix] = x
+        c, _, stats = nlp.solve(z)
+        ok = stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        infeasible = stats["return_status"] == IPOPT_INFEASIBLE
+        ys.append(c[iy] if ok else (math.inf if infeasible else math.nan))
+        statuses.append(stats["return_status"])
+        z = nlp.z if ok else z
+        log.info("%s v=%.3f: %s x %.3f: least %s x %.4f (%s)", base.gait, v, x_cell, x,
+                 y_cell, ys[-1], stats["return_status"])
+    return TradeOff(base.gait, v, x_cell, y_cell,
+                    np.array(scales) * cell_limit(robot, x_cell),
+                    np.array(ys) * cell_limit(robot, y_cell), tuple(statuses))
+
+
+__all__ = ["GROUPINGS", "ActuatorSizing", "TradeOff", "GroupScale", "LimitScales", "SizingNLP",
+           "certify_sizing", "group_scale", "limit_scales", "size_actuators", "trade_off"]

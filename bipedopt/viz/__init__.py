@@ -7,7 +7,8 @@
   :func:`plot_reactions` -- the paper's Figs. 9-14 as matplotlib figures, and
   :func:`save_figures` to write them all;
 * :func:`plot_sweeps`, :func:`plot_sweep` -- Fig. 8, the criterion against speed of
-  speed sweeps' results;
+  speed sweeps' results; :func:`plot_limit_scales`, its companion (λ*(v), each joint's
+  limit scale alone); :func:`plot_trade_off`, two actuators' limits traded at one speed;
 * :func:`screenshot` -- render a page with headless Chromium (tests, docs).
 """
 
@@ -23,12 +24,13 @@ from bipedopt.viz.plots import (
     sole_centre_of_pressure,
     stick_points,
 )
-from bipedopt.viz.sweep_plots import plot_sweep, plot_sweeps
+from bipedopt.viz.sweep_plots import plot_limit_scales, plot_sweep, plot_sweeps, plot_trade_off
 from bipedopt.viz.trajectory import WalkTrajectory, walk
 
 __all__ = [
     "FIGURES", "MeshcatPlayer", "SideCamera", "ViewerError", "WalkTrajectory", "find_chromium",
-    "play", "plot_feet", "plot_reactions", "plot_stick", "plot_sweep", "plot_sweeps",
+    "play", "plot_feet", "plot_limit_scales", "plot_reactions", "plot_stick", "plot_sweep",
+    "plot_sweeps", "plot_trade_off",
     "plot_torques", "save_figures", "screenshot", "sole_centre_of_pressure", "stick_points",
     "to_html", "walk",
 ]

@@ -7,6 +7,7 @@ for Two Optimal Periodic Walking Gaits of a Planar Biped Robot*, Robotica 2021.
 from importlib.metadata import PackageNotFoundError, version
 
 from bipedopt.optimize.problem import Knots, ProblemOptions, build_problem
+from bipedopt.optimize.sizing import limit_scales, size_actuators
 from bipedopt.optimize.solve import SolveOptions
 from bipedopt.optimize.strategy import optimize_gait
 from bipedopt.optimize.sweep import SweepResult, plot_sweeps, sweep_gaits, sweep_speeds
@@ -25,5 +26,6 @@ __all__ = [
     "Biped", "BipedSpec", "GaitSolution", "HydroidParameters", "Knots", "LegSpec",
     "ProblemOptions", "SolveOptions", "VerificationReport", "__version__", "build_problem",
     "Simulation", "SweepResult", "load_simulation", "load_solution", "optimize_gait",
-    "plot_sweeps", "simulate", "sweep_gaits", "sweep_speeds", "verify",
+    "limit_scales", "plot_sweeps", "simulate", "size_actuators", "sweep_gaits", "sweep_speeds",
+    "verify",
 ]

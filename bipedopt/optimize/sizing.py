@@ -207,9 +207,9 @@ def group_scale(base: GaitSolution, group: str,
     whose limit scale multiplies the group's limit cells only; its result is certified
     at that scale of the group's limits. It has no homotopy fallback: the companion
     starts from ``base``'s λ* solve, a few iterations from a group's scale when one
-    exists; where none exists IPOPT ends locally infeasible (scale ``inf``), and a
-    homotopy on s -- which scales this group only -- would only repeat that, at the cost
-    of four more solves.
+    exists (60-100 iterations); where none exists IPOPT ends locally infeasible (scale
+    ``inf``; several hundred iterations), and a homotopy on s -- which scales this group
+    only -- would only repeat that, at the cost of four more solves.
     """
     cells = limit_cells((group,))
     options = options or SolveOptions()
@@ -251,8 +251,12 @@ CHECK_STEP = 0.1
 ROUNDS = 3
 """Sizing rounds: each adds the hardest speed that failed on the sized robot."""
 STATUS_ONLY = SolveOptions(limit_scale=False)
-"""Options of the certification's solves, which need the status only (no λ* of a feasible
-speed)."""
+"""Options of the certification's solves at the checked speeds, which need the status only
+(no λ* of a feasible speed)."""
+LOWERED_ONLY = SolveOptions(limit_scale=False, scale_first=True)
+"""Options of the solves with a binding limit lowered: λ* first, from the sizing gait a few
+iterations from it; the cost only if λ* <= 1 (an infeasible speed's capped cost solve is
+saved)."""
 
 
 
@@ -707,7 +711,7 @@ def certify_sizing(result: ActuatorSizing, sizing: _Sizing, checks: tuple[float,
     for cell, speeds in result.binding.items():
         low = with_limits(result.robot, {cell: (1 - LOWERED) * result.limits[cell]})
         sol = optimize_gait(speeds[0], result.gait, robot=low, knots=knots,
-                            initial_guess=sizing.gait_at(speeds[0]), options=STATUS_ONLY)
+                            initial_guess=sizing.gait_at(speeds[0]), options=LOWERED_ONLY)
         lowered[cell] = sol.status
         log.info("%s: %s %.0f %% lower at %.3f m/s: %s", result.gait, cell, 100 * LOWERED,
                  speeds[0], sol.status)

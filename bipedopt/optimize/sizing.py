@@ -253,10 +253,12 @@ ROUNDS = 3
 STATUS_ONLY = SolveOptions(limit_scale=False)
 """Options of the certification's solves at the checked speeds, which need the status only
 (no λ* of a feasible speed)."""
-LOWERED_ONLY = SolveOptions(limit_scale=False, scale_first=True)
-"""Options of the solves with a binding limit lowered: λ* first, from the sizing gait a few
-iterations from it; the cost only if λ* <= 1 (an infeasible speed's capped cost solve is
-saved)."""
+SCALE_FIRST = SolveOptions(limit_scale=False, scale_first=True)
+"""Options of the solves from the sizing optimum's gait (at ``v_max``, and with a binding
+limit lowered): λ* first, a few iterations from that gait, which presses against every
+binding limit; the cost only if λ* <= 1. Cost first, the solve from that gait (feasible,
+but far from the cost's optimum along the thin feasible set) reaches its iteration cap
+before λ* is solved."""
 
 
 
@@ -704,18 +706,20 @@ def certify_sizing(result: ActuatorSizing, sizing: _Sizing, checks: tuple[float,
     """
     v_max = result.v_max
     top = optimize_gait(v_max, result.gait, robot=result.robot, knots=knots,
-                        initial_guess=sizing.gait_at(v_max))
+                        initial_guess=sizing.gait_at(v_max), options=SCALE_FIRST)
     _failing_speeds(sizing, checks, knots)
-    statuses = {v_max: top.status, **{v: s.status for v, s in sizing.checks.items()}}
+    solves = {v_max: top, **sizing.checks}
+    statuses = {v: sol.status for v, sol in solves.items()}
     lowered = {}
     for cell, speeds in result.binding.items():
         low = with_limits(result.robot, {cell: (1 - LOWERED) * result.limits[cell]})
         sol = optimize_gait(speeds[0], result.gait, robot=low, knots=knots,
-                            initial_guess=sizing.gait_at(speeds[0]), options=LOWERED_ONLY)
+                            initial_guess=sizing.gait_at(speeds[0]), options=SCALE_FIRST)
         lowered[cell] = sol.status
         log.info("%s: %s %.0f %% lower at %.3f m/s: %s", result.gait, cell, 100 * LOWERED,
                  speeds[0], sol.status)
-    bad = [f"{v:.3f} m/s {st}" for v, st in statuses.items() if st != "optimal"] + \
+    bad = [f"{v:.3f} m/s {sol.status} ({sol.message})" for v, sol in solves.items()
+           if sol.status != "optimal"] + \
         [f"{c} lowered still optimal" for c, st in lowered.items() if st == "optimal"]
     status = "uncertified" if bad else "certified"
     message = ("; ".join(bad) if bad else

@@ -34,13 +34,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from bipedopt.constraints import SAMPLED
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.gait.transcription import Knots
 from bipedopt.optimize.atlas import Atlas
-from bipedopt.optimize.cache import default_robot, problem_of
+from bipedopt.optimize.cache import cached_problem, default_robot, problem_of
+from bipedopt.optimize.certify import phase_nodes, snap
 from bipedopt.optimize.ipopt import DEFAULT_IPOPT, _deferred_interrupts
 from bipedopt.optimize.kernels import kernel_derivatives
+from bipedopt.optimize.refine import transfer_vector
 from bipedopt.optimize.solve import (
     SolveOptions,
     check_robot_and_options,
@@ -58,6 +61,7 @@ from bipedopt.robot.limits import (
     with_limits,
 )
 from bipedopt.solution import GaitSolution, write_atomically
+from bipedopt.verify import verify
 
 log = logging.getLogger("bipedopt")
 
@@ -250,15 +254,17 @@ CHECK_STEP = 0.1
 """Spacing of the speeds below ``v_max`` a sizing is checked at by default [m/s]."""
 ROUNDS = 3
 """Sizing rounds: each adds the hardest speed that failed on the sized robot."""
+REFINE_ROUNDS = 3
+"""Rounds of samples added where a sized gait fails between the NLP's samples."""
 STATUS_ONLY = SolveOptions(limit_scale=False)
 """Options of the certification's solves at the checked speeds, which need the status only
 (no λ* of a feasible speed)."""
-SCALE_FIRST = SolveOptions(limit_scale=False, scale_first=True)
-"""Options of the solves from the sizing optimum's gait (at ``v_max``, and with a binding
-limit lowered): λ* first, a few iterations from that gait, which presses against every
-binding limit; the cost only if λ* <= 1. Cost first, the solve from that gait (feasible,
-but far from the cost's optimum along the thin feasible set) reaches its iteration cap
-before λ* is solved."""
+SCALE_FIRST = SolveOptions(scale_first=True)
+"""Options of the solve at ``v_max`` from the sizing optimum's gait: λ* first, a few
+iterations from that gait, which presses against every binding limit; then the cost from
+the companion's gait. Cost first, the solve from that gait (feasible, but far from the
+cost's optimum along the thin feasible set) reaches its iteration cap before λ* is
+solved."""
 
 
 
@@ -284,6 +290,11 @@ class _Speed:
 def _speed(solution: GaitSolution, cells: tuple[str, ...]) -> _Speed:
     """The :class:`_Speed` of a default solve's gait (its NLP and decision vector)."""
     problem, x = problem_of(solution)
+    return _speed_on(problem, x, solution.speed, cells)
+
+
+def _speed_on(problem, x, v: float, cells: tuple[str, ...]) -> _Speed:
+    """The :class:`_Speed` of decision vector ``x`` of ``problem`` at ``v``."""
     kinds = joint_kinds(problem.robot)
     rows, index = [], []
     for r in problem.rows:
@@ -291,8 +302,7 @@ def _speed(solution: GaitSolution, cells: tuple[str, ...]) -> _Speed:
             for j in range(r.size):  # (one row per actuated joint, in their order)
                 rows.append(r.start + j)
                 index.append(cells.index(f"{r.family}.{kinds[j]}"))
-    return _Speed(solution.speed, problem, np.asarray(x, dtype=float), np.array(rows),
-                  np.array(index))
+    return _Speed(v, problem, np.asarray(x, dtype=float), np.array(rows), np.array(index))
 
 
 class SizingNLP:
@@ -436,8 +446,9 @@ class ActuatorSizing:
         weights: limit cell -> its weight in the objective (the sum of weighted scales).
         margin: the fraction added to each sized limit (:data:`SIZE_MARGIN`).
         checks: speed -> status of :func:`~bipedopt.optimize_gait` on :attr:`robot` there.
-        lowered: binding cell -> status at its binding speed with that limit
-            :data:`LOWERED` lower (must not be ``"optimal"``).
+        lowered: binding cell -> at its binding speed with that limit :data:`LOWERED`
+            lower: ``"infeasible (alone s)"`` with s the smallest scale of that limit alone
+            (the others as sized) that suffices, which must exceed 1 - :data:`LOWERED`.
         barred_by: the constraint families violated at the least-infeasible point, when
             no limits suffice.
         robot: a :class:`~bipedopt.Biped` carrying the sized limits.
@@ -516,11 +527,13 @@ def size_actuators(gait: str, v_max: float, robot=None, weights=None, *, knots=N
 
     Its speeds start as ``v_max`` alone; the sized robot is then solved at the speeds
     ``check_speeds`` (default: every :data:`CHECK_STEP` below ``v_max``), and the
-    hardest that fails (largest λ*) joins the NLP, for up to :data:`ROUNDS` rounds. The
-    limits returned are the sizing optimum plus ``margin``. Certification
-    (``certify``): :func:`~bipedopt.optimize_gait` on :attr:`ActuatorSizing.robot` is
-    optimal at ``v_max`` and at every checked speed, and with any one binding limit
-    :data:`LOWERED` lower its binding speed is not.
+    hardest that fails (largest λ*) joins the NLP, for up to :data:`ROUNDS` rounds.
+    Where a speed's sized gait fails between the NLP's samples, samples are added there
+    and the NLP solved again (:data:`REFINE_ROUNDS`). The limits returned are the sizing
+    optimum plus ``margin``. Certification (``certify``, :func:`certify_sizing`):
+    :func:`~bipedopt.optimize_gait` on :attr:`ActuatorSizing.robot` is optimal at
+    ``v_max`` and at every checked speed, and with any one binding limit :data:`LOWERED`
+    lower its binding speed is not.
 
     Args:
         gait: gait name.
@@ -647,12 +660,22 @@ def _sized(gait: str, robot, solutions: list[GaitSolution], weights: np.ndarray,
     t0 = time.perf_counter()
     nlp = SizingNLP(speeds, weights)
     scales, xs, stats = nlp.solve()
-    stats = {"return_status": stats["return_status"], "iterations": stats["iter_count"],
-             "sizing_seconds": time.perf_counter() - t0}
+    iterations, rounds = stats["iter_count"], 0
+    while _converged(stats) and rounds < REFINE_ROUNDS:
+        refined = _refined(gait, robot, speeds, xs, scales)
+        if refined is None:
+            break
+        speeds, rounds = refined, rounds + 1
+        nlp = SizingNLP(speeds, weights)
+        z0 = np.concatenate([*(np.r_[sp.x0, 1.0] for sp in speeds), scales])
+        scales, xs, stats = nlp.solve(z0)
+        iterations += stats["iter_count"]
+    stats = {"return_status": stats["return_status"], "iterations": iterations,
+             "sample_rounds": rounds, "sizing_seconds": time.perf_counter() - t0}
     log.info("%s: sizing NLP at %s m/s: %s after %d iterations", gait,
              ", ".join(f"{sp.v:.3f}" for sp in speeds), stats["return_status"],
              stats["iterations"])
-    if stats["return_status"] not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    if not _converged(stats):
         infeasible = stats["return_status"] == IPOPT_INFEASIBLE
         barred = _violated(speeds, xs) if infeasible else ()
         return _Sizing(gait, robot, speeds, weights, "infeasible" if infeasible else "failed",
@@ -662,6 +685,43 @@ def _sized(gait: str, robot, solutions: list[GaitSolution], weights: np.ndarray,
               for i, c in enumerate(LIMIT_CELLS)}
     return _Sizing(gait, robot, speeds, weights, "sized", "sized", scales, xs,
                    with_limits(robot, limits, name=f"{robot.name} sized"), stats=stats)
+
+
+def _converged(stats: dict) -> bool:
+    """IPOPT converged (to its tolerance or its acceptable level)."""
+    return stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _refined(gait: str, robot, speeds: list[_Speed], xs, scales) -> list[_Speed] | None:
+    """The speeds with samples added where their sized gait fails between samples.
+
+    Each speed's gait at the optimum is certified (:func:`~bipedopt.verify`) on the robot
+    with the sized limits exactly (no margin); where a family the NLP imposes at its
+    samples fails between them, samples are added there, as certification adds them
+    (:func:`~bipedopt.optimize.certify.samples_to_add`), and the gait is carried to the
+    refined NLP. None when no speed needs any.
+    """
+    exact = with_limits(robot, {c: cell_limit(robot, c) * scales[i]
+                                for i, c in enumerate(LIMIT_CELLS)})
+    out, added = [], False
+    for sp, x in zip(speeds, xs, strict=True):
+        pr = sp.problem
+        judged = cached_problem(exact, pr.gait, pr.knots, pr.options.distribution, pr.options)
+        report = verify(make_solution(judged, x, sp.v, "optimal", "sizing", math.nan, {}))
+        new = snap(report.violation_samples(per_phase=4),
+                   {*pr.options.extra_samples, *phase_nodes(pr)}) \
+            if any(not c.passed for n, c in report.checks.items() if n in SAMPLED) else ()
+        if not new:
+            out.append(replace(sp, x0=np.asarray(x)))
+            continue
+        added = True
+        options = replace(pr.options, extra_samples=(*pr.options.extra_samples, *new))
+        target = cached_problem(robot, pr.gait, pr.knots, options.distribution, options)
+        log.info("%s v=%.3f: the sized gait fails between samples (%s): %d samples added",
+                 gait, sp.v, ", ".join(report.failures()[:2]), len(new))
+        out.append(_speed_on(target, transfer_vector(pr, x, target, sp.v), sp.v,
+                             LIMIT_CELLS))
+    return out if added else None
 
 
 def _violated(speeds: list[_Speed], xs: list[np.ndarray]) -> tuple[str, ...]:
@@ -700,32 +760,38 @@ def certify_sizing(result: ActuatorSizing, sizing: _Sizing, checks: tuple[float,
     """Certify a sizing: optimal on the sized robot at every speed, not with a limit lowered.
 
     :func:`~bipedopt.optimize_gait` on the sized robot is optimal at ``v_max`` (from the
-    sizing optimum's gait) and at each of ``checks``; with each binding limit
-    :data:`LOWERED` lower (the others as sized), the speed it binds at is not (from the
-    same gait).
+    sizing optimum's gait) and at each of ``checks``. Then, for each binding limit, the
+    smallest scale of that limit alone (the others as sized) at which its binding speed
+    is feasible -- :func:`group_scale` of that cell, from the sized robot's gait, certified
+    as λ* is -- must exceed 1 - :data:`LOWERED`: with the limit :data:`LOWERED` lower the
+    speed is infeasible. :attr:`ActuatorSizing.lowered` records each scale.
     """
     v_max = result.v_max
     top = optimize_gait(v_max, result.gait, robot=result.robot, knots=knots,
                         initial_guess=sizing.gait_at(v_max), options=SCALE_FIRST)
     _failing_speeds(sizing, checks, knots)
     solves = {v_max: top, **sizing.checks}
-    statuses = {v: sol.status for v, sol in solves.items()}
     lowered = {}
     for cell, speeds in result.binding.items():
-        low = with_limits(result.robot, {cell: (1 - LOWERED) * result.limits[cell]})
-        sol = optimize_gait(speeds[0], result.gait, robot=low, knots=knots,
-                            initial_guess=sizing.gait_at(speeds[0]), options=SCALE_FIRST)
-        lowered[cell] = sol.status
-        log.info("%s: %s %.0f %% lower at %.3f m/s: %s", result.gait, cell, 100 * LOWERED,
-                 speeds[0], sol.status)
+        at = solves.get(speeds[0])
+        if at is None or at.status != "optimal":
+            lowered[cell] = "not checked: no optimal gait at its binding speed"
+            continue
+        gs = group_scale(at, cell)
+        ok = gs.certified and gs.scale > 1 - LOWERED
+        lowered[cell] = f"{'infeasible' if ok else 'FEASIBLE'} (alone {gs.scale:.4f})"
+        log.info("%s: %s alone at %.3f m/s needs %.4f of its sized value (%s)", result.gait,
+                 cell, speeds[0], gs.scale, gs.solution.status)
     bad = [f"{v:.3f} m/s {sol.status} ({sol.message})" for v, sol in solves.items()
            if sol.status != "optimal"] + \
-        [f"{c} lowered still optimal" for c, st in lowered.items() if st == "optimal"]
+        [f"{c} {LOWERED:.0%} lower: {st}" for c, st in lowered.items()
+         if not st.startswith("infeasible")]
     status = "uncertified" if bad else "certified"
     message = ("; ".join(bad) if bad else
-               f"optimal on the sized robot at {len(statuses)} speeds up to {v_max:.3f} m/s; "
-               f"not with any of {len(lowered)} binding limits {LOWERED:.0%} lower")
-    return replace(result, status=status, message=message, checks=statuses, lowered=lowered)
+               f"optimal on the sized robot at {len(solves)} speeds up to {v_max:.3f} m/s; "
+               f"infeasible with any of {len(lowered)} binding limits {LOWERED:.0%} lower")
+    return replace(result, status=status, message=message,
+                   checks={v: sol.status for v, sol in solves.items()}, lowered=lowered)
 
 
 def save_rows(path, rows: list[dict], meta: dict) -> Path:

@@ -1,7 +1,7 @@
 """Size the actuators for the acceptance speeds, and trade knee against hip torque.
 
-Run: ``python docs/sizing_results.py [--skip-sizing] [--skip-trade-off]`` (about 20 min on
-a shared core). Writes
+Run: ``python docs/sizing_results.py [--skip-sizing] [--skip-trade-off] [--gait G]`` (about
+40 min on a shared core). Writes
 
 * docs/data/sizing_flat_foot_1.0.csv and docs/data/sizing_heel_toe_1.1.csv:
   ``size_actuators(gait, v_max)`` -- the sized limits, the speeds they bind at, and the
@@ -29,12 +29,12 @@ TRADE_SPEED = 0.9  # [m/s] flat-foot, infeasible under the printed limits (λ* 1
 KNEE_SCALES = np.round(np.linspace(1.8, 1.1, 8), 3)  # (high to low: each warm from the last)
 
 
-def sizing() -> None:
+def sizing(targets=TARGETS) -> None:
     """``size_actuators`` for each target, its table printed and saved."""
-    for gait, v in TARGETS:
+    for gait, v in targets:
         res = size_actuators(gait, v)
         print(res.table(), flush=True)
-        name = f"sizing_{gait.replace('-', '_')}_{v:g}.csv"
+        name = f"sizing_{gait.replace('-', '_')}_{v:.1f}.csv"
         print(f"wrote {res.save(HERE / 'data' / name)}")
 
 
@@ -56,9 +56,11 @@ def main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-sizing", action="store_true", help="no size_actuators runs")
     parser.add_argument("--skip-trade-off", action="store_true", help="no trade-off curve")
+    parser.add_argument("--gait", choices=[g for g, _ in TARGETS], default=None,
+                        help="size this gait's target only (default: both)")
     args = parser.parse_args(argv)
     if not args.skip_sizing:
-        sizing()
+        sizing([t for t in TARGETS if args.gait in (None, t[0])])
     if not args.skip_trade_off:
         trade()
 

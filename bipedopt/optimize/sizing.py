@@ -240,10 +240,12 @@ def _scale_of(sol: GaitSolution) -> float:
 
 # -- actuator sizing ----------------------------------------------------------------------
 
-SIZE_MARGIN = 0.005
+SIZE_MARGIN = 0.001
 """Fraction added to each sized limit: the sized robot's feasible set at the hardest speed
 then has an interior for the solves that certify it (at the sizing optimum itself every
-binding limit is active, and the set is as thin as IPOPT's tolerance)."""
+binding limit is active, and the set is as thin as IPOPT's tolerance). Small, because the
+others' margins let one limit alone fall by several times as much (the gait shifts its
+effort onto them) before the speed becomes infeasible."""
 LOWERED = 0.02
 """Certification lowers each binding limit by this fraction: the speed must then fail."""
 SCALE_BOUNDS = (1e-3, 1e3)
@@ -259,12 +261,6 @@ REFINE_ROUNDS = 3
 STATUS_ONLY = SolveOptions(limit_scale=False)
 """Options of the certification's solves at the checked speeds, which need the status only
 (no λ* of a feasible speed)."""
-SCALE_FIRST = SolveOptions(scale_first=True)
-"""Options of the solve at ``v_max`` from the sizing optimum's gait: λ* first, a few
-iterations from that gait, which presses against every binding limit; then the cost from
-the companion's gait. Cost first, the solve from that gait (feasible, but far from the
-cost's optimum along the thin feasible set) reaches its iteration cap before λ* is
-solved."""
 
 
 
@@ -768,7 +764,7 @@ def certify_sizing(result: ActuatorSizing, sizing: _Sizing, checks: tuple[float,
     """
     v_max = result.v_max
     top = optimize_gait(v_max, result.gait, robot=result.robot, knots=knots,
-                        initial_guess=sizing.gait_at(v_max), options=SCALE_FIRST)
+                        initial_guess=sizing.gait_at(v_max))
     _failing_speeds(sizing, checks, knots)
     solves = {v_max: top, **sizing.checks}
     lowered = {}

@@ -760,7 +760,10 @@ def certify_sizing(result: ActuatorSizing, sizing: _Sizing, checks: tuple[float,
     smallest scale of that limit alone (the others as sized) at which its binding speed
     is feasible -- :func:`group_scale` of that cell, from the sized robot's gait, certified
     as λ* is -- must exceed 1 - :data:`LOWERED`: with the limit :data:`LOWERED` lower the
-    speed is infeasible. :attr:`ActuatorSizing.lowered` records each scale.
+    speed is infeasible. A scale at or below 1 is the NLP-sample value (certification
+    adds samples only where the gait fails between them, which can only raise it): a
+    lower bound, so the test errs on the safe side. :attr:`ActuatorSizing.lowered`
+    records each scale.
     """
     v_max = result.v_max
     top = optimize_gait(v_max, result.gait, robot=result.robot, knots=knots,

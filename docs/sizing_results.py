@@ -1,4 +1,4 @@
-"""Size the actuators for the acceptance speeds, and trade knee against hip torque.
+"""Size the actuators for the acceptance speeds, and trade knee against ankle torque.
 
 Run: ``python docs/sizing_results.py [--skip-sizing] [--skip-trade-off] [--gait G]`` (about
 40 min on a shared core). Writes
@@ -7,8 +7,9 @@ Run: ``python docs/sizing_results.py [--skip-sizing] [--skip-trade-off] [--gait 
   ``size_actuators(gait, v_max)`` -- the sized limits, the speeds they bind at, and the
   certification (the sized robot optimal at every checked speed, each binding limit 2 %
   lower not) -- and their tables on stdout;
-* docs/data/trade_off.csv and docs/img/trade_off.png: at flat-foot 0.9 m/s the least hip
-  torque limit for each knee torque limit, every other limit printed (``trade_off``).
+* docs/data/trade_off.csv and docs/img/trade_off.png: at flat-foot 0.9 m/s the least ankle
+  torque limit for each knee torque limit, every other limit printed (``trade_off``): the
+  two joints whose upgrade alone is the cheapest there (docs/sizing.md).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from bipedopt.viz import plot_trade_off
 HERE = Path(__file__).resolve().parent
 TARGETS = (("flat-foot", 1.0), ("heel-toe", 1.1))
 TRADE_SPEED = 0.9  # [m/s] flat-foot, infeasible under the printed limits (λ* 1.23)
-KNEE_SCALES = np.round(np.linspace(1.8, 1.1, 8), 3)  # (high to low: each warm from the last)
+KNEE_SCALES = np.round(np.linspace(1.9, 1.0, 7), 3)  # (high to low: each warm from the last)
 
 
 def sizing(targets=TARGETS) -> None:
@@ -40,7 +41,7 @@ def sizing(targets=TARGETS) -> None:
 
 def trade() -> None:
     """The knee-hip torque trade-off at flat-foot :data:`TRADE_SPEED`."""
-    res = trade_off("flat-foot", TRADE_SPEED, KNEE_SCALES)
+    res = trade_off("flat-foot", TRADE_SPEED, KNEE_SCALES, "torque.knee", "torque.ankle")
     path = HERE / "data" / "trade_off.csv"
     with path.open("w", newline="") as f:
         writer = csv.writer(f)

@@ -523,7 +523,9 @@ def size_actuators(gait: str, v_max: float, robot=None, weights=None, *, knots=N
 
     Its speeds start as ``v_max`` alone; the sized robot is then solved at the speeds
     ``check_speeds`` (default: every :data:`CHECK_STEP` below ``v_max``), and the
-    hardest that fails (largest λ*) joins the NLP, for up to :data:`ROUNDS` rounds.
+    hardest that is infeasible (largest λ*) joins the NLP, for up to :data:`ROUNDS`
+    rounds; a solve that fails (no status) leaves the result uncertified, as limits
+    cannot mend it.
     Where a speed's sized gait fails between the NLP's samples, samples are added there
     and the NLP solved again (:data:`REFINE_ROUNDS`). The limits returned are the sizing
     optimum plus ``margin``. Certification (``certify``, :func:`certify_sizing`):
@@ -563,11 +565,11 @@ def size_actuators(gait: str, v_max: float, robot=None, weights=None, *, knots=N
         sizing = _sized(g.name, robot, solutions, w, margin)
         if sizing.status != "sized" or not certify:
             break
-        failed = _failing_speeds(sizing, checks, knots)
-        if not failed:
+        infeasible = [s for s in _failing_speeds(sizing, checks, knots)
+                      if s.status == "infeasible"]
+        if not infeasible:
             break
-        hardest = max(failed, key=lambda s: s.limit_scale if math.isfinite(s.limit_scale)
-                      else math.inf)
+        hardest = max(infeasible, key=lambda s: s.limit_scale)
         log.info("%s: sized robot fails at %.3f m/s: sizing again with it", g.name,
                  hardest.speed)
         solutions.append(optimize_gait(hardest.speed, g.name, robot=robot, knots=knots))

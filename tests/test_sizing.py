@@ -34,6 +34,7 @@ from bipedopt.robot.limits import (
     limit_factors,
     with_limits,
 )
+from bipedopt.solution import WarmStart
 
 N = 300  # the guess's dense samples (verify on as many shares their grid)
 FAMILY_LIMIT = {"torque": "torque_limit", "velocity": "velocity_limit", "power": "power_limit"}
@@ -206,6 +207,12 @@ def test_limit_scales_save_csv_and_json(tmp_path):
 # -- solves -------------------------------------------------------------------------------
 
 
+def _gait_only(sol):
+    """``sol``'s gait as a start, without its λ* state (which is of its own NLP's scale)."""
+    return dataclasses.replace(sol, status="optimal", limit_scale=math.nan,
+                               warm=WarmStart(problem=sol.warm.problem))
+
+
 @pytest.mark.slow
 def test_limit_scales_by_joint_agree_with_resolving_at_the_scaled_limits(hydroid):
     """Each joint's scale s: a robot with that joint's limits times s (1 + 0.5 %) walks
@@ -217,7 +224,8 @@ def test_limit_scales_by_joint_agree_with_resolving_at_the_scaled_limits(hydroid
         for factor, optimal in ((1.005, True), (0.98, False)):
             robot = with_limits(hydroid, {c: factor * gs.scale * cell_limit(hydroid, c)
                                           for c in gs.cells})
-            sol = optimize_gait(0.9, "flat-foot", robot=robot, initial_guess=gs.solution)
+            sol = optimize_gait(0.9, "flat-foot", robot=robot,
+                                initial_guess=_gait_only(gs.solution))
             assert (sol.status == "optimal") == optimal, (group, factor, sol.message)
 
 
@@ -228,8 +236,9 @@ def test_size_actuators_flat_foot_one_meter_per_second(hydroid):
     res = size_actuators("flat-foot", 1.0, check_speeds=(), certify=False)
     assert res.status == "sized" and res.speeds == (1.0,)
     assert res.robot.torque_limit[1] == pytest.approx(res.limits["torque.knee"])
-    start = optimize_gait(1.0, "flat-foot")
-    assert start.status == "infeasible"
+    printed = optimize_gait(1.0, "flat-foot")
+    assert printed.status == "infeasible"
+    start = _gait_only(printed)
     assert optimize_gait(1.0, "flat-foot", robot=res.robot,
                          initial_guess=start).status == "optimal"
     for cell in ("torque.knee", "torque.hip"):

@@ -232,13 +232,14 @@ def test_limit_scales_by_joint_agree_with_resolving_at_the_scaled_limits(hydroid
 @pytest.mark.slow
 def test_size_actuators_flat_foot_one_meter_per_second(hydroid):
     """The sized robot walks 1.0 m/s optimally; with the knee torque and the hip torque each
-    2 % lower it does not (independent solves, from the printed robot's λ* gait)."""
+    2 % lower it does not (solves on the sized robot and certified there, from the sizing
+    optimum's gait: from the printed robot's λ* gait the solve ends in another, infeasible
+    local optimum)."""
     res = size_actuators("flat-foot", 1.0, check_speeds=(), certify=False)
     assert res.status == "sized" and res.speeds == (1.0,)
     assert res.robot.torque_limit[1] == pytest.approx(res.limits["torque.knee"])
-    printed = optimize_gait(1.0, "flat-foot")
-    assert printed.status == "infeasible"
-    start = _gait_only(printed)
+    assert optimize_gait(1.0, "flat-foot").status == "infeasible"  # (the printed limits)
+    start = res.gaits[1.0]
     assert optimize_gait(1.0, "flat-foot", robot=res.robot,
                          initial_guess=start).status == "optimal"
     for cell in ("torque.knee", "torque.hip"):

@@ -448,6 +448,8 @@ class ActuatorSizing:
         barred_by: the constraint families violated at the least-infeasible point, when
             no limits suffice.
         robot: a :class:`~bipedopt.Biped` carrying the sized limits.
+        gaits: speed -> the sizing optimum's gait there (a solution on the printed
+            robot's NLP): a start for solves on :attr:`robot`.
         stats: IPOPT statistics and timings.
     """
 
@@ -466,6 +468,7 @@ class ActuatorSizing:
     lowered: dict[str, str] = field(default_factory=dict)
     barred_by: tuple[str, ...] = ()
     robot: object = field(default=None, repr=False, compare=False)
+    gaits: dict = field(default_factory=dict, repr=False, compare=False)
     stats: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -641,7 +644,9 @@ class _Sizing:
             printed=printed, binding=self.binding() if ok else {},
             speeds=tuple(sp.v for sp in self.speeds),
             weights=dict(zip(LIMIT_CELLS, self.weights.tolist(), strict=True)), margin=margin,
-            barred_by=self.barred_by, robot=self.sized, stats=self.stats)
+            barred_by=self.barred_by, robot=self.sized,
+            gaits={sp.v: self.gait_at(sp.v) for sp in self.speeds} if ok else {},
+            stats=self.stats)
 
 
 def _sized(gait: str, robot, solutions: list[GaitSolution], weights: np.ndarray,

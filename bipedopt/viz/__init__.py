@@ -7,7 +7,8 @@
   :func:`plot_reactions` -- the paper's Figs. 9-14 as matplotlib figures, and
   :func:`save_figures` to write them all;
 * :func:`plot_sweeps`, :func:`plot_sweep` -- Fig. 8, the criterion against speed of
-  speed sweeps' results;
+  speed sweeps' results; :func:`plot_limit_scales`, its companion (λ*(v), each joint's
+  limit scale alone); :func:`plot_trade_off`, two actuators' limits traded at one speed;
 * :func:`play_simulation`, :func:`simulation_to_html` -- a forward simulation
   (:class:`~bipedopt.simulate.Simulation`) live or as a page, the plan drawn as a ghost
   beside it; :func:`plot_tracking_error`, :func:`plot_simulation_torques` -- its figures;
@@ -37,13 +38,14 @@ from bipedopt.viz.simulation_plots import (
     plot_simulation_torques,
     plot_tracking_error,
 )
-from bipedopt.viz.sweep_plots import plot_sweep, plot_sweeps
+from bipedopt.viz.sweep_plots import plot_limit_scales, plot_sweep, plot_sweeps, plot_trade_off
 from bipedopt.viz.trajectory import WalkTrajectory, walk
 
 __all__ = [
     "FIGURES", "TRACKING_TARGET", "MeshcatPlayer", "SideCamera", "SimulationPlayer",
     "ViewerError", "WalkTrajectory", "find_chromium", "play", "play_simulation", "plot_feet",
-    "plot_reactions", "plot_simulation_torques", "plot_stick", "plot_sweep", "plot_sweeps",
-    "plot_torques", "plot_tracking_error", "save_figures", "screenshot", "simulation_frames",
-    "simulation_to_html", "sole_centre_of_pressure", "stick_points", "to_html", "walk",
+    "plot_limit_scales", "plot_reactions", "plot_simulation_torques", "plot_stick",
+    "plot_sweep", "plot_sweeps", "plot_torques", "plot_tracking_error", "plot_trade_off",
+    "save_figures", "screenshot", "simulation_frames", "simulation_to_html",
+    "sole_centre_of_pressure", "stick_points", "to_html", "walk",
 ]

@@ -77,6 +77,8 @@ class ProblemOptions:
         limit_margin: fraction of each Table IV limit kept free at the samples, to
             cover overshoot between samples (certification checks a dense grid).
         min_ds_duration: lower bound of T_DS [s].
+        max_ds_duration: upper bound of T_DS [s]; equal to ``min_ds_duration``, it holds
+            T_DS fixed (a what-if: the paper reports T_DS at one speed only).
         min_ss_duration: lower bound of T_SS [s].
         distribution: ``"qp"`` (DS wrenches are NLP variables; at the optimum each
             sample's wrench solves the distribution QP) or ``"paper"`` (closed form
@@ -109,6 +111,7 @@ class ProblemOptions:
     ds_nodes_per_interval: int = 9
     limit_margin: float = 0.01
     min_ds_duration: float = 0.01
+    max_ds_duration: float = 2.0
     min_ss_duration: float = 0.1
     distribution: str = "qp"
     rear_toe_impulse: str = "cone"
@@ -123,6 +126,10 @@ class ProblemOptions:
             raise ChoiceError("rear_toe_impulse", self.rear_toe_impulse, ("zero", "cone"))
         if self.distribution not in DISTRIBUTIONS:
             raise ChoiceError("distribution", self.distribution, DISTRIBUTIONS)
+        if not 0.0 <= self.min_ds_duration <= self.max_ds_duration:
+            raise ParameterError("max_ds_duration", self.max_ds_duration,
+                                 f">= min_ds_duration = {self.min_ds_duration} >= 0 [s]",
+                                 "Set both equal to hold T_DS fixed.")
         if not 0.0 <= self.limit_margin < 0.5:
             raise ParameterError("limit_margin", self.limit_margin, "in [0, 0.5)")
 

@@ -646,7 +646,7 @@ class _Transcription:
         """d, T_DS, the landing configuration, then each phase's spline variables."""
         b, options = self.b, self.options
         self.d = b.var("d", ["d"], 0.05, 1.5)
-        self.T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, 2.0)
+        self.T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, options.max_ds_duration)
         names = self.gait.landing.at.independent()
         self.land = b.var("landing.q", [f"{n}(T)" for n in names],
                           [-0.5 if n == "x" else (0.3 if n == "y" else -1.5) for n in names],

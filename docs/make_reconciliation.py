@@ -1,0 +1,514 @@
+"""Which single change of the printed data or of an interpretation reproduces each claim.
+
+Run: ``python docs/make_reconciliation.py [--jobs 2] [--only NAME ...]`` from the
+repository root. It writes ``docs/data/reconciliation.csv``, one row per what-if
+(:data:`VARIANTS`, the printed data first), and prints the table of
+``docs/reconciliation.md``.
+
+Every what-if is one :class:`Variant`: a change of the Hydroid's data
+(:class:`~bipedopt.robot.hydroid.HydroidParameters`: μ, the foot, one joint's limit), of
+the NLP's options (:class:`~bipedopt.gait.transcription.ProblemOptions`: clearance,
+T_DS) or of the knots, applied the same way to every solve of its row. A row is measured
+in one of three ways (its ``measured`` column):
+
+* ``sweep``: both gaits swept over :data:`SPEEDS` with the range ends bisected to
+  :data:`RESOLUTION` (:func:`bipedopt.optimize.sweep.sweep_speeds`); the probes (T_DS
+  and the landing impulses at 0.9 m/s) are read off the sweep's own solutions.
+* ``relabel``: the baseline sweep with its speed axis rescaled (the step-vs-stride
+  reading of d, :data:`STRIDE`): exact, since v enters the NLP only through T = d / v.
+* ``screen``: solves of flat-foot at :data:`CLAIM_SPEED` only (one joint limit): the
+  limit is removed (x :data:`OPEN_FACTOR`); if the speed is then feasible the value
+  needed is bisected to :data:`LIMIT_TOLERANCE`.
+
+Resumable: each sweep keeps its records and solutions in
+``docs/data/reconciliation/<name>.<gait>.csv`` (re-running resumes it), and a finished
+row is kept in the CSV and not measured again (``--redo NAME`` measures it again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from bipedopt.gait.transcription import Knots
+from bipedopt.optimize.solve import SolveOptions
+from bipedopt.optimize.sweep import SweepResult, solve_gait, sweep_speeds
+from bipedopt.robot.biped import Biped
+from bipedopt.robot.hydroid import HydroidParameters
+
+HERE = Path(__file__).resolve().parent
+CSV = HERE / "data" / "reconciliation.csv"
+STORES = HERE / "data" / "reconciliation"
+GAITS = ("flat-foot", "heel-toe")
+RESOLUTION = 0.005  # [m/s] bisection of each range end
+PROBE_SPEED = 0.9  # [m/s] where the paper details both gaits (T_DS, impulses)
+CLAIM_SPEED = 1.0  # [m/s] the paper's gait-1 high end
+OPEN_FACTOR = 100.0
+"""A limit times this is no limit at the walking speeds (the screen of one joint limit)."""
+LIMIT_TOLERANCE = 0.02  # relative width of the bisection of a needed limit value
+STRIDE = 2.0
+"""Steps per d in the stride reading: T = 2 d / v, the cost (8) per stride, 1 / (2 d)."""
+SPEEDS = tuple(sorted({*np.round(np.arange(0.10, 1.20 + 1e-9, 0.02), 6),
+                       PROBE_SPEED / STRIDE}))
+"""The sweep grid [m/s]: 0.10 to 1.20 every 0.02 (0.22, 0.36, 0.5, 0.9, 0.94, 1.0 on it),
+and 0.45, the stride reading's probe."""
+
+# -- the paper's claims and when a row reproduces them --------------------------------------
+
+CLAIMS = {
+    "ff_high": "gait 1 feasible up to 1.0 m/s",
+    "ff_low": "gait 1 infeasible below 0.22 m/s",
+    "ff_larger": "gait 1's range larger than gait 2's",
+    "ht_low": "gait 2 infeasible below 0.5 m/s",
+    "ff_min": "gait-1 cost minimum ≈ 0.36 m/s",
+    "ht_ds": "gait 2 T_DS ≈ 0.04 s at 0.9 m/s",
+    "impulses": "positive landing impulses on both feet (0.9 m/s)",
+}
+"""The claims the package does not reproduce (docs/results.md), by key."""
+AGREED = {"ht_high": 0.94, "crossover": 0.55}
+"""The paper's values the printed data reproduce (reported per row, to see a change break them)."""
+SPEED_TOLERANCE = 0.03  # [m/s] a range end or minimum within this of the paper's agrees
+DS_TOLERANCE = 0.015  # [s] T_DS within this of 0.04 s agrees
+IMPULSE_MIN = 1e-3  # [N.s] a normal landing impulse above this is positive
+
+
+def verdicts(row: dict) -> dict[str, str]:
+    """Per claim: ``"yes"`` (the row reproduces it), ``"no"`` or ``"n/m"`` (not measured).
+
+    ``row`` holds the measured fields (NaN where not measured): the range ends
+    ``ff_lo, ff_hi, ht_lo, ht_hi`` [m/s] (``*_lo`` at the grid's lowest speed means
+    feasible down to there), ``ff_min_speed``, ``ht_ds_09`` [s] with ``ht_status_09``, the
+    smallest normal landing impulse of either foot at 0.9 m/s over the optimal gaits
+    ``landing_iz_min`` [N.s], and ``grid_low`` the lowest speed swept.
+    """
+    def near(value, target, tol):
+        return "n/m" if not math.isfinite(value) else ("yes" if abs(value - target) <= tol
+                                                       else "no")
+
+    def low_end(value, target):
+        # feasible at the lowest speed swept: the end lies below it, where it is unknown
+        if math.isfinite(value) and value <= row["grid_low"] + 1e-9:
+            return "no" if value < target - SPEED_TOLERANCE else "n/m"
+        return near(value, target, SPEED_TOLERANCE)
+
+    out = {"ff_high": near(row["ff_hi"], 1.0, SPEED_TOLERANCE),
+           "ff_low": low_end(row["ff_lo"], 0.22),
+           "ht_low": low_end(row["ht_lo"], 0.5),
+           "ff_min": near(row["ff_min_speed"], 0.36, SPEED_TOLERANCE)}
+    widths = [row["ff_hi"] - row["ff_lo"], row["ht_hi"] - row["ht_lo"]]
+    out["ff_larger"] = ("n/m" if not all(map(math.isfinite, widths))
+                        else "yes" if widths[0] > widths[1] else "no")
+    ds = row["ht_ds_09"]
+    out["ht_ds"] = ("n/m" if not math.isfinite(ds) else "yes" if (
+        row["ht_status_09"] == "optimal" and abs(ds - 0.04) <= DS_TOLERANCE) else "no")
+    iz = row["landing_iz_min"]
+    out["impulses"] = "n/m" if not math.isfinite(iz) else ("yes" if iz > IMPULSE_MIN else "no")
+    return out
+
+
+# -- the what-ifs ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One what-if: a change of the robot's data, of the NLP's options or of the knots.
+
+    Attributes:
+        name: short identifier (file names, ``--only``).
+        change: what is changed, for the table.
+        robot: :class:`HydroidParameters` field changes (μ, the foot, a joint's limits).
+        problem: :class:`ProblemOptions` field changes per gait (``{gait: {field: value}}``).
+        refine_knots: solve on the nested refinement of the paper's knots
+            (:meth:`Knots.refined`).
+        measured: ``"sweep"``, ``"relabel"`` (the baseline, speeds times ``speed_factor``)
+            or ``"screen"`` (flat-foot at :data:`CLAIM_SPEED`, the limit ``limit`` bisected).
+        speed_factor: nominal speed / the hip's mean speed (``"relabel"``).
+        cost_factor: the cost (8) of the reading / the package's (``"relabel"``).
+        limit: ``(joint kind, field)`` of the screened limit (``"screen"``).
+    """
+
+    name: str
+    change: str
+    robot: dict = field(default_factory=dict)
+    problem: dict = field(default_factory=dict)
+    refine_knots: bool = False
+    measured: str = "sweep"
+    speed_factor: float = 1.0
+    cost_factor: float = 1.0
+    limit: tuple[str, str] | None = None
+
+    def parameters(self, **extra) -> HydroidParameters:
+        """The Hydroid's data with this variant's changes (and ``extra`` ones)."""
+        return HydroidParameters().replace(**{**self.robot, **extra})
+
+    def biped(self) -> Biped | None:
+        """The robot of this variant (None: the built-in Hydroid), built once per process."""
+        if not self.robot:
+            return None
+        key = tuple(sorted(self.robot.items()))
+        if key not in _ROBOTS:
+            _ROBOTS[key] = Biped.hydroid(self.parameters())
+        return _ROBOTS[key]
+
+    def knots(self, gait: str) -> Knots | None:
+        """The knots of ``gait`` (None: the paper's)."""
+        from bipedopt.gait.catalog import get_gait
+
+        return Knots.parse(None, get_gait(gait)).refined() if self.refine_knots else None
+
+    def options(self, gait: str, options: SolveOptions | None) -> SolveOptions | None:
+        """``options`` (None: the defaults) with this variant's problem changes for ``gait``."""
+        changes = self.problem.get(gait, {})
+        if not changes:
+            return options
+        options = options or SolveOptions()
+        return replace(options, problem=replace(options.problem, **changes))
+
+
+_ROBOTS: dict = {}
+
+
+@dataclass(frozen=True)
+class VariantSolver:
+    """The sweep's solver (:func:`solve_gait`) with a variant's robot and options.
+
+    Picklable (a sweep's process pool sends it to its workers); each worker builds the
+    variant's robot once, so its NLPs are built once per worker too.
+    """
+
+    variant: Variant
+
+    def __call__(self, v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+        """Solve ``gait`` at ``v`` as :func:`solve_gait` does, on the variant."""
+        robot = self.variant.biped() or robot
+        return solve_gait(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
+                          options=self.variant.options(gait, options))
+
+
+def _joint_limit(kind: str, what: str, value: float) -> dict:
+    """The robot change setting one Table IV limit of joint ``kind`` (both legs)."""
+    printed = getattr(HydroidParameters(), kind)
+    return {kind: replace(printed, **{what: value})}
+
+
+def limit_variants() -> list[Variant]:
+    """One screen per joint kind and limit family (9)."""
+    units = {"torque": "N.m", "velocity": "rad/s", "power": "W"}
+    out = []
+    for kind in ("hip", "knee", "ankle"):
+        for what, unit in units.items():
+            printed = getattr(getattr(HydroidParameters(), kind), what)
+            out.append(Variant(f"{kind}_{what}", f"{kind} {what} limit (printed {printed:g} "
+                               f"{unit}): the value flat-foot at 1.0 m/s needs",
+                               measured="screen", limit=(kind, what)))
+    return out
+
+
+PAPER_DS = {"flat-foot": 0.12, "heel-toe": 0.04}
+"""T_DS at 0.9 m/s read off the paper's Figs. 12 and 13 [s]."""
+
+VARIANTS = [
+    Variant("printed", "none: the printed data and the package's choices (baseline)"),
+    Variant("stride", "d read as a stride: T = 2 d / v, cost (8) per stride",
+            measured="relabel", speed_factor=STRIDE, cost_factor=1.0 / STRIDE),
+    *limit_variants(),
+    Variant("tds_paper", "T_DS held at the paper's 0.12 s (gait 1) / 0.04 s (gait 2)",
+            problem={g: {"min_ds_duration": t, "max_ds_duration": t}
+                     for g, t in PAPER_DS.items()}),
+    Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio |i_x/i_z| ≈ 2",
+            robot={"friction": 2.5}),
+    Variant("clearance_0", "no clearance margin (package: 2 mm at mid-phase; paper: none)",
+            problem={g: {"clearance_margin": 0.0} for g in GAITS}),
+    Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
+            robot={"foot_height": 0.21}),
+    Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
+            refine_knots=True),
+]
+"""Every what-if of the table, the baseline first."""
+
+
+# -- measuring a row ---------------------------------------------------------------------------
+
+
+def store(variant: Variant, gait: str) -> Path:
+    """The sweep store of ``variant``'s ``gait`` (resumable)."""
+    return STORES / f"{variant.name}.{gait}.csv"
+
+
+def sweep(variant: Variant, jobs: int) -> dict[str, SweepResult]:
+    """Both gaits swept on ``variant`` (resumed from its stores)."""
+    STORES.mkdir(parents=True, exist_ok=True)
+    return {g: sweep_speeds(g, SPEEDS, knots=variant.knots(g), resolution=RESOLUTION,
+                            out=store(variant, g), jobs=jobs, solver=VariantSolver(variant))
+            for g in GAITS}
+
+
+def range_ends(res: SweepResult) -> tuple[float, float]:
+    """The lowest and highest optimal speed of the longest feasible interval [m/s]."""
+    intervals = res.feasible_intervals()
+    if not intervals:
+        return math.nan, math.nan
+    return max(intervals, key=lambda iv: iv[1] - iv[0])
+
+
+def minimum(res: SweepResult) -> tuple[float, float]:
+    """Speed [m/s] and cost of the cheapest optimal record."""
+    ok = res.status == "optimal"
+    if not ok.any():
+        return math.nan, math.nan
+    k = int(np.argmin(np.where(ok, res.cost, np.inf)))
+    return float(res.speeds[k]), float(res.cost[k])
+
+
+def crossover(ff: SweepResult, ht: SweepResult) -> float:
+    """The lowest common optimal speed from which gait 2 is the cheaper at every one [m/s]."""
+    a = {round(float(v), 9): c for v, c, s in zip(ff.speeds, ff.cost, ff.status, strict=True)
+         if s == "optimal"}
+    b = {round(float(v), 9): c for v, c, s in zip(ht.speeds, ht.cost, ht.status, strict=True)
+         if s == "optimal"}
+    common = sorted(set(a) & set(b))
+    cheaper = [b[v] < a[v] for v in common]
+    if not cheaper or not cheaper[-1]:
+        return math.nan
+    k = len(cheaper)
+    while k > 0 and cheaper[k - 1]:
+        k -= 1
+    return common[k]
+
+
+def record(res: SweepResult, speed: float):
+    """The record of ``res`` at ``speed`` (None if not swept)."""
+    return next((p for p in res.points if abs(p.speed - speed) < 1e-9), None)
+
+
+def landing_iz(variant: Variant, gait: str, speed: float) -> float:
+    """The smaller normal landing impulse of the two feet [N.s] at ``speed`` (optimal only).
+
+    Read off the sweep's saved solution; NaN when the speed is not optimal.
+    """
+    from bipedopt.optimize.sweep.store import _Store
+
+    sol = _Store(store(variant, gait), gait).load_solution(speed)
+    if sol is None or sol.status != "optimal":
+        return math.nan
+    landing = next(e for e in sol.impulses if e["label"] == "landing")
+    return float(min(landing["left"][1], landing["right"][1]))
+
+
+def sweep_row(variant: Variant, results: dict[str, SweepResult]) -> dict:
+    """The measured fields of a swept (or relabelled) variant."""
+    ff, ht = results["flat-foot"], results["heel-toe"]
+    k, c = variant.speed_factor, variant.cost_factor
+    ff_lo, ff_hi = range_ends(ff)
+    ht_lo, ht_hi = range_ends(ht)
+    v_min, cost_min = minimum(ff)
+    probe = PROBE_SPEED / k
+    ht09, ff09 = record(ht, probe), record(ff, probe)
+    iz = [landing_iz(variant if variant.measured == "sweep" else VARIANTS[0], g, probe)
+          for g in GAITS]
+    iz = [x for x in iz if math.isfinite(x)]
+    return {"ff_lo": k * ff_lo, "ff_hi": k * ff_hi, "ht_lo": k * ht_lo, "ht_hi": k * ht_hi,
+            "crossover": k * crossover(ff, ht), "ff_min_speed": k * v_min,
+            "ff_min_cost": c * cost_min, "grid_low": k * SPEEDS[0],
+            "ht_ds_09": ht09.ds_duration if ht09 else math.nan,
+            "ht_status_09": ht09.status if ht09 else "",
+            "ff_status_09": ff09.status if ff09 else "",
+            "ff_scale_09": ff09.limit_scale if ff09 else math.nan,
+            "landing_iz_min": min(iz) if iz else math.nan}
+
+
+def solve_flat_foot(params: HydroidParameters):
+    """Flat-foot at :data:`CLAIM_SPEED` on the Hydroid with ``params`` (a cold solve)."""
+    from bipedopt import optimize_gait
+
+    return optimize_gait(CLAIM_SPEED, "flat-foot", robot=Biped.hydroid(params))
+
+
+def needed_limit(variant: Variant, solve=solve_flat_foot) -> tuple[float, list]:
+    """The value of ``variant.limit`` at which flat-foot is optimal at :data:`CLAIM_SPEED`.
+
+    First the limit is opened (x :data:`OPEN_FACTOR`); if the speed is still not optimal,
+    no value of that limit alone suffices (inf). Else the value is bisected geometrically
+    between the printed one (not optimal: the baseline sweep) and the open one to a
+    relative width of :data:`LIMIT_TOLERANCE`; the upper end of the last bracket is
+    returned. ``solve`` maps robot data to a solution. Returns the value and the solves
+    ``(value, status, λ*)``.
+    """
+    kind, what = variant.limit
+    printed = getattr(getattr(HydroidParameters(), kind), what)
+    tries = []
+
+    def optimal(value):
+        sol = solve(variant.parameters(**_joint_limit(kind, what, value)))
+        tries.append((value, sol.status, float(sol.limit_scale)))
+        return sol.status == "optimal"
+
+    lo, hi = printed, printed * OPEN_FACTOR  # (printed: the baseline's 1.0 m/s is infeasible)
+    if not optimal(hi):
+        return math.inf, tries
+    while hi / lo > 1.0 + LIMIT_TOLERANCE:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if optimal(mid) else (mid, hi)
+    return hi, tries
+
+
+def screen_row(variant: Variant, solve=solve_flat_foot) -> dict:
+    """The measured fields of a screened limit: the value needed, the other fields NaN."""
+    value, tries = needed_limit(variant, solve)
+    row = {key: math.nan for key in ("ff_lo", "ht_lo", "ht_hi", "crossover", "ff_min_speed",
+                                     "ff_min_cost", "grid_low", "ht_ds_09", "ff_scale_09",
+                                     "landing_iz_min")}
+    row.update(ff_hi=math.nan, needed=value, ht_status_09="", ff_status_09="",
+               solves="; ".join(f"{v:.4g}: {s} (λ* {lam:.3f})" for v, s, lam in tries))
+    return row
+
+
+def measure(variant: Variant, jobs: int, baseline: dict | None = None) -> dict:
+    """Every field of ``variant``'s row."""
+    t = time.perf_counter()
+    if variant.measured == "screen":
+        row = screen_row(variant)
+    elif variant.measured == "relabel":
+        row = sweep_row(variant, baseline or sweep(VARIANTS[0], jobs))
+    else:
+        row = sweep_row(variant, sweep(variant, jobs))
+    row = {"name": variant.name, "change": variant.change, "measured": variant.measured,
+           **row}
+    row.update({f"claim_{k}": v for k, v in verdicts(row).items()})
+    row["seconds"] = round(time.perf_counter() - t, 1)
+    return row
+
+
+COLUMNS = ("name", "change", "measured", "ff_lo", "ff_hi", "ht_lo", "ht_hi", "crossover",
+           "ff_min_speed", "ff_min_cost", "grid_low", "ht_ds_09", "ht_status_09",
+           "ff_status_09", "ff_scale_09", "landing_iz_min", "needed", "solves",
+           *(f"claim_{k}" for k in CLAIMS), "seconds")
+"""The columns of ``docs/data/reconciliation.csv``."""
+
+
+def read_rows(path: Path = CSV) -> dict[str, dict]:
+    """The finished rows of the CSV, by name (none if it does not exist)."""
+    if not path.exists():
+        return {}
+    with path.open(newline="") as f:
+        return {r["name"]: r for r in csv.DictReader(f)}
+
+
+def write_rows(rows: dict[str, dict], path: Path = CSV) -> None:
+    """Write ``rows`` in :data:`VARIANTS` order, whole (a temporary file, then renamed)."""
+    order = {v.name: i for i, v in enumerate(VARIANTS)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for name in sorted(rows, key=lambda n: order.get(n, len(order))):
+            w.writerow({k: _text(rows[name].get(k, "")) for k in COLUMNS})
+    tmp.replace(path)
+
+
+def _text(value) -> str:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.6g}"
+    return str(value)
+
+
+def run(names=None, redo=(), jobs: int = 2, path: Path = CSV) -> dict[str, dict]:
+    """Measure the rows not in the CSV yet (``names``: only those), keeping each as it ends.
+
+    The rows in :data:`VARIANTS` order; the screens, independent single solves, ``jobs``
+    at a time.
+    """
+    rows = read_rows(path)
+    todo = [v for v in VARIANTS if (not names or v.name in names)
+            and (v.name not in rows or v.name in redo)]
+    baseline = None
+    screens = [v for v in todo if v.measured == "screen"]
+    for variant in todo:
+        if variant.measured == "screen":
+            if variant is screens[0]:
+                for row in _screen_rows(screens, jobs):
+                    rows[row["name"]] = row
+                    write_rows(rows, path)
+            continue
+        print(f"{variant.name}: {variant.change}", file=sys.stderr)
+        if variant.measured == "relabel" and baseline is None:
+            baseline = sweep(VARIANTS[0], jobs)
+        rows[variant.name] = measure(variant, jobs, baseline)
+        write_rows(rows, path)
+    return rows
+
+
+def _screen_rows(screens: list[Variant], jobs: int):
+    """The screens' rows as they finish (``jobs`` worker processes)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    if jobs <= 1:
+        yield from (measure(v, jobs) for v in screens)
+        return
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(measure, v, 1) for v in screens]
+        for f in as_completed(futures):
+            row = f.result()
+            print(f"{row['name']}: needed {row['needed']}", file=sys.stderr)
+            yield row
+
+
+def main(argv=None) -> None:
+    """Command line: measure the missing rows, then print the table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2, help="sweep worker processes")
+    ap.add_argument("--only", nargs="*", help="measure only these rows (names)")
+    ap.add_argument("--redo", nargs="*", default=(), help="measure these rows again")
+    ap.add_argument("--out", type=Path, default=CSV, help="the rows' CSV")
+    args = ap.parse_args(argv)
+    rows = run(args.only, args.redo, args.jobs, args.out)
+    print(table(rows))
+
+
+def _cell(row: dict, key: str, fmt: str = "{:g}") -> str:
+    text = row.get(key, "")
+    if text in ("", "nan"):
+        return "–"
+    try:
+        return fmt.format(float(text))
+    except ValueError:
+        return text
+
+
+def table(rows: dict[str, dict]) -> str:
+    """The markdown table of docs/reconciliation.md."""
+    head = ("| what-if | measured | gait 1 range | gait 2 range | crossover | gait-1 min "
+            "| gait 2 T_DS at 0.9 | min landing i_z at 0.9 [N·s] | reproduces |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for v in VARIANTS:
+        r = rows.get(v.name)
+        if r is None:
+            continue
+        yes = [CLAIMS[k] for k in CLAIMS if r.get(f"claim_{k}") == "yes"]
+        if r["measured"] == "screen":
+            needed = _cell(r, "needed", "{:.3g}")
+            rng = f"1.0 optimal at {needed}" if needed not in ("–", "inf") else \
+                "1.0 not optimal at any value"
+            cells = [rng, "–", "–", "–", "–", "–"]
+        else:
+            cells = [f"[{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}]",
+                     f"[{_cell(r, 'ht_lo')}, {_cell(r, 'ht_hi')}]", _cell(r, "crossover"),
+                     f"{_cell(r, 'ff_min_cost', '{:.0f}')} at {_cell(r, 'ff_min_speed')}",
+                     f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})",
+                     _cell(r, "landing_iz_min", "{:.2g}")]
+        lines.append(f"| {r['change']} | {r['measured']} | " + " | ".join(cells) +
+                     f" | {'; '.join(yes) if yes else 'none'} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

@@ -211,7 +211,9 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
     s = float(s)
     report = VerificationReport(n=n, limit_scale=s)
     check_samples(report, motion, solution.nlp_samples, solution.problem_options, s)
-    check_grid(report, [phase_grid(motion, i, n, solution.problem_options.distribution, s)
+    options = solution.problem_options
+    check_grid(report, [phase_grid(motion, i, n, options.distribution, s,
+                                   speed_matrix(motion.robot, options))
                         for i in range(len(motion.gait.phases))])
     check_events(report, motion)
     check_stored(report, solution)
@@ -257,12 +259,22 @@ def check_samples(report: VerificationReport, motion, claims, options,
         _worst(report, fam, values, where, fam.tol(motion.robot))
 
 
+def speed_matrix(robot, options) -> np.ndarray | None:
+    """What the velocity limits bound under ``options``.
+
+    None: the relative joint speeds; the links' angle rate matrix when
+    ``options.limited_speeds == "absolute"`` (:meth:`bipedopt.Biped.link_rate_matrix`).
+    """
+    return robot.link_rate_matrix() if options.limited_speeds == "absolute" else None
+
+
 def phase_grid(motion, i: int, n: int, distribution: str = "qp",
-               limit_scale: float = 1.0) -> PhaseGrid:
+               limit_scale: float = 1.0, speeds: np.ndarray | None = None) -> PhaseGrid:
     """Phase ``i`` of ``motion`` on a grid of its share of ``n`` samples per step.
 
     The double-support wrenches are the distribution QP's under the Table IV torque and
     power limits times ``limit_scale``, as :meth:`GaitMotion.samples` computes them.
+    ``speeds``: the :func:`speed_matrix` of the velocity limits (None: relative speeds).
     """
     robot = motion.robot
     phase = motion.gait.phases[i]
@@ -292,7 +304,7 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp",
         labels=[f"{phase.name} t={t:.4f}s" for t in times], q=q, v=v, a=a,
         torque=np.array([dd.tau for dd in ds]), contact_rows=lam @ C.T,
         row_families=tuple(row_families), failing=[dd.failing for dd in ds], closure=closure,
-        heights=heights, limit_scale=limit_scale)
+        heights=heights, limit_scale=limit_scale, speed_matrix=speeds)
 
 
 def check_grid(report: VerificationReport, grids: list[PhaseGrid]) -> None:
@@ -463,8 +475,10 @@ def _scale_difference(solution, status: str) -> tuple[float, str]:
     if not (np.isfinite(s) and s > 1.0):
         return np.inf, f"λ* {s:.6g} of an infeasible gait (> 1)"
     robot, margin = solution.robot, solution.problem_options.limit_margin
+    speeds = speed_matrix(robot, solution.problem_options)
     ratio = max(max(np.max(np.abs(c.torque) / robot.torque_limit, initial=0.0),
-                    np.max(np.abs(c.v[:, robot.actuated_v]) / robot.velocity_limit, initial=0.0),
+                    np.max(np.abs(c.v[:, robot.actuated_v] if speeds is None else c.v @ speeds.T)
+                           / robot.velocity_limit, initial=0.0),
                     np.max(np.abs(c.torque * c.v[:, robot.actuated_v]) / robot.power_limit,
                            initial=0.0))
                 for c in solution.nlp_samples)

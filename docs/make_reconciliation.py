@@ -19,6 +19,9 @@ in one of three ways (its ``measured`` column):
 * ``screen``: solves of flat-foot at :data:`CLAIM_SPEED` only (one joint limit): the
   limit is removed (x :data:`OPEN_FACTOR`); if the speed is then feasible the value
   needed is bisected to :data:`LIMIT_TOLERANCE`.
+* ``probe``: solves at the :data:`PROBES` speeds only, each warm from the baseline
+  sweep's solution there (the finer knots: nested, so the coarse optimum is feasible on
+  them and the refined range contains the baseline's; the low ends stay at 0.10).
 
 Resumable: each sweep keeps its records and solutions in
 ``docs/data/reconciliation/<name>.<gait>.csv`` (re-running resumes it), and a finished
@@ -53,6 +56,9 @@ CLAIM_SPEED = 1.0  # [m/s] the paper's gait-1 high end
 OPEN_FACTOR = 100.0
 """A limit times this is no limit at the walking speeds (the screen of one joint limit)."""
 LIMIT_TOLERANCE = 0.02  # relative width of the bisection of a needed limit value
+PROBES = {"flat-foot": (0.24, 0.36, 0.74, 0.8, 0.9, 1.0), "heel-toe": (0.9,)}
+"""The speeds of a ``probe`` row [m/s]: the gait-1 minimum (0.24 against 0.36), its high
+end (0.74 to 1.0), the details at 0.9 m/s."""
 STRIDE = 2.0
 """Steps per d in the stride reading: T = 2 d / v, the cost (8) per stride, 1 / (2 d)."""
 SPEEDS = tuple(sorted({*np.round(np.arange(0.10, 1.20 + 1e-9, 0.02), 6),
@@ -86,8 +92,14 @@ def verdicts(row: dict) -> dict[str, str]:
     ``ff_lo, ff_hi, ht_lo, ht_hi`` [m/s] (``*_lo`` at the grid's lowest speed means
     feasible down to there), ``ff_min_speed``, ``ht_ds_09`` [s] with ``ht_status_09``, the
     smallest normal landing impulse of either foot at 0.9 m/s over the optimal gaits
-    ``landing_iz_min`` [N.s], and ``grid_low`` the lowest speed swept.
+    ``landing_iz_min`` [N.s], and ``grid_low`` the lowest speed swept. A screen row
+    (``needed``: the value of one limit that makes flat-foot optimal at 1.0 m/s, inf if
+    none) answers the gait-1 high end only.
     """
+    if not math.isnan(row.get("needed", math.nan)):
+        return {k: ("n/m" if k != "ff_high" else "yes" if math.isfinite(row["needed"])
+                    else "no") for k in CLAIMS}
+
     def near(value, target, tol):
         return "n/m" if not math.isfinite(value) else ("yes" if abs(value - target) <= tol
                                                        else "no")
@@ -228,8 +240,11 @@ VARIANTS = [
             problem={g: {"clearance_margin": 0.0} for g in GAITS}),
     Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
             robot={"foot_height": 0.21}),
+    Variant("speeds_absolute", "velocity limits on the links' absolute angle rates (the "
+            "paper's q̇), not the relative joint speeds",
+            problem={g: {"limited_speeds": "absolute"} for g in GAITS}),
     Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
-            refine_knots=True),
+            refine_knots=True, measured="probe"),
 ]
 """Every what-if of the table, the baseline first."""
 
@@ -295,7 +310,11 @@ def landing_iz(variant: Variant, gait: str, speed: float) -> float:
     """
     from bipedopt.optimize.sweep.store import _Store
 
-    sol = _Store(store(variant, gait), gait).load_solution(speed)
+    return _landing_iz(_Store(store(variant, gait), gait).load_solution(speed))
+
+
+def _landing_iz(sol) -> float:
+    """The smaller normal landing impulse of the two feet [N.s] (NaN unless optimal)."""
     if sol is None or sol.status != "optimal":
         return math.nan
     landing = next(e for e in sol.impulses if e["label"] == "landing")
@@ -370,12 +389,41 @@ def screen_row(variant: Variant, solve=solve_flat_foot) -> dict:
     return row
 
 
+def probe_row(variant: Variant) -> dict:
+    """The measured fields of a probed variant (:data:`PROBES`, warm from the baseline)."""
+    from bipedopt.optimize.sweep.store import _Store
+
+    solver, sols = VariantSolver(variant), {}
+    for gait, speeds in PROBES.items():
+        baseline = _Store(store(VARIANTS[0], gait), gait)
+        for v in speeds:
+            sols[gait, v] = solver(v, gait, knots=variant.knots(gait),
+                                   initial_guess=baseline.load_solution(v))
+    ff = {v: sol for (g, v), sol in sols.items() if g == "flat-foot"}
+    optimal = [v for v, sol in ff.items() if sol.status == "optimal"]
+    ht09, ff09 = sols["heel-toe", PROBE_SPEED], ff[PROBE_SPEED]
+    cheaper = ff[0.36].cost < ff[0.24].cost if {0.24, 0.36} <= set(optimal) else None
+    iz = [_landing_iz(sol) for sol in (ht09, ff09)]
+    iz = [x for x in iz if math.isfinite(x)]
+    row = {key: math.nan for key in ("ht_lo", "ht_hi", "crossover", "ff_min_cost")}
+    row.update(ff_lo=SPEEDS[0], grid_low=SPEEDS[0], ff_hi=max(optimal, default=math.nan),
+               ff_min_speed=(math.nan if cheaper is None else 0.36 if cheaper else 0.24),
+               ht_ds_09=ht09.ds_duration, ht_status_09=ht09.status, ff_status_09=ff09.status,
+               ff_scale_09=ff09.limit_scale, landing_iz_min=min(iz) if iz else math.nan,
+               solves="; ".join(f"{g} {v:g}: {sol.status} cost {sol.cost:.1f} λ* "
+                                f"{sol.limit_scale:.3f} T_DS {sol.ds_duration:.3f}"
+                                for (g, v), sol in sols.items()))
+    return row
+
+
 def measure(variant: Variant, jobs: int, baseline: dict | None = None) -> dict:
     """Every field of ``variant``'s row."""
     t = time.perf_counter()
     if variant.measured == "screen":
         row = screen_row(variant)
-    elif variant.measured == "relabel":
+    elif variant.measured == "probe":
+        row = probe_row(variant)
+    elif variant.measured == "relabel" or (variant is VARIANTS[0] and baseline):
         row = sweep_row(variant, baseline or sweep(VARIANTS[0], jobs))
     else:
         row = sweep_row(variant, sweep(variant, jobs))
@@ -393,12 +441,33 @@ COLUMNS = ("name", "change", "measured", "ff_lo", "ff_hi", "ht_lo", "ht_hi", "cr
 """The columns of ``docs/data/reconciliation.csv``."""
 
 
+TEXT_COLUMNS = ("name", "change", "measured", "ht_status_09", "ff_status_09", "solves")
+"""The columns that are no numbers."""
+
+
 def read_rows(path: Path = CSV) -> dict[str, dict]:
-    """The finished rows of the CSV, by name (none if it does not exist)."""
+    """The finished rows of the CSV, by name (none if it does not exist).
+
+    Numbers are read back as floats (an empty cell: NaN), and the verdicts are those of
+    :func:`verdicts` on the row's measured fields.
+    """
     if not path.exists():
         return {}
     with path.open(newline="") as f:
-        return {r["name"]: r for r in csv.DictReader(f)}
+        rows = {r["name"]: _typed(r) for r in csv.DictReader(f)}
+    for row in rows.values():
+        row.update({f"claim_{k}": v for k, v in verdicts(row).items()})
+    return rows
+
+
+def _typed(row: dict) -> dict:
+    out = {}
+    for key, text in row.items():
+        if key in TEXT_COLUMNS or key.startswith("claim_"):
+            out[key] = text
+        else:
+            out[key] = float(text) if text not in ("", None) else math.nan
+    return out
 
 
 def write_rows(rows: dict[str, dict], path: Path = CSV) -> None:
@@ -439,7 +508,7 @@ def run(names=None, redo=(), jobs: int = 2, path: Path = CSV) -> dict[str, dict]
                     write_rows(rows, path)
             continue
         print(f"{variant.name}: {variant.change}", file=sys.stderr)
-        if variant.measured == "relabel" and baseline is None:
+        if (variant.measured == "relabel" or variant is VARIANTS[0]) and baseline is None:
             baseline = sweep(VARIANTS[0], jobs)
         rows[variant.name] = measure(variant, jobs, baseline)
         write_rows(rows, path)
@@ -474,13 +543,10 @@ def main(argv=None) -> None:
 
 
 def _cell(row: dict, key: str, fmt: str = "{:g}") -> str:
-    text = row.get(key, "")
-    if text in ("", "nan"):
-        return "–"
-    try:
-        return fmt.format(float(text))
-    except ValueError:
-        return text
+    value = row.get(key, math.nan)
+    if isinstance(value, str):
+        return value or "–"
+    return "–" if math.isnan(value) else fmt.format(value)
 
 
 def table(rows: dict[str, dict]) -> str:
@@ -499,6 +565,11 @@ def table(rows: dict[str, dict]) -> str:
             rng = f"1.0 optimal at {needed}" if needed not in ("–", "inf") else \
                 "1.0 not optimal at any value"
             cells = [rng, "–", "–", "–", "–", "–"]
+        elif r["measured"] == "probe":
+            cells = [f"⊇ [{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}] (probes)", "⊇ baseline",
+                     "–", "≈ " + _cell(r, "ff_min_speed") + " (0.24 vs 0.36)",
+                     f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})",
+                     _cell(r, "landing_iz_min", "{:.2g}")]
         else:
             cells = [f"[{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}]",
                      f"[{_cell(r, 'ht_lo')}, {_cell(r, 'ht_hi')}]", _cell(r, "crossover"),

@@ -42,6 +42,8 @@ class SampleExpressions:
         kin: the phase's :class:`~bipedopt.gait.parametrization.PhaseKinematics`.
         theta: its independent coordinates at the sample; ``d`` the step length.
         ground: (side, point) on the ground at the sample.
+        limited_speed: what the velocity limits bound, when not ``joint_speed``
+            (``ProblemOptions.limited_speeds == "absolute"``: the links' angle rates).
     """
 
     label: str
@@ -57,6 +59,7 @@ class SampleExpressions:
     theta: object
     d: object
     ground: set
+    limited_speed: object = None
 
 
 @dataclass
@@ -107,6 +110,8 @@ class PhaseGrid:
         limit_scale: the scale s of the Table IV limits the phase is judged against (the
             distribution's and the limit families'): 1 for the printed limits, λ* for a
             gait solved at s = λ*.
+        speed_matrix: A with ``v @ A.T`` the speeds the velocity limits bound, when not the
+            relative joint speeds (:meth:`bipedopt.Biped.link_rate_matrix`).
     """
 
     robot: object
@@ -125,11 +130,17 @@ class PhaseGrid:
     closure: np.ndarray
     heights: np.ndarray
     limit_scale: float = 1.0
+    speed_matrix: np.ndarray | None = None
 
     @property
     def joint_velocity(self) -> np.ndarray:
         """Relative speeds of the actuated joints (m x na) [rad/s]."""
         return self.v[:, self.robot.actuated_v]
+
+    @property
+    def limited_velocity(self) -> np.ndarray:
+        """The speeds the velocity limits bound (m x na) [rad/s] (see ``speed_matrix``)."""
+        return self.joint_velocity if self.speed_matrix is None else self.v @ self.speed_matrix.T
 
 
 @dataclass

@@ -1,4 +1,8 @@
-"""Velocity limits of Table IV on the relative joint speeds: ``|q̇_j| <= q̇_max,j``."""
+"""Velocity limits of Table IV on the relative joint speeds: ``|q̇_j| <= q̇_max,j``.
+
+With ``ProblemOptions.limited_speeds == "absolute"`` (a what-if) they bound the absolute
+angle rates of the links the joints drive instead.
+"""
 
 from __future__ import annotations
 
@@ -16,9 +20,9 @@ class Velocity(JointLimitFamily):
         return robot.velocity_limit
 
     def expression(self, s):
-        """The relative joint speeds at an NLP sample."""
-        return s.joint_speed
+        """The relative joint speeds at an NLP sample (or the links' rates, see module)."""
+        return s.joint_speed if s.limited_speed is None else s.limited_speed
 
     def joint_values(self, grid):
         """The limited quantity per grid sample and actuated joint."""
-        return grid.joint_velocity
+        return grid.limited_velocity

@@ -17,6 +17,9 @@ from bipedopt.gait.catalog import Gait
 
 DISTRIBUTIONS = ("qp", "paper")
 """Double-support wrench models of the NLP: the per-sample QP's, or the paper's closed form."""
+LIMITED_SPEEDS = ("relative", "absolute")
+"""What the Table IV velocity limits bound: the relative joint speeds, or the absolute angle
+rates of the links the joints drive (:meth:`bipedopt.Biped.link_rate_matrix`)."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,10 @@ class ProblemOptions:
             another local optimum, so it is off by default. From a neighbour's optimum it
             converges as well, each iteration cheaper: sweeps solve their warm starts with
             it (:func:`bipedopt.optimize.sweep.solve_gait`).
+        limited_speeds: ``"relative"``: the Table IV velocity limit of a joint bounds its
+            relative speed; ``"absolute"`` (a what-if): the absolute angle rate of the link
+            it drives, the paper's q̇ (:data:`LIMITED_SPEEDS`). Torque and power limits are
+            unchanged: the power an actuator delivers is its torque times its own speed.
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -112,6 +119,7 @@ class ProblemOptions:
     limit_margin: float = 0.01
     min_ds_duration: float = 0.01
     max_ds_duration: float = 2.0
+    limited_speeds: str = "relative"
     min_ss_duration: float = 0.1
     distribution: str = "qp"
     rear_toe_impulse: str = "cone"
@@ -126,6 +134,8 @@ class ProblemOptions:
             raise ChoiceError("rear_toe_impulse", self.rear_toe_impulse, ("zero", "cone"))
         if self.distribution not in DISTRIBUTIONS:
             raise ChoiceError("distribution", self.distribution, DISTRIBUTIONS)
+        if self.limited_speeds not in LIMITED_SPEEDS:
+            raise ChoiceError("limited_speeds", self.limited_speeds, LIMITED_SPEEDS)
         if not 0.0 <= self.min_ds_duration <= self.max_ds_duration:
             raise ParameterError("max_ds_duration", self.max_ds_duration,
                                  f">= min_ds_duration = {self.min_ds_duration} >= 0 [s]",
@@ -134,4 +144,4 @@ class ProblemOptions:
             raise ParameterError("limit_margin", self.limit_margin, "in [0, 0.5)")
 
 
-__all__ = ["DISTRIBUTIONS", "Knots", "ProblemOptions"]
+__all__ = ["DISTRIBUTIONS", "LIMITED_SPEEDS", "Knots", "ProblemOptions"]

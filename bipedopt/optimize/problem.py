@@ -817,9 +817,11 @@ class _Transcription:
         for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
             ph.record[name].append(value.T)
         _, row_families, _ = distribution_constraints(self.robot, lay.contacts)
+        absolute = self.options.limited_speeds == "absolute"
         expressions = SampleExpressions(
             label, tau_k, q, v, tau, v[self.act], ca.DM(ph.cone) @ lam, tuple(row_families),
-            ph.chain.closed_legs, ph.kin, th, d, self.gait.grounded(ph.index, tau_k))
+            ph.chain.closed_legs, ph.kin, th, d, self.gait.grounded(ph.index, tau_k),
+            ca.DM(self.robot.link_rate_matrix()) @ v if absolute else None)
         _rows(SAMPLE_ROWS, b, expressions)
 
     def transition(self, ph: _Phase) -> None:

@@ -769,6 +769,19 @@ class Biped:
         """+1 if joint ``jid`` rotates about +y, -1 about -y."""
         return _axis_sign(self.model.joints[jid], name or self.model.names[jid])
 
+    def link_rate_matrix(self) -> np.ndarray:
+        """A (na x nv) with A v the absolute angle rates of the links the joints drive [rad/s].
+
+        Row j is the rate of the paper's absolute angle (Appendix A) of actuated joint j's
+        child link: hip -> thigh (q2, q3), knee -> shin (q1, q4), ankle -> foot (qf1, qf2);
+        the rows of :attr:`model_to_paper`. The relative joint speeds are ``S v``.
+        """
+        links = {"left": ("q2", "q1", "qf1"), "right": ("q3", "q4", "qf2")}
+        child = {jid: link for side in SIDES
+                 for jid, link in zip(self.joint_ids[side], links[side], strict=True)}
+        rows = [PAPER_COORDINATES.index(child[jid]) for jid in self.actuated_joint_ids]
+        return self.model_to_paper[rows, :]
+
     def _paper_map(self) -> np.ndarray:
         """P with q = P q_paper (absolute CCW angles -> relative Pinocchio angles)."""
         P = np.zeros((9, 9))

@@ -20,8 +20,8 @@ in one of three ways (its ``measured`` column):
   limit is removed (x :data:`OPEN_FACTOR`); if the speed is then feasible the value
   needed is bisected to :data:`LIMIT_TOLERANCE`.
 * ``probe``: solves at the :data:`PROBES` speeds only, each warm from the baseline
-  sweep's solution there (the finer knots: nested, so the coarse optimum is feasible on
-  them and the refined range contains the baseline's; the low ends stay at 0.10).
+  sweep's solution there (for the finer knots, nested ones, the coarse optimum is
+  feasible: refinement can only extend a range). The ends are bracketed by the probes.
 
 Resumable: each sweep keeps its records and solutions in
 ``docs/data/reconciliation/<name>.<gait>.csv`` (re-running resumes it), and a finished
@@ -56,9 +56,11 @@ CLAIM_SPEED = 1.0  # [m/s] the paper's gait-1 high end
 OPEN_FACTOR = 100.0
 """A limit times this is no limit at the walking speeds (the screen of one joint limit)."""
 LIMIT_TOLERANCE = 0.02  # relative width of the bisection of a needed limit value
-PROBES = {"flat-foot": (0.24, 0.36, 0.74, 0.8, 0.9, 1.0), "heel-toe": (0.9,)}
-"""The speeds of a ``probe`` row [m/s]: the gait-1 minimum (0.24 against 0.36), its high
-end (0.74 to 1.0), the details at 0.9 m/s."""
+PROBES = {"flat-foot": (0.16, 0.24, 0.36, 0.74, 0.8, 0.9, 1.0),
+          "heel-toe": (0.3, 0.44, 0.52, 0.9)}
+"""The speeds of a ``probe`` row [m/s], each on the sweep grid: below and above each
+claimed low end (0.22, 0.5, beyond :data:`SPEED_TOLERANCE`), the gait-1 minimum (0.24
+against 0.36), its high end (0.74 to 1.0), the details at 0.9 m/s."""
 STRIDE = 2.0
 """Steps per d in the stride reading: T = 2 d / v, the cost (8) per stride, 1 / (2 d)."""
 SPEEDS = tuple(sorted({*np.round(np.arange(0.10, 1.20 + 1e-9, 0.02), 6),
@@ -104,15 +106,15 @@ def verdicts(row: dict) -> dict[str, str]:
         return "n/m" if not math.isfinite(value) else ("yes" if abs(value - target) <= tol
                                                        else "no")
 
-    def low_end(value, target):
+    def low_end(value, target, grid_low):
         # feasible at the lowest speed swept: the end lies below it, where it is unknown
-        if math.isfinite(value) and value <= row["grid_low"] + 1e-9:
+        if math.isfinite(value) and value <= grid_low + 1e-9:
             return "no" if value < target - SPEED_TOLERANCE else "n/m"
         return near(value, target, SPEED_TOLERANCE)
 
     out = {"ff_high": near(row["ff_hi"], 1.0, SPEED_TOLERANCE),
-           "ff_low": low_end(row["ff_lo"], 0.22),
-           "ht_low": low_end(row["ht_lo"], 0.5),
+           "ff_low": low_end(row["ff_lo"], 0.22, row["grid_low"]),
+           "ht_low": low_end(row["ht_lo"], 0.5, row.get("ht_grid_low", row["grid_low"])),
            "ff_min": near(row["ff_min_speed"], 0.36, SPEED_TOLERANCE)}
     widths = [row["ff_hi"] - row["ff_lo"], row["ht_hi"] - row["ht_lo"]]
     out["ff_larger"] = ("n/m" if not all(map(math.isfinite, widths))
@@ -235,16 +237,16 @@ VARIANTS = [
             problem={g: {"min_ds_duration": t, "max_ds_duration": t}
                      for g, t in PAPER_DS.items()}),
     Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio |i_x/i_z| ≈ 2",
-            robot={"friction": 2.5}),
+            robot={"friction": 2.5}, measured="probe"),
     Variant("clearance_0", "no clearance margin (package: 2 mm at mid-phase; paper: none)",
-            problem={g: {"clearance_margin": 0.0} for g in GAITS}),
+            problem={g: {"clearance_margin": 0.0} for g in GAITS}, measured="probe"),
     Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
-            robot={"foot_height": 0.21}),
+            robot={"foot_height": 0.21}, measured="probe"),
+    Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
+            refine_knots=True, measured="probe"),
     Variant("speeds_absolute", "velocity limits on the links' absolute angle rates (the "
             "paper's q̇), not the relative joint speeds",
             problem={g: {"limited_speeds": "absolute"} for g in GAITS}),
-    Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
-            refine_knots=True, measured="probe"),
 ]
 """Every what-if of the table, the baseline first."""
 
@@ -336,6 +338,7 @@ def sweep_row(variant: Variant, results: dict[str, SweepResult]) -> dict:
     return {"ff_lo": k * ff_lo, "ff_hi": k * ff_hi, "ht_lo": k * ht_lo, "ht_hi": k * ht_hi,
             "crossover": k * crossover(ff, ht), "ff_min_speed": k * v_min,
             "ff_min_cost": c * cost_min, "grid_low": k * SPEEDS[0],
+            "ht_grid_low": k * SPEEDS[0],
             "ht_ds_09": ht09.ds_duration if ht09 else math.nan,
             "ht_status_09": ht09.status if ht09 else "",
             "ff_status_09": ff09.status if ff09 else "",
@@ -389,25 +392,41 @@ def screen_row(variant: Variant, solve=solve_flat_foot) -> dict:
     return row
 
 
-def probe_row(variant: Variant) -> dict:
-    """The measured fields of a probed variant (:data:`PROBES`, warm from the baseline)."""
+def probe_solve(variant: Variant, gait: str, v: float):
+    """``variant``'s ``gait`` at ``v``, warm from the baseline sweep's solution there."""
     from bipedopt.optimize.sweep.store import _Store
 
-    solver, sols = VariantSolver(variant), {}
-    for gait, speeds in PROBES.items():
-        baseline = _Store(store(VARIANTS[0], gait), gait)
-        for v in speeds:
-            sols[gait, v] = solver(v, gait, knots=variant.knots(gait),
-                                   initial_guess=baseline.load_solution(v))
-    ff = {v: sol for (g, v), sol in sols.items() if g == "flat-foot"}
-    optimal = [v for v, sol in ff.items() if sol.status == "optimal"]
+    guess = _Store(store(VARIANTS[0], gait), gait).load_solution(v)
+    return VariantSolver(variant)(v, gait, knots=variant.knots(gait), initial_guess=guess)
+
+
+def probe_row(variant: Variant, jobs: int = 1, solve=probe_solve) -> dict:
+    """The measured fields of a probed variant (:data:`PROBES`), ``jobs`` solves at a time.
+
+    The range ends are the lowest and highest optimal probe (the grid's lowest of each
+    gait: ``*_grid_low``); the gait-1 minimum is the cheaper of 0.24 and 0.36 m/s.
+    """
+    tasks = [(g, v) for g, speeds in PROBES.items() for v in speeds]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            done = list(pool.map(solve, [variant] * len(tasks), *zip(*tasks, strict=True)))
+    else:
+        done = [solve(variant, g, v) for g, v in tasks]
+    sols = dict(zip(tasks, done, strict=True))
+    optimal = {g: [v for v in PROBES[g] if sols[g, v].status == "optimal"] for g in GAITS}
+    ff = {v: sols["flat-foot", v] for v in PROBES["flat-foot"]}
     ht09, ff09 = sols["heel-toe", PROBE_SPEED], ff[PROBE_SPEED]
-    cheaper = ff[0.36].cost < ff[0.24].cost if {0.24, 0.36} <= set(optimal) else None
-    iz = [_landing_iz(sol) for sol in (ht09, ff09)]
-    iz = [x for x in iz if math.isfinite(x)]
-    row = {key: math.nan for key in ("ht_lo", "ht_hi", "crossover", "ff_min_cost")}
-    row.update(ff_lo=SPEEDS[0], grid_low=SPEEDS[0], ff_hi=max(optimal, default=math.nan),
-               ff_min_speed=(math.nan if cheaper is None else 0.36 if cheaper else 0.24),
+    both = {0.24, 0.36} <= set(optimal["flat-foot"])
+    iz = [x for x in (_landing_iz(ht09), _landing_iz(ff09)) if math.isfinite(x)]
+    row = {key: math.nan for key in ("ht_hi", "crossover", "ff_min_cost")}
+    row.update(ff_lo=min(optimal["flat-foot"], default=math.nan),
+               ff_hi=max(optimal["flat-foot"], default=math.nan),
+               ht_lo=min(optimal["heel-toe"], default=math.nan),
+               grid_low=PROBES["flat-foot"][0], ht_grid_low=PROBES["heel-toe"][0],
+               ff_min_speed=(math.nan if not both else
+                             0.36 if ff[0.36].cost < ff[0.24].cost else 0.24),
                ht_ds_09=ht09.ds_duration, ht_status_09=ht09.status, ff_status_09=ff09.status,
                ff_scale_09=ff09.limit_scale, landing_iz_min=min(iz) if iz else math.nan,
                solves="; ".join(f"{g} {v:g}: {sol.status} cost {sol.cost:.1f} λ* "
@@ -422,7 +441,7 @@ def measure(variant: Variant, jobs: int, baseline: dict | None = None) -> dict:
     if variant.measured == "screen":
         row = screen_row(variant)
     elif variant.measured == "probe":
-        row = probe_row(variant)
+        row = probe_row(variant, jobs)
     elif variant.measured == "relabel" or (variant is VARIANTS[0] and baseline):
         row = sweep_row(variant, baseline or sweep(VARIANTS[0], jobs))
     else:
@@ -435,7 +454,7 @@ def measure(variant: Variant, jobs: int, baseline: dict | None = None) -> dict:
 
 
 COLUMNS = ("name", "change", "measured", "ff_lo", "ff_hi", "ht_lo", "ht_hi", "crossover",
-           "ff_min_speed", "ff_min_cost", "grid_low", "ht_ds_09", "ht_status_09",
+           "ff_min_speed", "ff_min_cost", "grid_low", "ht_grid_low", "ht_ds_09", "ht_status_09",
            "ff_status_09", "ff_scale_09", "landing_iz_min", "needed", "solves",
            *(f"claim_{k}" for k in CLAIMS), "seconds")
 """The columns of ``docs/data/reconciliation.csv``."""
@@ -566,8 +585,9 @@ def table(rows: dict[str, dict]) -> str:
                 "1.0 not optimal at any value"
             cells = [rng, "–", "–", "–", "–", "–"]
         elif r["measured"] == "probe":
-            cells = [f"⊇ [{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}] (probes)", "⊇ baseline",
-                     "–", "≈ " + _cell(r, "ff_min_speed") + " (0.24 vs 0.36)",
+            cells = [f"[{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}] (probes)",
+                     f"from {_cell(r, 'ht_lo')} (probes)", "–",
+                     _cell(r, "ff_min_speed") + " (0.24 vs 0.36)",
                      f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})",
                      _cell(r, "landing_iz_min", "{:.2g}")]
         else:

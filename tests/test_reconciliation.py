@@ -212,6 +212,25 @@ def test_needed_limit_is_infinite_when_opening_it_does_not_suffice(recon):
     assert value == math.inf and len(tries) == 1
 
 
+def _fake_probe(variant, gait, v):
+    """Gait 1 optimal on [0.2, 0.85], cheapest at 0.36; gait 2 optimal from 0.5."""
+    ok = 0.2 <= v <= 0.85 if gait == "flat-foot" else v >= 0.5
+    impulses = [{"label": "landing", "left": (0.0, 0.3, 0.0), "right": (0.0, 0.2, 0.0)}]
+    return SimpleNamespace(status="optimal" if ok else "infeasible", cost=(v - 0.36) ** 2,
+                           limit_scale=0.9 if ok else 1.1, ds_duration=0.06,
+                           impulses=impulses)
+
+
+def test_probe_row_brackets_the_ends_by_the_probes(recon):
+    row = recon.probe_row(recon.VARIANTS[0], 1, _fake_probe)
+    assert (row["ff_lo"], row["ff_hi"], row["ht_lo"]) == (0.24, 0.8, 0.52)
+    assert row["ff_min_speed"] == 0.36 and row["landing_iz_min"] == 0.2
+    out = recon.verdicts({**row, "name": "x"})
+    assert (out["ff_low"], out["ht_low"], out["ff_min"], out["ff_high"]) == \
+        ("yes", "yes", "yes", "no")
+    assert out["ht_ds"] == "no" and out["impulses"] == "yes"
+
+
 def test_variant_changes_only_what_it_names(recon):
     by = {v.name: v for v in recon.VARIANTS}
     p = by["knee_torque"].parameters(**recon._joint_limit("knee", "torque", 12.0))

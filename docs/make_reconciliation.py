@@ -235,18 +235,18 @@ VARIANTS = [
     *limit_variants(),
     Variant("tds_paper", "T_DS held at the paper's 0.12 s (gait 1) / 0.04 s (gait 2)",
             problem={g: {"min_ds_duration": t, "max_ds_duration": t}
-                     for g, t in PAPER_DS.items()}),
+                     for g, t in PAPER_DS.items()}, measured="probe"),
     Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio |i_x/i_z| ≈ 2",
             robot={"friction": 2.5}, measured="probe"),
-    Variant("clearance_0", "no clearance margin (package: 2 mm at mid-phase; paper: none)",
-            problem={g: {"clearance_margin": 0.0} for g in GAITS}, measured="probe"),
     Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
             robot={"foot_height": 0.21}, measured="probe"),
-    Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
-            refine_knots=True, measured="probe"),
     Variant("speeds_absolute", "velocity limits on the links' absolute angle rates (the "
             "paper's q̇), not the relative joint speeds",
-            problem={g: {"limited_speeds": "absolute"} for g in GAITS}),
+            problem={g: {"limited_speeds": "absolute"} for g in GAITS}, measured="probe"),
+    Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
+            refine_knots=True, measured="probe"),
+    Variant("clearance_0", "no clearance margin (package: 2 mm at mid-phase; paper: none)",
+            problem={g: {"clearance_margin": 0.0} for g in GAITS}, measured="probe"),
 ]
 """Every what-if of the table, the baseline first."""
 
@@ -394,9 +394,12 @@ def screen_row(variant: Variant, solve=solve_flat_foot) -> dict:
 
 def probe_solve(variant: Variant, gait: str, v: float):
     """``variant``'s ``gait`` at ``v``, warm from the baseline sweep's solution there."""
+    from bipedopt.optimize.cache import default_robot
     from bipedopt.optimize.sweep.store import _Store
 
     guess = _Store(store(VARIANTS[0], gait), gait).load_solution(v)
+    if guess is not None:  # the baseline's robot is the built-in one: its NLP is built once
+        guess = replace(guess, robot=default_robot())
     return VariantSolver(variant)(v, gait, knots=variant.knots(gait), initial_guess=guess)
 
 

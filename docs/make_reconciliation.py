@@ -56,11 +56,10 @@ CLAIM_SPEED = 1.0  # [m/s] the paper's gait-1 high end
 OPEN_FACTOR = 100.0
 """A limit times this is no limit at the walking speeds (the screen of one joint limit)."""
 LIMIT_TOLERANCE = 0.02  # relative width of the bisection of a needed limit value
-PROBES = {"flat-foot": (0.16, 0.24, 0.36, 0.74, 0.8, 0.9, 1.0),
-          "heel-toe": (0.3, 0.44, 0.52, 0.9)}
+PROBES = {"flat-foot": (0.16, 0.24, 0.36, 0.8, 0.9, 1.0), "heel-toe": (0.44, 0.52, 0.9)}
 """The speeds of a ``probe`` row [m/s], each on the sweep grid: below and above each
 claimed low end (0.22, 0.5, beyond :data:`SPEED_TOLERANCE`), the gait-1 minimum (0.24
-against 0.36), its high end (0.74 to 1.0), the details at 0.9 m/s."""
+against 0.36), its high end (0.8 to 1.0), the details at 0.9 m/s."""
 STRIDE = 2.0
 """Steps per d in the stride reading: T = 2 d / v, the cost (8) per stride, 1 / (2 d)."""
 SPEEDS = tuple(sorted({*np.round(np.arange(0.10, 1.20 + 1e-9, 0.02), 6),
@@ -94,7 +93,8 @@ def verdicts(row: dict) -> dict[str, str]:
     ``ff_lo, ff_hi, ht_lo, ht_hi`` [m/s] (``*_lo`` at the grid's lowest speed means
     feasible down to there), ``ff_min_speed``, ``ht_ds_09`` [s] with ``ht_status_09``, the
     smallest normal landing impulse of either foot at 0.9 m/s over the optimal gaits
-    ``landing_iz_min`` [N.s], and ``grid_low`` the lowest speed swept. A screen row
+    ``landing_iz_min`` [N.s], and ``grid_low`` the lowest speed swept. A gait solved
+    (its status at 0.9 m/s known) without any optimal speed has no range: *no*. A screen row
     (``needed``: the value of one limit that makes flat-foot optimal at 1.0 m/s, inf if
     none) answers the gait-1 high end only.
     """
@@ -106,15 +106,20 @@ def verdicts(row: dict) -> dict[str, str]:
         return "n/m" if not math.isfinite(value) else ("yes" if abs(value - target) <= tol
                                                        else "no")
 
-    def low_end(value, target, grid_low):
+    def low_end(value, target, grid_low, solved):
+        if math.isnan(value) and solved:  # no speed of the gait is optimal: no range at all
+            return "no"
         # feasible at the lowest speed swept: the end lies below it, where it is unknown
         if math.isfinite(value) and value <= grid_low + 1e-9:
             return "no" if value < target - SPEED_TOLERANCE else "n/m"
         return near(value, target, SPEED_TOLERANCE)
 
-    out = {"ff_high": near(row["ff_hi"], 1.0, SPEED_TOLERANCE),
-           "ff_low": low_end(row["ff_lo"], 0.22, row["grid_low"]),
-           "ht_low": low_end(row["ht_lo"], 0.5, row.get("ht_grid_low", row["grid_low"])),
+    ff_solved, ht_solved = bool(row.get("ff_status_09")), bool(row.get("ht_status_09"))
+    ff_high = near(row["ff_hi"], 1.0, SPEED_TOLERANCE)
+    out = {"ff_high": "no" if math.isnan(row["ff_hi"]) and ff_solved else ff_high,
+           "ff_low": low_end(row["ff_lo"], 0.22, row["grid_low"], ff_solved),
+           "ht_low": low_end(row["ht_lo"], 0.5, row.get("ht_grid_low", row["grid_low"]),
+                             ht_solved),
            "ff_min": near(row["ff_min_speed"], 0.36, SPEED_TOLERANCE)}
     widths = [row["ff_hi"] - row["ff_lo"], row["ht_hi"] - row["ht_lo"]]
     out["ff_larger"] = ("n/m" if not all(map(math.isfinite, widths))
@@ -342,6 +347,8 @@ def sweep_row(variant: Variant, results: dict[str, SweepResult]) -> dict:
             "ht_ds_09": ht09.ds_duration if ht09 else math.nan,
             "ht_status_09": ht09.status if ht09 else "",
             "ff_status_09": ff09.status if ff09 else "",
+            "seconds": 0.0 if variant.measured == "relabel" else  # the solves' wall time
+            sum(p.seconds for p in ff.points + ht.points),
             "ff_scale_09": ff09.limit_scale if ff09 else math.nan,
             "landing_iz_min": min(iz) if iz else math.nan}
 
@@ -392,7 +399,25 @@ def screen_row(variant: Variant, solve=solve_flat_foot) -> dict:
     return row
 
 
-def probe_solve(variant: Variant, gait: str, v: float):
+@dataclass(frozen=True)
+class Probe:
+    """What a probe row keeps of a solution (picklable: it comes back from a worker)."""
+
+    status: str
+    cost: float
+    limit_scale: float
+    ds_duration: float
+    impulses: list
+
+    @classmethod
+    def of(cls, sol) -> Probe:
+        """The probe of a :class:`~bipedopt.GaitSolution`."""
+        return cls(sol.status, float(sol.cost), float(sol.limit_scale),
+                   float(sol.ds_duration), [{k: e[k] for k in ("label", "left", "right")}
+                                            for e in sol.impulses])
+
+
+def probe_solve(variant: Variant, gait: str, v: float) -> Probe:
     """``variant``'s ``gait`` at ``v``, warm from the baseline sweep's solution there."""
     from bipedopt.optimize.cache import default_robot
     from bipedopt.optimize.sweep.store import _Store
@@ -400,7 +425,8 @@ def probe_solve(variant: Variant, gait: str, v: float):
     guess = _Store(store(VARIANTS[0], gait), gait).load_solution(v)
     if guess is not None:  # the baseline's robot is the built-in one: its NLP is built once
         guess = replace(guess, robot=default_robot())
-    return VariantSolver(variant)(v, gait, knots=variant.knots(gait), initial_guess=guess)
+    return Probe.of(VariantSolver(variant)(v, gait, knots=variant.knots(gait),
+                                           initial_guess=guess))
 
 
 def probe_row(variant: Variant, jobs: int = 1, solve=probe_solve) -> dict:
@@ -452,7 +478,7 @@ def measure(variant: Variant, jobs: int, baseline: dict | None = None) -> dict:
     row = {"name": variant.name, "change": variant.change, "measured": variant.measured,
            **row}
     row.update({f"claim_{k}": v for k, v in verdicts(row).items()})
-    row["seconds"] = round(time.perf_counter() - t, 1)
+    row["seconds"] = round(row.get("seconds", time.perf_counter() - t), 1)
     return row
 
 

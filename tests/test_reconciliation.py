@@ -121,16 +121,22 @@ def test_grid_velocity_check_follows_the_speed_matrix(robot):
 
 
 @pytest.mark.slow
-def test_fixed_t_ds_solution_keeps_it_and_is_certified():
+def test_fixed_t_ds_solution_keeps_it():
+    """The motion recomputed from the solution's x has T_DS = 0.04 s and T = d / v.
+
+    (From the built-in guess heel-toe at 0.9 m/s is then infeasible, λ* about 4.75.)
+    """
     from bipedopt.optimize.solve import SolveOptions, solve_from
     from bipedopt.verify import verify
 
     options = SolveOptions(problem=ProblemOptions(min_ds_duration=0.04, max_ds_duration=0.04))
     sol = solve_from(0.9, "heel-toe", options=options)
     assert sol.status in ("optimal", "infeasible")
-    assert sol.ds_duration == pytest.approx(0.04, abs=1e-9)
-    assert sol.duration == pytest.approx(sol.step_length / 0.9, rel=1e-12)
-    assert verify(sol).passed
+    assert sol.motion.T_ds == pytest.approx(0.04, abs=1e-9)
+    assert sol.motion.T == pytest.approx(sol.motion.d / 0.9, rel=1e-12)
+    report = verify(sol)
+    for name in ("dynamics", "stored step", "stored impact"):  # (recomputed from the motion)
+        assert report.checks[name].passed, report.checks[name]
 
 
 # -- the script's row logic -----------------------------------------------------------------
@@ -157,6 +163,12 @@ def test_verdicts_low_end_at_the_grid_bottom_is_unknown_near_the_claim(recon):
     out = recon.verdicts(_row(ff_lo=0.2, grid_low=0.2))
     assert out["ff_low"] == "n/m"
     assert recon.verdicts(_row(ff_lo=0.1))["ff_low"] == "no"
+
+
+def test_verdicts_of_a_gait_without_a_feasible_speed(recon):
+    out = recon.verdicts(_row(ht_lo=math.nan, ht_hi=math.nan, ht_status_09="infeasible"))
+    assert out["ht_low"] == "no" and out["ff_larger"] == "n/m"
+    assert recon.verdicts(_row(ht_lo=math.nan, ht_status_09=""))["ht_low"] == "n/m"
 
 
 def test_verdicts_t_ds_needs_an_optimal_gait(recon):

@@ -60,6 +60,9 @@ PROBES = {"flat-foot": (0.16, 0.24, 0.36, 0.8, 0.9, 1.0), "heel-toe": (0.44, 0.5
 """The speeds of a ``probe`` row [m/s], each on the sweep grid: below and above each
 claimed low end (0.22, 0.5, beyond :data:`SPEED_TOLERANCE`), the gait-1 minimum (0.24
 against 0.36), its high end (0.8 to 1.0), the details at 0.9 m/s."""
+PROBES_HIGH = {"flat-foot": (0.8, 0.9, 1.0), "heel-toe": (0.9,)}
+"""The probes of the gait-1 high end and the details at 0.9 m/s only (the low ends and
+the minimum not measured)."""
 STRIDE = 2.0
 """Steps per d in the stride reading: T = 2 d / v, the cost (8) per stride, 1 / (2 d)."""
 SPEEDS = tuple(sorted({*np.round(np.arange(0.10, 1.20 + 1e-9, 0.02), 6),
@@ -107,6 +110,8 @@ def verdicts(row: dict) -> dict[str, str]:
                                                        else "no")
 
     def low_end(value, target, grid_low, solved):
+        if math.isnan(grid_low):  # no speed below the paper's end was solved
+            return "n/m"
         if math.isnan(value) and solved:  # no speed of the gait is optimal: no range at all
             return "no"
         # feasible at the lowest speed swept: the end lies below it, where it is unknown
@@ -151,6 +156,7 @@ class Variant:
         speed_factor: nominal speed / the hip's mean speed (``"relabel"``).
         cost_factor: the cost (8) of the reading / the package's (``"relabel"``).
         limit: ``(joint kind, field)`` of the screened limit (``"screen"``).
+        probes: the speeds of a ``"probe"`` row by gait (None: :data:`PROBES`).
     """
 
     name: str
@@ -162,6 +168,7 @@ class Variant:
     speed_factor: float = 1.0
     cost_factor: float = 1.0
     limit: tuple[str, str] | None = None
+    probes: dict | None = None
 
     def parameters(self, **extra) -> HydroidParameters:
         """The Hydroid's data with this variant's changes (and ``extra`` ones)."""
@@ -243,15 +250,19 @@ VARIANTS = [
                      for g, t in PAPER_DS.items()}, measured="probe"),
     Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio |i_x/i_z| ≈ 2",
             robot={"friction": 2.5}, measured="probe"),
-    Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
-            robot={"foot_height": 0.21}, measured="probe"),
     Variant("speeds_absolute", "velocity limits on the links' absolute angle rates (the "
             "paper's q̇), not the relative joint speeds",
-            problem={g: {"limited_speeds": "absolute"} for g in GAITS}, measured="probe"),
+            problem={g: {"limited_speeds": "absolute"} for g in GAITS}, measured="probe",
+            probes=PROBES_HIGH),
     Variant("knots_refined", "finer knots: every knot interval halved, (7, 3) / (5, 5)",
-            refine_knots=True, measured="probe"),
+            refine_knots=True, measured="probe",
+            probes=PROBES_HIGH),
+    Variant("foot_height_0.21", "H_f = 0.21 m (printed 0.07): (L_f - l_f) / H_f = 0.67 < μ",
+            robot={"foot_height": 0.21}, measured="probe",
+            probes=PROBES_HIGH),
     Variant("clearance_0", "no clearance margin (package: 2 mm at mid-phase; paper: none)",
-            problem={g: {"clearance_margin": 0.0} for g in GAITS}, measured="probe"),
+            problem={g: {"clearance_margin": 0.0} for g in GAITS}, measured="probe",
+            probes=PROBES_HIGH),
 ]
 """Every what-if of the table, the baseline first."""
 
@@ -435,7 +446,8 @@ def probe_row(variant: Variant, jobs: int = 1, solve=probe_solve) -> dict:
     The range ends are the lowest and highest optimal probe (the grid's lowest of each
     gait: ``*_grid_low``); the gait-1 minimum is the cheaper of 0.24 and 0.36 m/s.
     """
-    tasks = [(g, v) for g, speeds in PROBES.items() for v in speeds]
+    probes = variant.probes or PROBES
+    tasks = [(g, v) for g, speeds in probes.items() for v in speeds]
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -444,16 +456,19 @@ def probe_row(variant: Variant, jobs: int = 1, solve=probe_solve) -> dict:
     else:
         done = [solve(variant, g, v) for g, v in tasks]
     sols = dict(zip(tasks, done, strict=True))
-    optimal = {g: [v for v in PROBES[g] if sols[g, v].status == "optimal"] for g in GAITS}
-    ff = {v: sols["flat-foot", v] for v in PROBES["flat-foot"]}
+    optimal = {g: [v for v in probes[g] if sols[g, v].status == "optimal"] for g in GAITS}
+    ff = {v: sols["flat-foot", v] for v in probes["flat-foot"]}
+    # a low end is bracketed only by a probe below the paper's (else not measured)
+    lows = {g: probes[g][0] if probes[g][0] < claim else math.nan
+            for g, claim in (("flat-foot", 0.22), ("heel-toe", 0.5))}
     ht09, ff09 = sols["heel-toe", PROBE_SPEED], ff[PROBE_SPEED]
     both = {0.24, 0.36} <= set(optimal["flat-foot"])
+    low = {g: min(optimal[g], default=math.nan) if math.isfinite(lows[g]) else math.nan
+           for g in GAITS}
     iz = [x for x in (_landing_iz(ht09), _landing_iz(ff09)) if math.isfinite(x)]
     row = {key: math.nan for key in ("ht_hi", "crossover", "ff_min_cost")}
-    row.update(ff_lo=min(optimal["flat-foot"], default=math.nan),
-               ff_hi=max(optimal["flat-foot"], default=math.nan),
-               ht_lo=min(optimal["heel-toe"], default=math.nan),
-               grid_low=PROBES["flat-foot"][0], ht_grid_low=PROBES["heel-toe"][0],
+    row.update(ff_lo=low["flat-foot"], ff_hi=max(optimal["flat-foot"], default=math.nan),
+               ht_lo=low["heel-toe"], grid_low=lows["flat-foot"], ht_grid_low=lows["heel-toe"],
                ff_min_speed=(math.nan if not both else
                              0.36 if ff[0.36].cost < ff[0.24].cost else 0.24),
                ht_ds_09=ht09.ds_duration, ht_status_09=ht09.status, ff_status_09=ff09.status,
@@ -560,6 +575,7 @@ def run(names=None, redo=(), jobs: int = 2, path: Path = CSV) -> dict[str, dict]
             baseline = sweep(VARIANTS[0], jobs)
         rows[variant.name] = measure(variant, jobs, baseline)
         write_rows(rows, path)
+    write_rows(read_rows(path) if path.exists() else rows, path)  # (the verdicts recomputed)
     return rows
 
 

@@ -243,6 +243,15 @@ def test_probe_row_brackets_the_ends_by_the_probes(recon):
     assert out["ht_ds"] == "no" and out["impulses"] == "yes"
 
 
+def test_probe_row_of_the_high_probes_leaves_the_low_ends_unmeasured(recon):
+    variant = recon.Variant("x", "x", measured="probe", probes=recon.PROBES_HIGH)
+    row = recon.probe_row(variant, 1, _fake_probe)
+    assert row["ff_hi"] == 0.8 and math.isnan(row["ff_lo"]) and math.isnan(row["ht_lo"])
+    out = recon.verdicts({**row, "name": "x"})
+    assert (out["ff_low"], out["ht_low"], out["ff_min"], out["ff_high"]) == \
+        ("n/m", "n/m", "n/m", "no")
+
+
 def test_variant_changes_only_what_it_names(recon):
     by = {v.name: v for v in recon.VARIANTS}
     p = by["knee_torque"].parameters(**recon._joint_limit("knee", "torque", 12.0))

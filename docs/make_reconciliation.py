@@ -248,7 +248,7 @@ VARIANTS = [
     Variant("tds_paper", "T_DS held at the paper's 0.12 s (gait 1) / 0.04 s (gait 2)",
             problem={g: {"min_ds_duration": t, "max_ds_duration": t}
                      for g, t in PAPER_DS.items()}, measured="probe"),
-    Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio |i_x/i_z| ≈ 2",
+    Variant("mu_2.5", "μ = 2.5 (printed 0.7): above the rear-toe ratio i_x/i_z ≈ 2",
             robot={"friction": 2.5}, measured="probe"),
     Variant("speeds_absolute", "velocity limits on the links' absolute angle rates (the "
             "paper's q̇), not the relative joint speeds",
@@ -613,34 +613,54 @@ def _cell(row: dict, key: str, fmt: str = "{:g}") -> str:
     return "–" if math.isnan(value) else fmt.format(value)
 
 
+def _range(row: dict, gait: str) -> str:
+    """A swept range, ``≤`` where it reaches the lowest speed measured."""
+    lo = row[f"{gait}_lo"]
+    low = row.get("grid_low", math.nan) if gait == "ff" else row.get("ht_grid_low", math.nan)
+    if math.isnan(low):
+        low = row.get("grid_low", math.nan)
+    bound = "≤ " if math.isfinite(lo) and lo <= low + 1e-9 else ""
+    return f"[{bound}{_cell(row, f'{gait}_lo')}, {_cell(row, f'{gait}_hi')}]"
+
+
+def _probed(row: dict, gait: str) -> str:
+    """The probes of ``gait`` that are optimal and those that are not (a probe row)."""
+    done = [part.split(": ") for part in row.get("solves", "").split("; ") if part]
+    mine = [(text.split()[1], result.split()[0]) for text, result in done
+            if text.split()[0] == gait]
+    ok = [v for v, status in mine if status == "optimal"]
+    not_ok = [v for v, status in mine if status != "optimal"]
+    return (f"optimal at {', '.join(ok) or 'none'}" +
+            (f"; not at {', '.join(not_ok)}" if not_ok else ""))
+
+
 def table(rows: dict[str, dict]) -> str:
     """The markdown table of docs/reconciliation.md."""
-    head = ("| what-if | measured | gait 1 range | gait 2 range | crossover | gait-1 min "
-            "| gait 2 T_DS at 0.9 | min landing i_z at 0.9 [N·s] | reproduces |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    head = ("| what-if | measured | gait 1 range [m/s] | gait 2 range [m/s] | crossover "
+            "| gait-1 minimum | gait 2 T_DS at 0.9 [s] | landing i_z at 0.9 [N·s] "
+            "| reproduces |\n|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for v in VARIANTS:
         r = rows.get(v.name)
         if r is None:
             continue
         yes = [CLAIMS[k] for k in CLAIMS if r.get(f"claim_{k}") == "yes"]
+        ds = f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})"
+        iz = _cell(r, "landing_iz_min", "{:.2g}")
         if r["measured"] == "screen":
-            needed = _cell(r, "needed", "{:.3g}")
-            rng = f"1.0 optimal at {needed}" if needed not in ("–", "inf") else \
-                "1.0 not optimal at any value"
+            opened = r.get("solves", "").split("; ")[0].split("λ* ")[-1].rstrip(")")
+            needed = r.get("needed", math.nan)
+            rng = (f"1.0 optimal at {needed:.3g}" if math.isfinite(needed) else
+                   f"1.0 not optimal at any value (opened × 100: λ* {opened})")
             cells = [rng, "–", "–", "–", "–", "–"]
         elif r["measured"] == "probe":
-            cells = [f"[{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}] (probes)",
-                     f"from {_cell(r, 'ht_lo')} (probes)", "–",
-                     _cell(r, "ff_min_speed") + " (0.24 vs 0.36)",
-                     f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})",
-                     _cell(r, "landing_iz_min", "{:.2g}")]
+            minimum = {0.36: "0.36 cheaper than 0.24", 0.24: "0.24 cheaper than 0.36"}
+            cells = [_probed(r, "flat-foot"), _probed(r, "heel-toe"), "–",
+                     minimum.get(r.get("ff_min_speed"), "–"), ds, iz]
         else:
-            cells = [f"[{_cell(r, 'ff_lo')}, {_cell(r, 'ff_hi')}]",
-                     f"[{_cell(r, 'ht_lo')}, {_cell(r, 'ht_hi')}]", _cell(r, "crossover"),
+            cells = [_range(r, "ff"), _range(r, "ht"), _cell(r, "crossover"),
                      f"{_cell(r, 'ff_min_cost', '{:.0f}')} at {_cell(r, 'ff_min_speed')}",
-                     f"{_cell(r, 'ht_ds_09', '{:.3f}')} ({r.get('ht_status_09', '')})",
-                     _cell(r, "landing_iz_min", "{:.2g}")]
+                     ds, iz]
         lines.append(f"| {r['change']} | {r['measured']} | " + " | ".join(cells) +
                      f" | {'; '.join(yes) if yes else 'none'} |")
     return "\n".join(lines)

@@ -575,7 +575,11 @@ def run(names=None, redo=(), jobs: int = 2, path: Path = CSV) -> dict[str, dict]
             baseline = sweep(VARIANTS[0], jobs)
         rows[variant.name] = measure(variant, jobs, baseline)
         write_rows(rows, path)
-    write_rows(read_rows(path) if path.exists() else rows, path)  # (the verdicts recomputed)
+    rows = read_rows(path) if path.exists() else rows  # (the verdicts recomputed)
+    for v in VARIANTS:  # the change as the variant states it
+        if v.name in rows:
+            rows[v.name]["change"] = v.change
+    write_rows(rows, path)
     return rows
 
 

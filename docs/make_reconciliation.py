@@ -20,8 +20,8 @@ in one of three ways (its ``measured`` column):
   limit is removed (x :data:`OPEN_FACTOR`); if the speed is then feasible the value
   needed is bisected to :data:`LIMIT_TOLERANCE`.
 * ``probe``: solves at the :data:`PROBES` speeds only, each warm from the baseline
-  sweep's solution there (for the finer knots, nested ones, the coarse optimum is
-  feasible: refinement can only extend a range). The ends are bracketed by the probes.
+  sweep's solution there (the finer knots are nested: the coarse spline is one of theirs).
+  The ends are bracketed by the probes.
 
 Resumable: each sweep keeps its records and solutions in
 ``docs/data/reconciliation/<name>.<gait>.csv`` (re-running resumes it), and a finished

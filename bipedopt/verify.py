@@ -219,7 +219,9 @@ def verify(solution, n: int = 2000, limit_scale: float | None = None) -> Verific
     s, options = float(s), solution.problem_options
     report = VerificationReport(n=n, limit_scale=s, scaled_limits=options.scaled_limits)
     check_samples(report, motion, solution.nlp_samples, options, s)
-    check_grid(report, [phase_grid(motion, i, n, options.distribution, s, options.scaled_limits)
+    speeds = speed_matrix(motion.robot, options)
+    check_grid(report, [phase_grid(motion, i, n, options.distribution, s, options.scaled_limits,
+                                   speeds)
                         for i in range(len(motion.gait.phases))])
     check_events(report, motion)
     check_stored(report, solution)
@@ -265,14 +267,24 @@ def check_samples(report: VerificationReport, motion, claims, options,
         _worst(report, fam, values, where, fam.tol(motion.robot))
 
 
+def speed_matrix(robot, options) -> np.ndarray | None:
+    """What the velocity limits bound under ``options``.
+
+    None: the relative joint speeds; the links' angle rate matrix when
+    ``options.limited_speeds == "absolute"`` (:meth:`bipedopt.Biped.link_rate_matrix`).
+    """
+    return robot.link_rate_matrix() if options.limited_speeds == "absolute" else None
+
+
 def phase_grid(motion, i: int, n: int, distribution: str = "qp",
-               limit_scale: float = 1.0, scaled_limits: tuple[str, ...] | None = None
-               ) -> PhaseGrid:
+               limit_scale: float = 1.0, scaled_limits: tuple[str, ...] | None = None,
+               speeds: np.ndarray | None = None) -> PhaseGrid:
     """Phase ``i`` of ``motion`` on a grid of its share of ``n`` samples per step.
 
     The double-support wrenches are the distribution QP's under the Table IV torque and
     power limits times ``limit_scale`` (those of the limit cells ``scaled_limits``; None:
-    all), as :meth:`GaitMotion.samples` computes them.
+    all), as :meth:`GaitMotion.samples` computes them. ``speeds``: the
+    :func:`speed_matrix` of the velocity limits (None: relative speeds).
     """
     robot = motion.robot
     phase = motion.gait.phases[i]
@@ -302,7 +314,8 @@ def phase_grid(motion, i: int, n: int, distribution: str = "qp",
         labels=[f"{phase.name} t={t:.4f}s" for t in times], q=q, v=v, a=a,
         torque=np.array([dd.tau for dd in ds]), contact_rows=lam @ C.T,
         row_families=tuple(row_families), failing=[dd.failing for dd in ds], closure=closure,
-        heights=heights, limit_scale=limit_scale, scaled_limits=scaled_limits)
+        heights=heights, limit_scale=limit_scale, scaled_limits=scaled_limits,
+        speed_matrix=speeds)
 
 
 def check_grid(report: VerificationReport, grids: list[PhaseGrid]) -> None:
@@ -476,8 +489,11 @@ def _scale_difference(solution, status: str) -> tuple[float, str]:
         return np.inf, f"λ* {s:.6g} of an infeasible gait (> 1)"
     robot, margin = solution.robot, solution.problem_options.limit_margin
     cells = solution.problem_options.scaled_limits
+    speeds = speed_matrix(robot, solution.problem_options)
     ratio = max(max(_scaled_ratio(robot, "torque", np.abs(c.torque), cells),
-                    _scaled_ratio(robot, "velocity", np.abs(c.v[:, robot.actuated_v]), cells),
+                    _scaled_ratio(robot, "velocity",
+                                  np.abs(c.v[:, robot.actuated_v] if speeds is None
+                                         else c.v @ speeds.T), cells),
                     _scaled_ratio(robot, "power", np.abs(c.torque * c.v[:, robot.actuated_v]),
                                   cells))
                 for c in solution.nlp_samples)

@@ -18,6 +18,9 @@ from bipedopt.robot.limits import LIMIT_CELLS, limit_cells
 
 DISTRIBUTIONS = ("qp", "paper")
 """Double-support wrench models of the NLP: the per-sample QP's, or the paper's closed form."""
+LIMITED_SPEEDS = ("relative", "absolute")
+"""What the Table IV velocity limits bound: the relative joint speeds, or the absolute angle
+rates of the links the joints drive (:meth:`bipedopt.Biped.link_rate_matrix`)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,8 @@ class ProblemOptions:
         limit_margin: fraction of each Table IV limit kept free at the samples, to
             cover overshoot between samples (certification checks a dense grid).
         min_ds_duration: lower bound of T_DS [s].
+        max_ds_duration: upper bound of T_DS [s]; equal to ``min_ds_duration``, it holds
+            T_DS fixed (a what-if: the paper reports T_DS at one speed only).
         min_ss_duration: lower bound of T_SS [s].
         distribution: ``"qp"`` (DS wrenches are NLP variables; at the optimum each
             sample's wrench solves the distribution QP) or ``"paper"`` (closed form
@@ -101,6 +106,10 @@ class ProblemOptions:
             another local optimum, so it is off by default. From a neighbour's optimum it
             converges as well, each iteration cheaper: sweeps solve their warm starts with
             it (:func:`bipedopt.optimize.sweep.solve_gait`).
+        limited_speeds: ``"relative"``: the Table IV velocity limit of a joint bounds its
+            relative speed; ``"absolute"`` (a what-if): the absolute angle rate of the link
+            it drives, the paper's q̇ (:data:`LIMITED_SPEEDS`). Torque and power limits are
+            unchanged: the power an actuator delivers is its torque times its own speed.
         rear_toe_impulse: ``"zero"`` imposes (30) on a rear toe that keeps contact at an
             impact as the equivalent i = 0 (the cone admits nothing else); ``"cone"``
             keeps the inequality form (degenerate: no interior).
@@ -116,6 +125,8 @@ class ProblemOptions:
     ds_nodes_per_interval: int = 9
     limit_margin: float = 0.01
     min_ds_duration: float = 0.01
+    max_ds_duration: float = 2.0
+    limited_speeds: str = "relative"
     min_ss_duration: float = 0.1
     distribution: str = "qp"
     rear_toe_impulse: str = "cone"
@@ -131,6 +142,12 @@ class ProblemOptions:
             raise ChoiceError("rear_toe_impulse", self.rear_toe_impulse, ("zero", "cone"))
         if self.distribution not in DISTRIBUTIONS:
             raise ChoiceError("distribution", self.distribution, DISTRIBUTIONS)
+        if self.limited_speeds not in LIMITED_SPEEDS:
+            raise ChoiceError("limited_speeds", self.limited_speeds, LIMITED_SPEEDS)
+        if not 0.0 <= self.min_ds_duration <= self.max_ds_duration:
+            raise ParameterError("max_ds_duration", self.max_ds_duration,
+                                 f">= min_ds_duration = {self.min_ds_duration} >= 0 [s]",
+                                 "Set both equal to hold T_DS fixed.")
         if not 0.0 <= self.limit_margin < 0.5:
             raise ParameterError("limit_margin", self.limit_margin, "in [0, 0.5)")
         if self.scaled_limits is not None:
@@ -151,4 +168,4 @@ def _scaled_cells(names) -> tuple[str, ...] | None:
     return None if cells == LIMIT_CELLS else cells
 
 
-__all__ = ["DISTRIBUTIONS", "Knots", "ProblemOptions"]
+__all__ = ["DISTRIBUTIONS", "LIMITED_SPEEDS", "Knots", "ProblemOptions"]

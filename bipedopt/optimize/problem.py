@@ -646,7 +646,7 @@ class _Transcription:
         """d, T_DS, the landing configuration, then each phase's spline variables."""
         b, options = self.b, self.options
         self.d = b.var("d", ["d"], 0.05, 1.5)
-        self.T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, 2.0)
+        self.T_ds = b.var("T_ds", ["T_ds"], options.min_ds_duration, options.max_ds_duration)
         names = self.gait.landing.at.independent()
         self.land = b.var("landing.q", [f"{n}(T)" for n in names],
                           [-0.5 if n == "x" else (0.3 if n == "y" else -1.5) for n in names],
@@ -817,9 +817,11 @@ class _Transcription:
         for name, value in (("q", q), ("v", v), ("a", a), ("tau", tau), ("lam", lam)):
             ph.record[name].append(value.T)
         _, row_families, _ = distribution_constraints(self.robot, lay.contacts)
+        absolute = self.options.limited_speeds == "absolute"
         expressions = SampleExpressions(
             label, tau_k, q, v, tau, v[self.act], ca.DM(ph.cone) @ lam, tuple(row_families),
-            ph.chain.closed_legs, ph.kin, th, d, self.gait.grounded(ph.index, tau_k))
+            ph.chain.closed_legs, ph.kin, th, d, self.gait.grounded(ph.index, tau_k),
+            ca.DM(self.robot.link_rate_matrix()) @ v if absolute else None)
         _rows(SAMPLE_ROWS, b, expressions)
 
     def transition(self, ph: _Phase) -> None:

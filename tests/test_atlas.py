@@ -15,7 +15,6 @@ def _entries(speeds=(0.5, 0.6, 0.7), gait="heel-toe"):
     return [dataclasses.replace(base, speed=v, status="optimal", cost=100 + v) for v in speeds]
 
 
-@pytest.mark.slow
 def test_neighbours_are_the_nearest_entries_on_either_side_within_reach(hydroid):
     atlas = Atlas.from_solutions(_entries())
     assert [s.speed for s in atlas.neighbours("heel-toe", 0.64, hydroid)] == [0.6, 0.7]

@@ -58,7 +58,6 @@ def _assert_equal_derivatives(problem, rng, v=0.6):
                                      pytest.param(ProblemOptions(extra_samples=EXTRA),
                                                   marks=pytest.mark.slow)],
                          ids=["default", "lifted dynamics", "added samples"])
-@pytest.mark.slow
 def test_kernel_derivatives_equal_the_generated_ones(gait, options, hydroid, rng):
     _assert_equal_derivatives(build_problem(gait, robot=hydroid, options=options), rng)
 

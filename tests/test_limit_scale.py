@@ -28,7 +28,6 @@ def _worst_ratio(values, limit, s):
     return float((np.abs(values) / (s * limit)).max() - 1.0)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("s", [1.0, 1.3, 2.5])
 def test_limit_families_are_fractions_of_the_scaled_limits(guess, s):
     """Reference: the worst |x| / (s x_max) - 1 of the solution's dense samples, on the
@@ -50,7 +49,6 @@ def test_limit_families_are_fractions_of_the_scaled_limits(guess, s):
     assert report.limit_scale == s
 
 
-@pytest.mark.slow
 def test_scale_one_is_the_printed_limits_and_the_default(guess):
     """A solution not infeasible is judged at the printed limits.
 
@@ -65,7 +63,6 @@ def test_scale_one_is_the_printed_limits_and_the_default(guess):
     assert str(default).startswith(f"verification on {N} samples: ")
 
 
-@pytest.mark.slow
 def test_an_infeasible_solution_is_judged_at_its_limit_scale(guess):
     """The gait of an infeasible speed is the one at s = λ*: verify's default scale.
 

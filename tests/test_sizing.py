@@ -139,7 +139,6 @@ def guess():
     return guess_solution("heel-toe", 0.9, N)
 
 
-@pytest.mark.slow
 def test_verify_judges_the_scaled_cells_at_s_and_the_others_at_one(guess):
     """Reference: the worst |x| / (f x_max) - 1 on the verification grid, f = s on the knee
     and 1 elsewhere, the double-support torques those of the QP under those limits."""

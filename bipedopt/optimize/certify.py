@@ -22,6 +22,7 @@ import numpy as np
 
 from bipedopt.constraints import SAMPLED
 from bipedopt.dynamics.distribution import distribute_batch, distribution_qp
+from bipedopt.optimize.interrupts import evaluate
 from bipedopt.optimize.ipopt import Result, Solvers
 from bipedopt.optimize.problem import GaitProblem
 from bipedopt.optimize.refine import WRENCH_DIGITS, warm_point
@@ -238,7 +239,7 @@ def distributed_at_scale(problem: GaitProblem, x, v: float, scale: float) -> np.
     limits = tuple(limit_factors(robot, name, scale, problem.options.scaled_limits)
                    * (1.0 - problem.options.limit_margin) * getattr(robot, f"{name}_limit")
                    for name in ("torque", "power"))
-    out = problem.functions["samples"](x, [v, 1.0])
+    out = evaluate(problem.functions["samples"], x, [v, 1.0])
     weight = robot.total_mass * 9.81  # [N], the wrench variables' unit
     for i, lay in enumerate(problem.phases):
         if not problem.has_block(f"{lay.key}.wrench"):

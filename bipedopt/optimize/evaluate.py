@@ -14,11 +14,12 @@ import dataclasses
 import numpy as np
 
 from bipedopt.gait.motion import GaitMotion, PhaseSamples, swap_paper
+from bipedopt.optimize.interrupts import evaluate
 
 
 def phase_numbers(problem, x, v: float) -> tuple[float, float, float, list[np.ndarray]]:
     """(d, T_DS, T, [spline parameter matrix per phase]) of decision vector ``x``."""
-    out = problem.functions["phase_params"](x, [v, 1.0])
+    out = evaluate(problem.functions["phase_params"], x, [v, 1.0])
     d, T_ds, T = (float(o) for o in out[:3])
     return d, T_ds, T, [np.array(m) for m in out[3:]]
 
@@ -31,7 +32,7 @@ def motion_of(problem, x, v: float) -> GaitMotion:
 
 def claims_of(problem, x, v: float) -> tuple[PhaseSamples, ...]:
     """Per phase, the NLP's motion, torques and wrenches at its constraint samples."""
-    out = problem.functions["samples"](x, [v, 1.0])
+    out = evaluate(problem.functions["samples"], x, [v, 1.0])
     return tuple(
         PhaseSamples(lay.key, np.asarray(lay.quadrature_tau, dtype=float),
                      np.asarray(lay.quadrature_w, dtype=float),

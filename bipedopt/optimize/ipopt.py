@@ -4,7 +4,7 @@ The strategy that decides which solve runs when is :mod:`bipedopt.optimize.solve
 this module only runs a solve and returns its primal-dual point (:class:`Result`).
 
 An interrupt (SIGINT, or any signal whose Python handler raises ``KeyboardInterrupt``)
-during a solve is deferred (:func:`_deferred_interrupts`): CasADi would swallow the
+during a solve is deferred (:mod:`bipedopt.optimize.interrupts`): CasADi would swallow the
 ``KeyboardInterrupt`` and return a failed solve, after which the strategy would go on
 with its fallbacks. The iteration callback stops IPOPT at its next call instead, and the
 handler's ``KeyboardInterrupt`` is raised once the solver returns, so that nothing runs
@@ -15,20 +15,19 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import functools
 import io
 import logging
 import os
 import re
-import signal
-import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from bipedopt.exceptions import ParameterError, near_matches
+from bipedopt.optimize.interrupts import _PENDING, _deferred_interrupts
+from bipedopt.optimize.interrupts import INTERRUPT_SIGNALS as INTERRUPT_SIGNALS
 from bipedopt.optimize.problem import GaitProblem
 
 log = logging.getLogger("bipedopt")
@@ -87,11 +86,6 @@ iteration's time in the threads' spinning. A sweep's pool keeps every core busy 
 own process anyway."""
 _BLAS_LIMITED: list[bool] = []
 
-INTERRUPT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-"""Signals whose Python handlers are deferred during a solve (:func:`_deferred_interrupts`)."""
-_PENDING: list[BaseException] = []
-"""The ``KeyboardInterrupt`` of a signal received during the current solve, not raised yet."""
-
 
 @dataclass
 class Result:
@@ -147,54 +141,6 @@ class _IterationLimit(ca.Callback):
         iteration = self.count * CALLBACK_STEP
         self.count += 1
         return [1 if iteration >= self.limit or _PENDING else 0]
-
-
-def _defer(handler, signum, frame) -> None:
-    """Signal handler during a solve: run ``handler``; keep its ``KeyboardInterrupt``.
-
-    A second signal while one is pending is handled at once (CasADi then aborts the
-    solve); the first is raised after the solve all the same.
-    """
-    if _PENDING:
-        handler(signum, frame)
-        return
-    try:
-        handler(signum, frame)
-    except KeyboardInterrupt as err:
-        _PENDING.append(err)
-
-
-@contextlib.contextmanager
-def _deferred_interrupts() -> Iterator[None]:
-    """Defer the :data:`INTERRUPT_SIGNALS` during a solve; raise their interrupt after it.
-
-    CasADi turns a ``KeyboardInterrupt`` raised during a solve into a failed solve
-    (IPOPT's ``NonIpopt_Exception_Thrown`` or ``User_Requested_Stop``) and does not
-    raise it. Here each Python handler runs as usual but its ``KeyboardInterrupt`` is
-    kept; the iteration callback then stops IPOPT (within :data:`CALLBACK_STEP`
-    iterations) and the interrupt is raised when the solver returns. Handlers are
-    Python's only in the main thread; elsewhere, and for ignored or default signals,
-    nothing changes.
-
-    Raises:
-        KeyboardInterrupt: a signal's handler raised it during the solve.
-    """
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for signum in INTERRUPT_SIGNALS:
-            handler = signal.getsignal(signum)
-            if callable(handler):
-                previous[signum] = handler
-                signal.signal(signum, functools.partial(_defer, handler))
-    try:
-        yield
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-        pending = _PENDING[:1]
-        _PENDING.clear()  # (also when the solve raised: the next solve starts clean)
-    if pending:
-        raise pending[0]
 
 
 def _limit_blas_threads() -> None:

@@ -46,6 +46,7 @@ from bipedopt.gait.catalog import (
 from bipedopt.gait.parametrization import ChainKinematics, PhaseKinematics
 from bipedopt.gait.splines import basis, lobatto
 from bipedopt.gait.transcription import DISTRIBUTIONS, Knots, ProblemOptions
+from bipedopt.optimize.interrupts import evaluate
 
 FAMILIES = LIMITS
 """The NLP's inequality families (:data:`bipedopt.constraints.LIMITS`)."""
@@ -164,7 +165,7 @@ class GaitProblem:
         x = np.array(x, dtype=float)
         if "lift" not in self.functions:
             return x
-        values = np.array(self.functions["lift"](x, [v, 1.0])).ravel()
+        values = np.array(evaluate(self.functions["lift"], x, [v, 1.0])).ravel()
         start = 0
         for blk in self.lifted_blocks:
             x[blk.slice] = values[start:start + blk.size]

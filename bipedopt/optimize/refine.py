@@ -14,6 +14,7 @@ import numpy as np
 from bipedopt.dynamics.distribution import distribute_batch
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.splines import basis
+from bipedopt.optimize.interrupts import evaluate
 
 
 def transfer(solution, problem) -> np.ndarray:
@@ -30,7 +31,7 @@ def transfer(solution, problem) -> np.ndarray:
 def transfer_vector(source, x_src: np.ndarray, target, v: float) -> np.ndarray:
     """Map decision vector ``x_src`` of ``source`` to ``target`` (same gait)."""
     x = np.zeros(target.nx)
-    params = source.functions["phase_params"](x_src, [v, 1.0])
+    params = evaluate(source.functions["phase_params"], x_src, [v, 1.0])
     for name in ("d", "T_ds", "landing.q"):
         x[target.block(name).slice] = x_src[source.block(name).slice]
     for i, lay in enumerate(target.phases):
@@ -67,7 +68,7 @@ def fill_wrenches(problem, x: np.ndarray, v: float) -> np.ndarray:
     blocks = [b for b in problem.blocks if b.name.endswith(".wrench")]
     if not blocks:
         return x
-    out = problem.functions["samples"](x, [v, 1.0])
+    out = evaluate(problem.functions["samples"], x, [v, 1.0])
     weight = problem.robot.total_mass * 9.81
     for i, lay in enumerate(problem.phases):
         name = f"{lay.key}.wrench"

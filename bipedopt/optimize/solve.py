@@ -52,6 +52,7 @@ from bipedopt.optimize.certify import SAMPLE_GRID as SAMPLE_GRID
 from bipedopt.optimize.certify import Certification, certify, distributed_at_scale, snap
 from bipedopt.optimize.evaluate import claims_of, motion_of
 from bipedopt.optimize.guess import initial_guess as builtin_guess
+from bipedopt.optimize.interrupts import evaluate
 from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
 from bipedopt.optimize.ipopt import FEASIBLE_IPOPT as FEASIBLE_IPOPT
 from bipedopt.optimize.ipopt import SOLVER_KINDS as SOLVER_KINDS
@@ -661,7 +662,7 @@ def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
     certification judges), and ``problem`` as its warm-start state.
     """
     p = [v, 1.0]
-    g = np.array(problem.functions["g"](x, p)).ravel()
+    g = np.array(evaluate(problem.functions["g"], x, p)).ravel()
     margins = problem.margins(g)
     violated = [f for f, (m, _) in margins.items() if m < -1e-6]
     scale = limit_scale if status == "infeasible" and math.isfinite(limit_scale) else 1.0
@@ -672,7 +673,7 @@ def make_solution(problem: GaitProblem, x, v: float, status: str, message: str,
                  "right": e["right"]} for e in dense["impulses"]]
     return GaitSolution(
         gait=problem.gait.name, speed=v, status=status, message=message,
-        cost=float(problem.functions["cost"](x, p)), step_length=motion.d,
+        cost=float(evaluate(problem.functions["cost"], x, p)), step_length=motion.d,
         duration=motion.d / v, ds_duration=motion.T_ds, limit_scale=float(limit_scale),
         violated=violated, t=dense["t"], q=dense["q"], v=dense["v"], a=dense["a"],
         tau=dense["tau"], phase=dense["phase"], foot_wrench=dense["foot_wrench"],

@@ -41,7 +41,8 @@ from bipedopt.gait.transcription import Knots
 from bipedopt.optimize.atlas import Atlas
 from bipedopt.optimize.cache import cached_problem, default_robot, problem_of
 from bipedopt.optimize.certify import phase_nodes, snap
-from bipedopt.optimize.ipopt import DEFAULT_IPOPT, _deferred_interrupts
+from bipedopt.optimize.interrupts import _deferred_interrupts, evaluate
+from bipedopt.optimize.ipopt import DEFAULT_IPOPT
 from bipedopt.optimize.kernels import kernel_derivatives
 from bipedopt.optimize.refine import transfer_vector
 from bipedopt.optimize.solve import (
@@ -404,7 +405,7 @@ class SizingNLP:
     @staticmethod
     def limit_rows(sp: _Speed, x: np.ndarray) -> np.ndarray:
         """The limit rows of speed ``sp``'s g at ``x`` (value over margined printed limit)."""
-        return np.array(sp.problem.functions["g"](x, [sp.v, 1.0])).ravel()[sp.rows]
+        return np.array(evaluate(sp.problem.functions["g"], x, [sp.v, 1.0])).ravel()[sp.rows]
 
     def solve(self, z0=None) -> tuple[np.ndarray, list[np.ndarray], dict]:
         """Solve from ``z0`` (default :meth:`start`).
@@ -731,7 +732,7 @@ def _violated(speeds: list[_Speed], xs: list[np.ndarray]) -> tuple[str, ...]:
     """The non-limit families violated at the sizing NLP's last point (any speed)."""
     out = []
     for sp, x in zip(speeds, xs, strict=True):
-        g = np.array(sp.problem.functions["g"](x, [sp.v, 1.0])).ravel()
+        g = np.array(evaluate(sp.problem.functions["g"], x, [sp.v, 1.0])).ravel()
         out += [f for f, (m, _) in sp.problem.margins(g).items()
                 if m < -1e-6 and f not in LIMIT_FAMILIES]
     return tuple(dict.fromkeys(out))

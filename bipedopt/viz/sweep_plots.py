@@ -56,20 +56,13 @@ def plot_sweeps(results, ax=None, path=None):
     Returns:
         The figure.
     """
-    import matplotlib.pyplot as plt
-
-    fig = None
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax = _axes(ax, (7, 4.5))
     for r in results:
         plot_sweep(r, ax, color=GAIT_COLOURS.get(r.gait))
     ax.legend()
     ax.set_title("criterion (8) against walking speed (hollow: infeasible, at λ*)")
     ax.grid(alpha=0.3)
-    fig = fig or ax.figure
-    if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
+    return _saved(ax.figure, path)
 
 
 JOINT_MARKERS = {"hip": "^", "knee": "s", "ankle": "D"}
@@ -97,12 +90,9 @@ def plot_limit_scales(results, joint_scales=(), ax=None, path=None):
     """
     import math
 
-    import matplotlib.pyplot as plt
     import numpy as np
 
-    fig = None
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax = _axes(ax, (7, 4.5))
     for r in results:
         ax.plot(r.speeds, r.limit_scale, "-", color=GAIT_COLOURS.get(r.gait), lw=1.2,
                 label=f"{r.gait}: λ* (every limit)")
@@ -127,10 +117,7 @@ def plot_limit_scales(results, joint_scales=(), ax=None, path=None):
     ax.set_title("λ*(v), and the scale of one joint's limits alone (hollow at the top: none)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig = fig or ax.figure
-    if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
+    return _saved(ax.figure, path)
 
 
 def plot_trade_off(trade, ax=None, path=None):
@@ -145,12 +132,9 @@ def plot_trade_off(trade, ax=None, path=None):
     Returns:
         The figure.
     """
-    import matplotlib.pyplot as plt
     import numpy as np
 
-    fig = None
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(5, 4))
+    ax = _axes(ax, (5, 4))
     x, y = np.asarray(trade.x, dtype=float), np.asarray(trade.y, dtype=float)
     ok = np.isfinite(y)
     ax.plot(x[ok], y[ok], "-o", ms=4, color=GAIT_COLOURS.get(trade.gait))
@@ -163,7 +147,18 @@ def plot_trade_off(trade, ax=None, path=None):
                  f"against the {trade.x_cell} limit (the other limits printed)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig = fig or ax.figure
+    return _saved(ax.figure, path)
+
+
+def _axes(ax, figsize):
+    """``ax``, or the axes of a new figure of ``figsize`` [in]."""
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(figsize=figsize)[1] if ax is None else ax
+
+
+def _saved(fig, path):
+    """``fig``, also saved to ``path`` if given."""
     if path is not None:
         fig.savefig(path, dpi=120, bbox_inches="tight")
     return fig

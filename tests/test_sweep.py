@@ -552,7 +552,8 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
         np.testing.assert_array_equal(pool.speeds, seq.speeds)
         np.testing.assert_array_equal(pool.cost, seq.cost)
     out = capsys.readouterr().out
-    assert out.count("feasible") == 4 and out.count("(relaxed in 1 round)") == 4
+    # round 1 relaxes the chain; round 2 the speeds next to the bisected ones
+    assert out.count("feasible") == 4 and out.count("(relaxed in 2 rounds)") == 4
     assert main([*args, "--gait", "heel-toe", "--no-relax", "--out",
                  str(tmp_path / "plain.csv")]) == 0
     assert "relaxed" not in capsys.readouterr().out
@@ -689,10 +690,54 @@ def test_relaxation_makes_a_speed_optimal_from_its_optimal_neighbour():
     assert LOW <= lo <= LOW + 0.01 and HIGH - 0.01 <= hi <= HIGH
     bisected = [p.speed for p in relaxed.points if p.origin is Origin.BISECTION]
     assert bisected and all(v < 0.35 or v > 0.75 for v in bisected)
-    grid = SweepResult("heel-toe", None, [p for p in relaxed.points
-                                          if np.isclose(SPEEDS, p.speed).any()])
-    assert _improvable(grid, flip_solver) == []
-    assert relaxed.relaxation_rounds == 2 and relaxed.relaxed_to_fixed_point
+    assert _improvable(relaxed, flip_solver) == []  # (the bisected speeds too)
+    # rounds 1-2 on the grid, round 3 beside the bisected speeds
+    assert relaxed.relaxation_rounds == 3 and relaxed.relaxed_to_fixed_point
+
+
+A_TOP = 0.7  # [m/s] the high end of branch A of the stand-in below
+
+
+def bisection_branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None,
+                            options=None):
+    """Two branches: A (ds_duration 0.1) feasible up to A_TOP, just infeasible above it
+    (λ* 1.05); B (0.2) the stand-in's range [LOW, HIGH] at 0.5 less cost. A warm solve
+    stays on its guess's branch; a cold one lands on A, but for a cold cost-first solve
+    above A_TOP -- a bisection's restart -- which lands on B."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if initial_guess is not None:
+        branch = round((initial_guess.ds_duration - 0.1) / 0.1)
+    else:
+        branch = int(v > A_TOP and not (options is not None and options.scale_first))
+    sol.ds_duration = 0.1 + 0.1 * branch
+    sol.cost -= 0.5 * branch
+    if branch == 0 and A_TOP < v <= HIGH:
+        sol.status, sol.limit_scale, sol.violated = "infeasible", 1.05, ["torque"]
+        sol.margins = {"torque": (-0.05, "ss[0]")}
+    return sol
+
+
+def test_a_branch_found_by_bisection_is_relaxed_into_the_grid_and_moves_the_range_end():
+    """The chain (seeded at 0.55 m/s on branch A) ends optimal at 0.70 and infeasible at
+    0.75, also after the walk's cold λ*-first restart; the bisection's cold cost-first
+    restart at 0.725 lands on the cheaper branch B. Relaxed with the bisected speeds among
+    the grid, B spreads to every speed from there, 0.75 becomes optimal and the high end
+    moves to B's (HIGH), bisected again; no solved speed can then be improved from a
+    neighbour."""
+    kw = {"resolution": 0.01, "solver": bisection_branch_solver, "progress": False,
+          "chain_length": len(SPEEDS)}
+    res = sweep_speeds("heel-toe", SPEEDS, **kw)
+    first = next(p for p in res.points if abs(p.speed - 0.725) < 1e-9)
+    assert first.origin is Origin.RESTART and first.start == pytest.approx(0.7)  # (bisecting)
+    (lo, hi), = res.feasible_intervals()
+    assert LOW <= lo <= LOW + 0.01 and HIGH - 0.01 <= hi <= HIGH
+    assert set(_branches(res)) == {1}
+    ok = res.status == "optimal"
+    np.testing.assert_allclose(res.cost[ok], (res.speeds[ok] - 0.4) ** 2 + 0.5)
+    assert _improvable(res, bisection_branch_solver) == []  # over every solved speed
+    moved = next(p for p in res.points if abs(p.speed - 0.75) < 1e-9)
+    assert moved.status == "optimal" and moved.origin is Origin.RELAX
+    assert res.relaxed_to_fixed_point
 
 
 def drifting_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):

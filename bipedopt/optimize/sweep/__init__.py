@@ -9,7 +9,9 @@ from the built-in guess before it is declared infeasible. Then every speed is so
 again warm from each optimal neighbour, in rounds of parallel walks, until no speed is
 improved so by more than 0.1 % (relaxation to a fixed point; ``relax=False`` skips it).
 Then every boundary between a feasible and an infeasible speed is bisected to
-``resolution`` (one work unit per boundary). The decomposition depends on the speed
+``resolution`` (one work unit per boundary), and the relaxation goes on with the bisected
+speeds among the list's, bisecting the boundaries that move, until neither changes
+anything: the fixed point is over every speed solved. The decomposition depends on the speed
 list only, so the result is the same whatever ``executor`` runs the units, to the last
 bit (the built-in guess's wrenches are rounded, ``refine.WRENCH_DIGITS``: a cold start's
 IPOPT path changes with their last bits). A local pool (``jobs``) runs the bisections

@@ -4,7 +4,9 @@
 speed cold, then warm up and down from it, restarting a speed that fails from its
 neighbour), relaxes the records to a fixed point by solving every speed again from its
 optimal neighbours (:mod:`~bipedopt.optimize.sweep.relax`) and bisects every boundary
-between a feasible and an infeasible speed (:func:`_run_bisection`). Each of these is a
+between a feasible and an infeasible speed (:func:`_run_bisection`); then relaxes again
+with the bisected speeds among the others and bisects the boundaries that moved, until
+neither changes anything (:meth:`_Sweep.relax_with_bisections`). Each of these is a
 work unit, a module-level function that a process pool pickles by reference; the units
 depend on the speed list only, so the result is the same on any executor.
 """
@@ -310,6 +312,12 @@ def _run_bisection(gait, lo, hi, lo_ok, resolution, knots, robot, out, solver):
     return points
 
 
+MAX_BISECTION_PASSES = 5
+"""Passes of relaxation and bisection after the first bisection at most
+(:meth:`_Sweep.relax_with_bisections`); a sweep that still changes after them is reported
+as not at its fixed point."""
+
+
 # -- the solver -----------------------------------------------------------------------------
 
 
@@ -405,13 +413,19 @@ class _Sweep:
         self.store = _Store(self.out, self.gait)
 
     def run(self) -> SweepResult:
-        """Every stage in turn; the result."""
+        """Every stage in turn; the result.
+
+        The chains, the relaxation, the bisection, then relaxation and bisection over every
+        solved speed until neither changes anything (:meth:`relax_with_bisections`).
+        """
         self.run_chains()
         if self.relax:
-            self.run_relaxation()
+            self.run_relaxation(self.grid())
         self.points = _unique(self.points)
         if self.resolution:  # the range ends not bisected yet (all of them after relaxing)
             self.bisect_remaining_ends()
+            if self.relax:
+                self.relax_with_bisections()
         return SweepResult(self.gait, _knots_dict(self.knots), self.points,
                            relaxation_rounds=self.rounds, relaxed_to_fixed_point=self.fixed_point)
 
@@ -437,12 +451,20 @@ class _Sweep:
             return self.bisections(self.chain_points, self.finished)
         return []
 
-    def run_relaxation(self) -> None:
-        """Relax the chains' records to their fixed point (:func:`relax_to_fixed_point`)."""
-        grid = [float(v) for chain in self.chains for v in chain]
+    def grid(self) -> list[float]:
+        """The speeds of the list, in order."""
+        return [float(v) for chain in self.chains for v in chain]
+
+    def run_relaxation(self, grid: list[float]) -> None:
+        """Relax the records of ``grid`` to their fixed point (:func:`relax_to_fixed_point`).
+
+        Its rounds are numbered after those run already.
+        """
         args = (self.knots, self.robot, self.out, self.solver)
-        best, self.rounds, self.fixed_point = relax_to_fixed_point(self.store, grid, args,
-                                                                   self.run_relax_round)
+        best, self.rounds, fixed = relax_to_fixed_point(self.store, grid, args,
+                                                        self.run_relax_round,
+                                                        first_round=(self.rounds or 0) + 1)
+        self.fixed_point = fixed
         self.points = _unique(self.points + best)
         self.bar.stage = f"relaxed in {self.rounds} round{'' if self.rounds == 1 else 's'}" + \
             ("" if self.fixed_point else " (no fixed point)")
@@ -461,6 +483,30 @@ class _Sweep:
         for batch in _run_units(self.executor, units, self._tick()):
             self.points.extend(batch)
             self.bar.show(self.points)
+
+    def relax_with_bisections(self) -> None:
+        """Relax and bisect again, the bisected speeds among the grid, until nothing changes.
+
+        A bisection's cold restart can land on a cheaper branch than the relaxed grid
+        holds next to it (or make a speed optimal that its grid neighbour is not), and a
+        relaxed speed beside a range end can move the end. So the fixed point is taken
+        over every speed solved: the relaxation goes on (:meth:`run_relaxation`) with the
+        bisected speeds as neighbours of the grid's, then the range ends between the
+        relaxed records that no bisection has taken yet are bisected, in turn, until a
+        pass adds no relaxation round and no bisected speed (at most
+        :data:`MAX_BISECTION_PASSES` passes).
+        """
+        for _ in range(MAX_BISECTION_PASSES):
+            self.points = _unique(self.points)
+            solved_speeds = {round(p.speed, 9) for p in self.points}
+            grid = sorted(solved_speeds | {round(v, 9) for v in self.grid()})
+            rounds, solved = self.rounds, len(self.points)
+            self.run_relaxation(grid)
+            self.bisect_remaining_ends()
+            self.points = _unique(self.points)
+            if self.rounds == rounds and len(self.points) == solved:
+                return
+        self.fixed_point = False  # (the last pass changed something: not a fixed point)
 
     def bisections(self, records: list[SweepPoint], finished: set[int]) -> list:
         """The bisection units of the range ends in ``records`` that became ready."""
@@ -567,6 +613,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             another branch, and continuation follows one local branch; relaxation makes
             each speed's answer the best its neighbours lead to. False: the chains'
             records stand, and each range end is bisected as soon as its chains are done.
+            Relaxed, the bisected speeds then join the relaxation as neighbours of the
+            others (a bisection's cold restart can find a cheaper branch, or move the
+            end), and the ends that move are bisected again, until nothing changes.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)

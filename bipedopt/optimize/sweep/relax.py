@@ -210,21 +210,24 @@ def _adopt(store: _Store, best: dict, round_: int) -> None:
 
 
 def relax_to_fixed_point(store: _Store, grid: list[float], unit_args: tuple,
-                         run_round) -> tuple[list[SweepPoint], int, bool]:
+                         run_round, first_round: int = 1) -> tuple[list[SweepPoint], int, bool]:
     """Relax the records of the speeds ``grid`` in ``store`` to a fixed point.
 
     ``unit_args``: ``(knots, robot, out, solver)`` of the work units; ``run_round(units,
-    round_)`` runs one round's units. Returns the best record per speed, the rounds run
-    and whether they ended at a fixed point (else :data:`MAX_ROUNDS` stopped them, with
-    a warning).
+    round_)`` runs one round's units. ``first_round``: the number of the first round; a
+    relaxation that goes on from an earlier one (on a grid with more speeds) numbers its
+    rounds after that one's, so that every round reads only the records of the rounds
+    before it. Returns the best record per speed, the number of the last round run and
+    whether the rounds ended at a fixed point (else :data:`MAX_ROUNDS` rounds of this
+    call stopped them, with a warning).
     """
     keys = {_key(v) for v in grid}
-    for round_ in range(1, MAX_ROUNDS + 2):
+    for round_ in range(first_round, first_round + MAX_ROUNDS + 1):
         records = [p for p in store.records() if p.relax_round < round_ and _key(p.speed) in keys]
         best = {_key(p.speed): p for p in _unique(records)}
         _adopt(store, best, round_ - 1)
         pairs = _due_pairs(grid, best, records)
-        if not pairs or round_ > MAX_ROUNDS:
+        if not pairs or round_ >= first_round + MAX_ROUNDS:
             break
         units = [(_run_relax, (store.gait, start, path, run, round_, *unit_args))
                  for start, path, run in _walks(grid, best, pairs)]

@@ -234,3 +234,28 @@ def test_two_starts_return_the_better_single_start_and_list_both():
         assert hits[0].step_length == pytest.approx(one.step_length, rel=strategy.SAME_OPTIMUM)
     assert sum(len(o.found_by) for o in sol.optima) == 2
     assert sol.optima[0].cost == sol.cost and sol.stats["starts"]["count"] == 2
+
+
+@pytest.mark.slow
+def test_a_start_ending_on_an_earlier_starts_optimum_takes_its_certified_solution(monkeypatch):
+    """Heel-toe 0.47 m/s from the atlas (its gaits at 0.45 and 0.5 m/s): both starts' cost
+    stages end on one optimum. Solved in turn, the second takes the first's certified
+    solution, so certification runs once; the answer is that of both starts run whole
+    on an executor (status, cost, λ*) to the optimum tolerance."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bipedopt.optimize import solve as solve_module
+
+    calls, real = [], solve_module.certify
+    monkeypatch.setattr(solve_module, "certify",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    sol = optimize_gait(0.47, "heel-toe")
+    assert [len(o.found_by) for o in sol.optima] == [2] and len(calls) == 1
+    calls.clear()
+    with ThreadPoolExecutor(1) as pool:
+        whole = optimize_gait(0.47, "heel-toe", executor=pool)
+    assert [len(o.found_by) for o in whole.optima] == [2] and len(calls) == 2
+    assert sol.stats["starts"]["iterations"] < whole.stats["starts"]["iterations"]  # (no λ*)
+    assert sol.status == whole.status == "optimal" and sol.report.passed
+    assert sol.cost == pytest.approx(whole.cost, rel=strategy.SAME_OPTIMUM)
+    assert sol.limit_scale == pytest.approx(whole.limit_scale, rel=strategy.SAME_OPTIMUM)

@@ -50,7 +50,7 @@ from bipedopt.optimize.cache import cached_problem, companion_of, default_robot,
 from bipedopt.optimize.certify import FINE_SAMPLE_GRID as FINE_SAMPLE_GRID
 from bipedopt.optimize.certify import SAMPLE_GRID as SAMPLE_GRID
 from bipedopt.optimize.certify import Certification, certify, distributed_at_scale, snap
-from bipedopt.optimize.evaluate import claims_of, motion_of
+from bipedopt.optimize.evaluate import claims_of, motion_of, phase_numbers
 from bipedopt.optimize.guess import initial_guess as builtin_guess
 from bipedopt.optimize.interrupts import evaluate
 from bipedopt.optimize.ipopt import DEFAULT_IPOPT as DEFAULT_IPOPT
@@ -203,6 +203,39 @@ def solve_from(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     return GaitSolve(v, gait, robot, knots, initial_guess, distribution, options).run()
 
 
+@dataclass(frozen=True)
+class CostOptimum:
+    """Where a start's cost stage ended on ``problem``, and the solution it led to.
+
+    ``cost``, ``d`` and ``T_ds`` are the cost-stage end point's; ``solution`` the
+    certified optimal solution the start's pipeline returned from there.
+
+    Two cost-stage end points of one NLP whose cost, d and T_DS agree within
+    :data:`SAME_COST_OPTIMUM` (relative) are one local optimum: λ* and certification
+    from either give the same answer to within the solver's tolerance.
+    """
+
+    problem: GaitProblem
+    cost: float
+    d: float
+    T_ds: float
+    solution: GaitSolution
+
+    def holds(self, problem: GaitProblem, res: Result | None, v: float) -> bool:
+        """Whether the cost solve ``res`` of ``problem`` ended on this optimum."""
+        if problem is not self.problem or not _converged(res):
+            return False
+        d, T_ds, _, _ = phase_numbers(problem, res.x, v)
+        return all(abs(a - b) <= SAME_COST_OPTIMUM * max(abs(a), abs(b))
+                   for a, b in ((float(res.f), self.cost), (float(d), self.d),
+                                (float(T_ds), self.T_ds)))
+
+
+SAME_COST_OPTIMUM = 1e-4
+"""Relative agreement of cost, d and T_DS of two cost-stage end points that are one
+optimum (that of two results, :data:`bipedopt.optimize.strategy.SAME_OPTIMUM`)."""
+
+
 class GaitSolve:
     """One call of :func:`optimize_gait`: its problem, start and stages.
 
@@ -250,10 +283,18 @@ class GaitSolve:
         self.s0 = 1.05 * s_guess if math.isfinite(s_guess) and s_guess > 1 else 1.5
         self.stages: list[dict] = []
         self.stats: dict = {}
+        self.cost_result: Result | None = None  # the cost stage's end point, if it converged
         self.t_solve = time.perf_counter()
 
-    def run(self) -> GaitSolution:
-        """Solve, certify and return the :class:`GaitSolution` (the strategy's decisions)."""
+    def run(self, earlier: tuple[CostOptimum, ...] = ()) -> GaitSolution:
+        """Solve, certify and return the :class:`GaitSolution` (the strategy's decisions).
+
+        ``earlier``: where the cost stages of other starts of the same call ended, each
+        with the certified solution its pipeline returned from there. A cost stage that
+        ends on one of them (:meth:`CostOptimum.holds`) returns that solution
+        (:meth:`twin`): λ* and certification from one optimum of one NLP give one answer,
+        so they are not run again.
+        """
         companion = self.limit_scale(self.x0, self.s0) if self.lambda_first() else None
         known = _converged(companion)
         infeasible = known and companion.scale > 1.0
@@ -274,6 +315,10 @@ class GaitSolve:
                 companion = self.homotopy()
             if companion.success and companion.scale <= 1.0 and not from_companion:
                 best = self.cost_from(companion)
+        self.cost_result = best if _converged(best) else None
+        twin = next((e for e in earlier if e.holds(self.problem, best, self.v)), None)
+        if twin is not None:
+            return self.twin(twin)
         # (a speed solved at the printed limits gets λ* after its certification, on the
         # certified problem: one IPOPT solver fewer when certification adds samples)
         sol = self.assemble(best, companion)
@@ -283,6 +328,29 @@ class GaitSolve:
         if not _converged(best):
             return _finish(sol, companion=state)
         return self.final_limit_scale(self.certified(sol, best), state)
+
+    def twin(self, earlier: CostOptimum) -> GaitSolution:
+        """The solution of the start whose cost stage ended where this one's did.
+
+        It carries this start's statistics: its own stages and time, and ``same_as``, the
+        cost at which the other start's cost stage ended.
+        """
+        self.stats = {**earlier.solution.stats, "iterations": self.iterations(),
+                      "stages": self.stages, "build_seconds": self.build_seconds,
+                      "solve_seconds": time.perf_counter() - self.t_solve,
+                      "certify_seconds": 0.0, "same_as": earlier.cost}
+        return replace(earlier.solution, stats=self.stats)
+
+    def cost_optimum(self, sol: GaitSolution) -> CostOptimum | None:
+        """Where this start's cost stage ended, with its final solution ``sol``.
+
+        None unless both the cost stage converged and ``sol`` is optimal (certified):
+        later starts of the call are compared with it (:meth:`run`).
+        """
+        if self.cost_result is None or sol.status != "optimal":
+            return None
+        d, T_ds, _, _ = phase_numbers(self.problem, self.cost_result.x, self.v)
+        return CostOptimum(self.problem, float(self.cost_result.f), float(d), float(T_ds), sol)
 
     def lambda_first(self) -> bool:
         """Whether λ* is solved before the cost.

@@ -215,13 +215,31 @@ def solve_starts(v: float, gait: str, robot, knots, distribution: str, options,
     """
     args = (v, gait, robot, knots, distribution, options)
     if executor is None:
-        solutions = [solve_start(*args, start) for _, start in starts]
+        solutions = solve_in_turn(args, [start for _, start in starts])
     else:
         futures = [executor.submit(solve_start_detached, *args, start) for _, start in starts]
         here = robot or default_robot()
         solutions = [replace(f.result(), robot=here) for f in futures]
     return [StartRun(spec, sol, _seconds(sol)) for (spec, _), sol in zip(starts, solutions,
                                                                           strict=True)]
+
+
+def solve_in_turn(args: tuple, starts: list) -> list[GaitSolution]:
+    """The starts' solves one after the other, here.
+
+    A start whose cost stage ends on the optimum an earlier start's did, certified,
+    takes that start's solution (:meth:`GaitSolve.run` with ``earlier``): one optimum of
+    one NLP is certified and given its λ* once. (In parallel every start runs whole.)
+    """
+    solutions, earlier = [], []
+    for start in starts:
+        solve = GaitSolve(*args[:4], start, *args[4:])
+        sol = solve.run(tuple(earlier))
+        reached = solve.cost_optimum(sol) if "same_as" not in sol.stats else None
+        if reached is not None:
+            earlier.append(reached)
+        solutions.append(sol)
+    return solutions
 
 
 def solve_start(v: float, gait: str, robot, knots, distribution: str, options,

@@ -80,3 +80,22 @@ def test_an_unreadable_shipped_atlas_is_a_warning_and_no_atlas(tmp_path, monkeyp
     monkeypatch.setattr(module, "_BUILTIN", {})
     with pytest.warns(RuntimeWarning, match="cannot be read"):
         assert Atlas.builtin() is None
+
+
+@pytest.mark.slow
+def test_the_default_call_at_an_atlas_speed_gives_the_sweeps_answer():
+    """Heel-toe 0.9 m/s: each atlas start is solved on the NLP with its own added samples,
+    as the sweep solves a speed from a neighbour. The entry at 0.9 m/s is the docs sweep's
+    gait there; with its neighbour's samples added too, that gait is not where IPOPT
+    ends from it (another branch, 10 % costlier). So the default call gives the docs
+    sweep's record (status, cost within its 0.1 % relaxation tolerance)."""
+    from pathlib import Path
+
+    from bipedopt import optimize_gait
+    from bipedopt.optimize.sweep import SweepResult
+
+    sweep = SweepResult.load(Path(__file__).parents[1] / "docs/data/sweep_0.01.csv", "heel-toe")
+    record = next(p for p in sweep.points if abs(p.speed - 0.9) < 1e-9)
+    sol = optimize_gait(0.9, "heel-toe")
+    assert sol.status == record.status == "optimal"
+    assert sol.cost == pytest.approx(record.cost, rel=1e-3)

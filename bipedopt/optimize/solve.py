@@ -210,9 +210,10 @@ class CostOptimum:
     ``cost``, ``d`` and ``T_ds`` are the cost-stage end point's; ``solution`` the
     certified optimal solution the start's pipeline returned from there.
 
-    Two cost-stage end points of one NLP whose cost, d and T_DS agree within
-    :data:`SAME_COST_OPTIMUM` (relative) are one local optimum: λ* and certification
-    from either give the same answer to within the solver's tolerance.
+    Two cost-stage end points of one gait (robot, gait, knots) whose cost, d and T_DS
+    agree within :data:`SAME_COST_OPTIMUM` (relative) are one local optimum, on NLPs that
+    differ only by added samples too: the certified solution of either is the answer
+    (certification judges the motion on its dense grid, whatever the NLP's samples).
     """
 
     problem: GaitProblem
@@ -223,7 +224,7 @@ class CostOptimum:
 
     def holds(self, problem: GaitProblem, res: Result | None, v: float) -> bool:
         """Whether the cost solve ``res`` of ``problem`` ended on this optimum."""
-        if problem is not self.problem or not _converged(res):
+        if not _converged(res) or _but_samples(problem) != _but_samples(self.problem):
             return False
         d, T_ds, _, _ = phase_numbers(problem, res.x, v)
         return all(abs(a - b) <= SAME_COST_OPTIMUM * max(abs(a), abs(b))
@@ -231,9 +232,17 @@ class CostOptimum:
                                 (float(T_ds), self.T_ds)))
 
 
-SAME_COST_OPTIMUM = 1e-4
+def _but_samples(problem: GaitProblem) -> tuple:
+    """What makes ``problem`` the NLP it is, but for the samples certification added."""
+    return (problem.robot, problem.gait.name, problem.knots,
+            replace(problem.options, extra_samples=()))
+
+
+SAME_COST_OPTIMUM = 1e-3
 """Relative agreement of cost, d and T_DS of two cost-stage end points that are one
-optimum (that of two results, :data:`bipedopt.optimize.strategy.SAME_OPTIMUM`)."""
+optimum. It is the sweep's (``sweep.relax.RELAX_TOLERANCE``: a cost within 0.1 % is no
+other answer), which the default call is to agree with; the NLPs of two starts can
+differ by their added samples, which moves one optimum's cost by about 1e-4."""
 
 
 class GaitSolve:

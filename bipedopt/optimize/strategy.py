@@ -8,7 +8,8 @@ certification) from one start:
 * the atlas's neighbours (:mod:`bipedopt.optimize.atlas`): the certified gaits of a relaxed
   sweep nearest below and above the speed, warm starts on the branch the sweep found --
   the default on the Hydroid, whose atlas ships with the package, so that the default
-  call and the sweep give the same answer;
+  call and the sweep give the same answer; each on the NLP with the samples its
+  certification added, as the sweep solves a speed from a neighbour;
 * the built-in starts asked for (``starts=k``, :mod:`bipedopt.optimize.starts`), cold, which
   span the gait's structural choices; with neither, the built-in guess alone.
 
@@ -48,7 +49,6 @@ from bipedopt.optimize.solve import (
     check_robot_and_options,
     check_speed,
     solve_from,
-    with_samples_of,
 )
 from bipedopt.optimize.starts import StartSpec, resolve_starts
 from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
@@ -128,7 +128,6 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         return solve_from(v, g, robot=robot, knots=knots, initial_guess=initial_guess,
                           distribution=distribution, options=options)
     specs = [] if starts is None else generate_starts(starts, initial_guess, executor)
-    options = with_atlas_samples(options, near)
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError("executor", executor, "a concurrent.futures.Executor")
     t0 = time.perf_counter()
@@ -163,20 +162,6 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
         return []
     return atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
                             distribution)
-
-
-def with_atlas_samples(options: SolveOptions | None, near: list[GaitSolution]):
-    """``options`` whose NLP holds the samples certification added to every atlas start.
-
-    A warm start brings its own added samples (where its certification found the
-    constraints failing between the NLP's samples); the speed between two atlas entries
-    needs them on both sides as likely. With the union, every start of the call solves
-    one NLP, built once, and their end points compete on equal terms.
-    """
-    if not near:
-        return options
-    options = options or SolveOptions()
-    return replace(options, problem=with_samples_of(options.problem, near))
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:
@@ -228,8 +213,8 @@ def solve_in_turn(args: tuple, starts: list) -> list[GaitSolution]:
     """The starts' solves one after the other, here.
 
     A start whose cost stage ends on the optimum an earlier start's did, certified,
-    takes that start's solution (:meth:`GaitSolve.run` with ``earlier``): one optimum of
-    one NLP is certified and given its λ* once. (In parallel every start runs whole.)
+    takes that start's solution (:meth:`GaitSolve.run` with ``earlier``): one optimum is
+    certified and given its λ* once. (In parallel every start runs whole.)
     """
     solutions, earlier = [], []
     for start in starts:

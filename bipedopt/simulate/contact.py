@@ -41,6 +41,7 @@ the impulses on the other contacts opening those that would pull.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field, replace
 from itertools import combinations
 
@@ -82,7 +83,7 @@ class FootContact:
     anchor: np.ndarray
     slide: int = 0
 
-    @property
+    @functools.cached_property
     def kind(self) -> str:
         """``"flat"``, ``"heel"`` or ``"toe"``."""
         return "flat" if len(self.points) == 2 else next(iter(self.points))
@@ -113,6 +114,10 @@ class Kinematics:
         nle: n(q, v) [N, N.m].
         frames: frame id -> (position (3,), pitch [rad], 6 x nv Jacobian in world axes).
         ground: the ground height [m] as a function of x [m].
+
+    The terms derived from these (a foot's contact rows, the KKT matrix of a contact set)
+    depend on the state alone; they are computed once per state, on first use, and kept
+    in ``cache`` (the functions of this module read them there).
     """
 
     q: np.ndarray
@@ -121,6 +126,7 @@ class Kinematics:
     nle: np.ndarray
     frames: dict
     ground: object = None
+    cache: dict = field(default_factory=dict, repr=False)
 
 
 def symmetric(M: np.ndarray) -> np.ndarray:
@@ -148,35 +154,71 @@ def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
     pin.updateFramePlacements(model, data)
     M = symmetric(pin.crba(model, data, q))
     pin.nonLinearEffects(model, data, q, v)
-    frames = {}
+    frames, oMf = {}, data.oMf
     for side in SIDES:
         for fid in robot.frame_ids[side].values():
-            R = data.oMf[fid].rotation
-            frames[fid] = (data.oMf[fid].translation.copy(), float(np.arctan2(R[0, 2], R[0, 0])),
+            placement = oMf[fid]
+            R = placement.rotation
+            frames[fid] = (placement.translation.copy(), _pitch(R),
                            pin.getFrameJacobian(model, data, fid, _LWA))
     return Kinematics(q, v, M, data.nle.copy(), frames, ground)
+
+
+def _pitch(R) -> float:
+    """The pitch [rad] of a rotation about y (its matrix R)."""
+    return math.atan2(R[0, 2], R[0, 0])
+
+
+def _point_frames(robot) -> list[int]:
+    """The frame ids of :data:`POINTS`."""
+    return [robot.frame_ids[side][point] for side, point in POINTS]
 
 
 def heights(robot, data, q, ground) -> np.ndarray:
     """Height above the ground [m] of every point of :data:`POINTS` at q."""
     pin.framesForwardKinematics(robot.model, data, q)
-    out = np.empty(len(POINTS))
-    for k, (side, point) in enumerate(POINTS):
-        p = data.oMf[robot.frame_ids[side][point]].translation
+    out, oMf = np.empty(len(POINTS)), data.oMf
+    for k, fid in enumerate(_point_frames(robot)):
+        p = oMf[fid].translation
         out[k] = p[2] - ground(p[0])
+    return out
+
+
+def point_heights(robot, kin: Kinematics):
+    """Heights [m] (4,) and Jacobian z rows (4 x nv) of :data:`POINTS` at ``kin``'s state.
+
+    Computed once per state (the arrays are ``kin``'s: not to be written to).
+    """
+    out = kin.cache.get("points")
+    if out is None:
+        frames = [kin.frames[fid] for fid in _point_frames(robot)]
+        out = kin.cache["points"] = (
+            np.array([pos[2] - kin.ground(pos[0]) for pos, _, _ in frames]),
+            np.array([J[2] for _, _, J in frames]))
     return out
 
 
 def foot_rows(robot, kin: Kinematics, foot: FootContact):
     """A foot's contact rows: (Jacobian rows (dim x nv), their values (dim,)).
 
-    Flat: the sole point's x, z and the foot's pitch; a point: its x, z.
+    Flat: the sole point's x, z and the foot's pitch; a point: its x, z. The arrays are
+    ``kin``'s (computed once per state): not to be written to.
     """
-    fid = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
-    pos, pitch, J = kin.frames[fid]
-    if foot.kind == "flat":
-        return J[[0, 2, 4]], np.array([pos[0], pos[2], pitch])
-    return J[[0, 2]], np.array([pos[0], pos[2]])
+    key = ("rows", foot.side, foot.kind)
+    out = kin.cache.get(key)
+    if out is None:
+        pos, pitch, J = kin.frames[_row_frame(robot, foot)]
+        if foot.kind == "flat":
+            out = J[[0, 2, 4]], np.array([pos[0], pos[2], pitch])
+        else:
+            out = J[[0, 2]], np.array([pos[0], pos[2]])
+        kin.cache[key] = out
+    return out
+
+
+def _row_frame(robot, foot: FootContact) -> int:
+    """The frame of a foot's contact rows: the sole point of a flat foot, else the point."""
+    return robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
 
 
 def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
@@ -194,15 +236,14 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
     if not feet:
         return q
     pin.framesForwardKinematics(robot.model, data, q)
-    rows, drift = [], []
+    rows, drift, oMf = [], [], data.oMf
     for foot in feet:
         J, _ = foot_rows(robot, kin, foot)
-        fid = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
-        placement = data.oMf[fid]
-        value = [placement.translation[0], placement.translation[2]]
+        placement = oMf[_row_frame(robot, foot)]
+        p = placement.translation
+        value = [p[0], p[2]]
         if foot.kind == "flat":
-            R = placement.rotation
-            value.append(float(np.arctan2(R[0, 2], R[0, 0])))
+            value.append(_pitch(placement.rotation))
         keep = slice(1 if foot.slide else 0, None)
         rows.append(J[keep])
         drift.append((np.array(value) - foot.anchor)[keep])
@@ -268,35 +309,52 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     tangential one is s mu times its normal one).
     """
     nv = kin.M.shape[0]
-    blocks_B, blocks_G, sizes = [], [], []
-    for foot in feet:
-        J, _ = foot_rows(robot, kin, foot)
-        if foot.slide:
-            Jn, Jt = J[1:], J[0]
-            B = Jn.T.copy()
-            B[:, 0] += foot.slide * mu * Jt
-            blocks_B.append(B)
-            blocks_G.append(Jn)
-        else:
-            blocks_B.append(J.T)
-            blocks_G.append(J)
-        sizes.append(foot.rows)
-    m = sum(sizes)
-    if m == 0:
+    if not feet:
         return np.linalg.solve(kin.M, rhs_v), []
-    K = np.zeros((nv + m, nv + m))
-    K[:nv, :nv] = kin.M
-    K[:nv, nv:] = -np.hstack(blocks_B)
-    K[nv:, :nv] = np.vstack(blocks_G)
-    z = np.linalg.solve(K, np.concatenate([rhs_v, np.zeros(m)]))
+    K = _kkt_matrix(robot, kin, feet, mu)
+    rhs = np.zeros(K.shape[0])
+    rhs[:nv] = rhs_v
+    z = np.linalg.solve(K, rhs)
     out, start = [], nv
-    for foot, size in zip(feet, sizes, strict=True):
+    for foot in feet:
+        size = foot.rows
         part = z[start:start + size]
         start += size
         if foot.slide:  # (f_x, f_z[, m_y]) with f_x = s mu f_z
             part = np.concatenate([[foot.slide * mu * part[0]], part])
         out.append(part)
     return z[:nv], out
+
+
+def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
+    """The KKT matrix ``[[M, -B], [G, 0]]`` of the contacts ``feet`` at ``kin``'s state.
+
+    It depends on the feet's sides, points and sliding states only (not their anchors):
+    it is made once per state and contact set (the bisection of a touch-down and the
+    active set solve with the same one many times).
+    """
+    key = ("kkt", mu, *((f.side, f.kind, f.slide) for f in feet))
+    K = kin.cache.get(key)
+    if K is not None:
+        return K
+    nv = kin.M.shape[0]
+    m = sum(foot.rows for foot in feet)
+    K = np.zeros((nv + m, nv + m))
+    K[:nv, :nv] = kin.M
+    start = nv
+    for foot in feet:
+        J, _ = foot_rows(robot, kin, foot)
+        if foot.slide:  # B = J_n^T + s mu J_t^T e_z^T, G = J_n
+            G = J[1:]
+            B = G.T.copy()
+            B[:, 0] += foot.slide * mu * J[0]
+        else:
+            G, B = J, J.T
+        K[:nv, start:start + len(G)] = -B
+        K[start:start + len(G), :nv] = G
+        start += len(G)
+    kin.cache[key] = K
+    return K
 
 
 def point_normals(robot, kin: Kinematics, foot: FootContact, force) -> dict[str, float]:

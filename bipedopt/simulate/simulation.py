@@ -36,6 +36,7 @@ from bipedopt.simulate.contact import (
     close_foot,
     heights,
     kinematics,
+    point_heights,
     project,
     sole_wrenches,
     solve_impact,
@@ -459,13 +460,9 @@ class _Walk:
         :data:`CLEARANCE` are not looked at further (the second-order term is below
         h^2 |a| / 2, microns); the others' end heights are computed exactly.
         """
-        open_points = np.flatnonzero(self._open(sol.feet))
-        near = []
-        for k in open_points:
-            pos, _, J = kin.frames[self.robot.frame_ids[POINTS[k][0]][POINTS[k][1]]]
-            if pos[2] - self.world.ground(pos[0]) + h * (J[2] @ sol.v_plus) < CLEARANCE:
-                near.append(k)
-        if not near:
+        z, Jz = point_heights(self.robot, kin)
+        near = np.flatnonzero(self._open(sol.feet) & (z + h * (Jz @ sol.v_plus) < CLEARANCE))
+        if not len(near):
             return []
         z = heights(self.robot, self.data, self.q + h * sol.v_plus, self.world.ground)
         return [k for k in near if z[k] < 0.0]

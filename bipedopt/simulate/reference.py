@@ -14,6 +14,7 @@ one-to-one to the plan's time (:meth:`PlannedGait.phase_time`).
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ GRID = 2000
 interpolation of q between them errs by at most (dt^2 / 8) |q''| < 1e-6 rad."""
 
 OTHER = {"left": "right", "right": "left"}
+_STATE = ("q", "v", "a", "tau")
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,13 @@ class PlannedGait:
         self.ends = np.array(motion.ends, dtype=float)
         self._blocks = self._phase_blocks(motion, grid)
         self._tables = [self._table(samples, swap) for swap in (False, True)]
+        self._rows = [np.hstack([table[key] for key in _STATE]) for table in self._tables]
+        self._columns = self._state_columns()
+        self._ends = [float(e) for e in self.ends]
+        self._phase_times = [samples["t"][rows].tolist() for rows in self._blocks]
+        self._supports = [[self._support(step, phase) for phase in range(len(self._blocks))]
+                          for step in (0, 1)]
+        self._landings = [self._landing_point(step) for step in (0, 1)]
         x = samples["q"][:, 0]  # the hip (base) x, relative to the stance footprint
         self._x = np.maximum.accumulate(x)
         self._x_time = samples["t"]
@@ -115,6 +124,15 @@ class PlannedGait:
         out["tau"] = samples["tau"][:, self._torque_swap()] if swap else samples["tau"]
         return out
 
+    def _state_columns(self) -> dict[str, slice]:
+        """The columns of q, v, a and tau in a row of ``_rows``."""
+        out, start = {}, 0
+        for key in _STATE:
+            width = self._tables[0][key].shape[1]
+            out[key] = slice(start, start + width)
+            start += width
+        return out
+
     def _torque_swap(self) -> np.ndarray:
         """Column permutation of the torques that swaps the legs (same role, other side)."""
         robot = self.robot
@@ -137,8 +155,7 @@ class PlannedGait:
 
     def phase_of(self, time: float) -> int:
         """Index of the phase holding ``time`` (the earlier phase at a boundary)."""
-        i = int(np.searchsorted(self.ends, time, side="left"))
-        return min(i, len(self.ends) - 1)
+        return min(bisect_left(self._ends, time), len(self._ends) - 1)
 
     def phase_time(self, x_rel: float) -> float:
         """The plan's time [s] at which its hip is ``x_rel`` ahead of the stance footprint.
@@ -150,6 +167,9 @@ class PlannedGait:
 
     def support(self, step: int, phase: int) -> dict[str, frozenset]:
         """Foot points the plan has on the ground in ``phase`` of ``step`` (by world side)."""
+        return dict(self._supports[step % 2][phase])
+
+    def _support(self, step: int, phase: int) -> dict[str, frozenset]:
         hold = self.gait.phases[phase].configuration.support
         swap = step % 2 == 1
         out = {side: frozenset() for side in SIDES}
@@ -159,27 +179,33 @@ class PlannedGait:
         return out
 
     def at(self, step: int, time: float, origin: float) -> Reference:
-        """The plan of ``step`` at ``time`` [s], its stance footprint at x = ``origin`` [m]."""
-        time = float(np.clip(time, 0.0, self.T))
+        """The plan of ``step`` at ``time`` [s], its stance footprint at x = ``origin`` [m].
+
+        Linear interpolation between the two samples of the phase holding ``time`` that
+        bracket it (the phase's first two, or last two, at its ends).
+        """
+        time = min(max(float(time), 0.0), self.T)
         phase = self.phase_of(time)
-        table = self._tables[step % 2]
-        rows = self._blocks[phase]
-        t = table["t"][rows]
-        j = int(np.clip(np.searchsorted(t, time, side="right") - 1, 0, len(t) - 2))
+        t = self._phase_times[phase]
+        j = min(max(bisect_right(t, time) - 1, 0), len(t) - 2)
         w = (time - t[j]) / (t[j + 1] - t[j]) if t[j + 1] > t[j] else 0.0
-        k = rows.start + j
-        values = {key: (1.0 - w) * table[key][k] + w * table[key][k + 1]
-                  for key in ("q", "v", "a", "tau")}
-        values["q"] = values["q"].copy()
-        values["q"][0] += origin
-        landing = self.landing_point(step)
+        k = self._blocks[phase].start + j
+        table = self._rows[step % 2]
+        row = (1.0 - w) * table[k] + w * table[k + 1]
+        columns = self._columns
+        q = row[columns["q"]]
+        q[0] += origin
+        landing = self._landings[step % 2]
         if time < self.T - LANDING_WINDOW[landing[1]]:
             landing = None
-        return Reference(step, time, phase, values["q"], values["v"], values["a"],
-                         values["tau"], self.support(step, phase), landing)
+        return Reference(step, time, phase, q, row[columns["v"]], row[columns["a"]],
+                         row[columns["tau"]], self.support(step, phase), landing)
 
     def landing_point(self, step: int) -> tuple[str, str]:
         """(side, frame role) of the point the swing foot of ``step`` lands on."""
+        return self._landings[step % 2]
+
+    def _landing_point(self, step: int) -> tuple[str, str]:
         hold = self.gait.landing.at.support
         swing = next(s for s in hold if s != "left")  # the plan's swing side
         return (swing if step % 2 == 0 else OTHER[swing]), hold[swing].point

@@ -108,10 +108,11 @@ class QPController:
         self.kp, self.kd, self.torque_weight = float(kp), float(kd), float(torque_weight)
         self.mu = robot.friction if mu is None else float(mu)
         self.data = robot.model.createData()
-        self._solvers: dict[tuple, object] = {}
+        self._layouts: dict[tuple, _Layout] = {}
         self._rows: dict[ContactSet, np.ndarray] = {}
         nv, na = robot.model.nv, len(robot.actuated_v)
         self.nv, self.na = nv, na
+        self._zero_a = np.zeros(nv)
 
     def __call__(self, q, v, reference, contacts, kin=None) -> Command:
         """Torques at state (q, v) tracking ``reference`` holding ``contacts``.
@@ -127,17 +128,20 @@ class QPController:
                 (:class:`~bipedopt.simulate.contact.Kinematics`), if already computed.
         """
         contacts = tuple((c, int(slide)) for c, slide in contacts)
-        M, nle, B, G, drift, C_lam = self._terms(q, v, contacts, kin)
+        layout = self._layout(contacts)
+        M, nle, B, G, drift = self._terms(q, v, layout, kin)
         a_star = (reference.a + self.kd * (reference.v - v) + self.kp * (reference.q - q))
-        H, g, A, b, C, lo, up = self._qp(M, nle, B, G, drift, C_lam, a_star, reference.tau)
-        if reference.landing is not None and reference.landing[0] not in {
-                c.side for c, _ in contacts}:
+        H, g, A, b = self._qp(layout, M, nle, B, G, drift, a_star, reference.tau)
+        if reference.landing is not None and reference.landing[0] not in layout.sides:
+            H = H.copy()
             self._landing_task(v, reference.landing, H, g, kin)
-        solver, fresh = self._solver(contacts, H.shape[0], A.shape[0], C.shape[0])
-        if fresh:  # (small, scaled QPs: no equilibration, as the distribution QP)
-            solver.init(H, g, A, b, C, lo, up, compute_preconditioner=False)
+        solver = layout.solver
+        if layout.fresh:  # (small, scaled QPs: no equilibration, as the distribution QP)
+            solver.init(H, g, A, b, layout.C, layout.lo, layout.up,
+                        compute_preconditioner=False)
+            layout.fresh = False
         else:
-            solver.update(H, g, A, b, C, lo, up)
+            solver.update(H, g, A, b, layout.C, layout.lo, layout.up)
         solver.solve()
         info = solver.results.info
         x = np.array(solver.results.x)
@@ -149,9 +153,9 @@ class QPController:
         status = "solved" if info.status == _SOLVED else info.status.name
         return Command(tau, status, int(info.iter))
 
-    def _terms(self, q, v, contacts, kin=None):
-        """M, n(q, v) and per contact its force map B, rows G, drift G-dot v, cone rows."""
-        model, data, robot = self.robot.model, self.data, self.robot
+    def _terms(self, q, v, layout: _Layout, kin=None):
+        """M, n(q, v) and the contacts' force map B, rows G and drift G-dot v."""
+        model, data = self.robot.model, self.data
         if kin is None:
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
@@ -159,23 +163,20 @@ class QPController:
             nle = pin.nonLinearEffects(model, data, q, v).copy()
         else:
             M, nle = kin.M, kin.nle
-        fids = [robot.frame_ids[c.side][c.role] for c, _ in contacts]
-        jacobians = [self._jacobian(fid, kin)[_ROWS[c.kind]]
-                     for fid, (c, _) in zip(fids, contacts, strict=True)]
-        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        B, G, drift, cones = [], [], [], []
-        for fid, J, (c, slide) in zip(fids, jacobians, contacts, strict=True):
-            acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[_ROWS[c.kind]]
-            T = self._force_map(c, slide)  # wrench (fx, fz[, my]) = T lambda
-            keep = slice(1 if slide else 0, None)
-            B.append(J.T @ T)
+        jacobians = [self._jacobian(fid, kin)[rows]
+                     for fid, rows in zip(layout.frames, layout.rows, strict=True)]
+        pin.forwardKinematics(model, data, q, v, self._zero_a)
+        B, G, drift = [], [], []
+        for fid, rows, J, T, keep in zip(layout.frames, layout.rows, jacobians, layout.maps,
+                                         layout.keep, strict=True):
+            acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[rows]
+            B.append(J.T @ T)  # wrench (fx, fz[, my]) = T lambda
             G.append(J[keep])
             drift.append(acc[keep])
-            cones.append(self._cone(c) @ T)
         nv = model.nv
         return (M, nle, np.hstack(B) if B else np.zeros((nv, 0)),
                 np.vstack(G) if G else np.zeros((0, nv)),
-                np.concatenate(drift) if drift else np.zeros(0), _block_diag(cones))
+                np.concatenate(drift) if drift else np.zeros(0))
 
     def _jacobian(self, fid: int, kin=None) -> np.ndarray:
         """The frame's 6 x nv Jacobian in world axes (from ``kin``, or this tick's data)."""
@@ -222,42 +223,94 @@ class QPController:
             self._rows[key] = distribution_constraints(self.robot, key, self.mu)[0]
         return self._rows[key]
 
-    def _qp(self, M, nle, B, G, drift, C_lam, a_star, tau_ref):
-        """The QP's matrices (variables a, Gamma, lambda)."""
+    def _qp(self, layout: _Layout, M, nle, B, G, drift, a_star, tau_ref):
+        """The tick's H, g, A, b (variables a, Gamma, lambda); C, l, u: the layout's."""
         nv, na = self.nv, self.na
         nc = B.shape[1]
-        n = nv + na + nc
-        w = np.concatenate([np.ones(nv), np.full(na, self.torque_weight),
-                            np.full(nc, WRENCH_WEIGHT)])
-        H = np.diag(w)
         g = -np.concatenate([a_star, self.torque_weight * tau_ref, np.zeros(nc)])
-        A = np.zeros((nv + G.shape[0], n))
+        A = layout.A.copy()
         A[:nv, :nv] = M
-        A[:nv, nv:nv + na] = -self.robot.S.T
         A[:nv, nv + na:] = -B
         A[nv:, :nv] = G
         b = np.concatenate([-nle, -drift])
+        return layout.H, g, A, b
+
+    def _layout(self, contacts: tuple) -> _Layout:
+        """The QP layout of a contact set (made once; later ticks warm-start its solver)."""
+        layout = self._layouts.get(contacts)
+        if layout is None:
+            layout = self._layouts[contacts] = self._new_layout(contacts)
+        return layout
+
+    def _new_layout(self, contacts: tuple) -> _Layout:
+        """The constant parts of the QP of a contact set, and its ProxSuite solver.
+
+        Variables (a, Gamma, lambda); the cost's diagonal, the dynamics' torque block
+        -S^T, the inequalities (cone rows, eqs. (29), (31), and the torque bounds).
+        """
+        robot, nv, na = self.robot, self.nv, self.na
+        maps = [self._force_map(c, slide) for c, slide in contacts]
+        C_lam = _block_diag([self._cone(c) @ T for (c, _), T in zip(contacts, maps,
+                                                                        strict=True)])
+        nc = C_lam.shape[1]
+        n, n_eq = nv + na + nc, nv + sum(c.dim - (1 if slide else 0) for c, slide in contacts)
+        H = np.diag(np.concatenate([np.ones(nv), np.full(na, self.torque_weight),
+                                    np.full(nc, WRENCH_WEIGHT)]))
+        A = np.zeros((n_eq, n))
+        A[:nv, nv:nv + na] = -robot.S.T
         m = C_lam.shape[0]
         C = np.zeros((m + na, n))
         C[:m, nv + na:] = C_lam
         C[m:, nv:nv + na] = np.eye(na)
-        limit = self.robot.torque_limit
+        limit = robot.torque_limit
         lo = np.concatenate([np.zeros(m), -limit])
         up = np.concatenate([np.full(m, np.inf), limit])
-        return H, g, A, b, C, lo, up
+        return _Layout(
+            frames=[robot.frame_ids[c.side][c.role] for c, _ in contacts],
+            rows=[_ROWS[c.kind] for c, _ in contacts], maps=maps,
+            keep=[slice(1 if slide else 0, None) for _, slide in contacts],
+            sides=frozenset(c.side for c, _ in contacts), H=H, A=A, C=C, lo=lo, up=up,
+            solver=self._solver(n, n_eq, C.shape[0]))
 
-    def _solver(self, contacts: tuple, n: int, n_eq: int, n_in: int):
-        """The ProxSuite QP of this contact set (made once; later ticks warm-start it)."""
-        solver = self._solvers.get(contacts)
-        if solver is not None:
-            return solver, False
+    @staticmethod
+    def _solver(n: int, n_eq: int, n_in: int):
+        """A ProxSuite dense QP warm-started with the previous result."""
         solver = _dense.QP(n, n_eq, n_in)
         s = solver.settings
         s.eps_abs, s.eps_rel, s.verbose = EPS_ABS, 0.0, False
         s.max_iter = 200
         s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self._solvers[contacts] = solver
-        return solver, True
+        return solver
+
+
+@dataclass
+class _Layout:
+    """The QP of one contact set: what does not change from tick to tick, and its solver.
+
+    Attributes:
+        frames: per contact the frame id of its rows.
+        rows: per contact its rows of the frame's 6 x nv Jacobian.
+        maps: per contact T, wrench = T lambda (:meth:`QPController._force_map`).
+        keep: per contact its rows held (a sliding contact: the normal ones).
+        sides: the sides with a contact.
+        H: the cost's Hessian without the landing task.
+        A: the equality matrix with its torque block (the others are the tick's).
+        C, lo, up: the inequalities lo <= C x <= up.
+        solver: the ProxSuite QP; ``fresh`` until its first init.
+    """
+
+    frames: list
+    rows: list
+    maps: list
+    keep: list
+    sides: frozenset
+    H: np.ndarray
+    A: np.ndarray
+    C: np.ndarray
+    lo: np.ndarray
+    up: np.ndarray
+    solver: object
+    fresh: bool = True
 
 
 def _block_diag(blocks) -> np.ndarray:

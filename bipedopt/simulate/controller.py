@@ -61,7 +61,8 @@ EPS_ABS = 1e-8
 _dense = proxsuite.proxqp.dense
 _SOLVED = proxsuite.proxqp.PROXQP_SOLVED
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_ROWS = {"flat": [0, 2, 4], "heel": [0, 2], "toe": [0, 2]}
+_ROWS = {"flat": slice(0, 5, 2), "heel": slice(0, 3, 2), "toe": slice(0, 3, 2)}
+"""A contact's rows of its frame's 6 x nv Jacobian: x, z (and pitch, flat)."""
 
 
 @dataclass(frozen=True)
@@ -129,9 +130,10 @@ class QPController:
         """
         contacts = tuple((c, int(slide)) for c, slide in contacts)
         layout = self._layout(contacts)
-        M, nle, B, G, drift = self._terms(q, v, layout, kin)
+        A, b = self._equalities(q, v, layout, kin)
         a_star = (reference.a + self.kd * (reference.v - v) + self.kp * (reference.q - q))
-        H, g, A, b = self._qp(layout, M, nle, B, G, drift, a_star, reference.tau)
+        H = layout.H
+        g = -np.concatenate([a_star, self.torque_weight * reference.tau, layout.zero_lambda])
         if reference.landing is not None and reference.landing[0] not in layout.sides:
             H = H.copy()
             self._landing_task(v, reference.landing, H, g, kin)
@@ -149,34 +151,45 @@ class QPController:
         if not np.isfinite(x).all():
             return Command(np.clip(reference.tau, -limit, limit), info.status.name,
                            int(info.iter))
-        tau = np.clip(x[self.nv:self.nv + self.na], -limit, limit)
+        tau = np.minimum(np.maximum(x[self.nv:self.nv + self.na], -limit), limit)
         status = "solved" if info.status == _SOLVED else info.status.name
         return Command(tau, status, int(info.iter))
 
-    def _terms(self, q, v, layout: _Layout, kin=None):
-        """M, n(q, v) and the contacts' force map B, rows G and drift G-dot v."""
-        model, data = self.robot.model, self.data
+    def _equalities(self, q, v, layout: _Layout, kin=None):
+        r"""The tick's equalities A x = b (variables a, Gamma, lambda): eqs. (1), (2).
+
+        .. math::
+
+            M a - S^\top \Gamma - J^\top T \lambda = -n(q, v), \qquad
+            G a = -\dot G v,
+
+        G the held rows of each contact's Jacobian J (a sliding contact: its normal rows)
+        and T its force map (wrench = T lambda).
+        """
+        model, data, nv, na = self.robot.model, self.data, self.nv, self.na
         if kin is None:
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
             M = symmetric(pin.crba(model, data, q))
-            nle = pin.nonLinearEffects(model, data, q, v).copy()
+            nle = pin.nonLinearEffects(model, data, q, v)
         else:
             M, nle = kin.M, kin.nle
+        A, b = layout.A.copy(), np.empty(layout.A.shape[0])
+        A[:nv, :nv] = M
+        b[:nv] = -nle
         jacobians = [self._jacobian(fid, kin)[rows]
                      for fid, rows in zip(layout.frames, layout.rows, strict=True)]
         pin.forwardKinematics(model, data, q, v, self._zero_a)
-        B, G, drift = [], [], []
+        col, row = nv + na, nv
         for fid, rows, J, T, keep in zip(layout.frames, layout.rows, jacobians, layout.maps,
                                          layout.keep, strict=True):
             acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[rows]
-            B.append(J.T @ T)  # wrench (fx, fz[, my]) = T lambda
-            G.append(J[keep])
-            drift.append(acc[keep])
-        nv = model.nv
-        return (M, nle, np.hstack(B) if B else np.zeros((nv, 0)),
-                np.vstack(G) if G else np.zeros((0, nv)),
-                np.concatenate(drift) if drift else np.zeros(0))
+            A[:nv, col:col + T.shape[1]] = -(J.T @ T)
+            G = J[keep]
+            A[row:row + len(G), :nv] = G
+            b[row:row + len(G)] = -acc[keep]
+            col, row = col + T.shape[1], row + len(G)
+        return A, b
 
     def _jacobian(self, fid: int, kin=None) -> np.ndarray:
         """The frame's 6 x nv Jacobian in world axes (from ``kin``, or this tick's data)."""
@@ -223,18 +236,6 @@ class QPController:
             self._rows[key] = distribution_constraints(self.robot, key, self.mu)[0]
         return self._rows[key]
 
-    def _qp(self, layout: _Layout, M, nle, B, G, drift, a_star, tau_ref):
-        """The tick's H, g, A, b (variables a, Gamma, lambda); C, l, u: the layout's."""
-        nv, na = self.nv, self.na
-        nc = B.shape[1]
-        g = -np.concatenate([a_star, self.torque_weight * tau_ref, np.zeros(nc)])
-        A = layout.A.copy()
-        A[:nv, :nv] = M
-        A[:nv, nv + na:] = -B
-        A[nv:, :nv] = G
-        b = np.concatenate([-nle, -drift])
-        return layout.H, g, A, b
-
     def _layout(self, contacts: tuple) -> _Layout:
         """The QP layout of a contact set (made once; later ticks warm-start its solver)."""
         layout = self._layouts.get(contacts)
@@ -270,7 +271,7 @@ class QPController:
             rows=[_ROWS[c.kind] for c, _ in contacts], maps=maps,
             keep=[slice(1 if slide else 0, None) for _, slide in contacts],
             sides=frozenset(c.side for c, _ in contacts), H=H, A=A, C=C, lo=lo, up=up,
-            solver=self._solver(n, n_eq, C.shape[0]))
+            zero_lambda=np.zeros(nc), solver=self._solver(n, n_eq, C.shape[0]))
 
     @staticmethod
     def _solver(n: int, n_eq: int, n_in: int):
@@ -296,6 +297,7 @@ class _Layout:
         H: the cost's Hessian without the landing task.
         A: the equality matrix with its torque block (the others are the tick's).
         C, lo, up: the inequalities lo <= C x <= up.
+        zero_lambda: zeros, the cost's linear term in lambda.
         solver: the ProxSuite QP; ``fresh`` until its first init.
     """
 
@@ -309,6 +311,7 @@ class _Layout:
     C: np.ndarray
     lo: np.ndarray
     up: np.ndarray
+    zero_lambda: np.ndarray
     solver: object
     fresh: bool = True
 

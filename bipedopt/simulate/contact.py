@@ -151,13 +151,12 @@ def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
     """The :class:`Kinematics` of (q, v) for the robot's foot frames over ``ground``."""
     model = robot.model
     pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
     M = symmetric(pin.crba(model, data, q))
     pin.nonLinearEffects(model, data, q, v)
-    frames, oMf = {}, data.oMf
+    frames = {}
     for side in SIDES:
         for fid in robot.frame_ids[side].values():
-            placement = oMf[fid]
+            placement = pin.updateFramePlacement(model, data, fid)
             R = placement.rotation
             frames[fid] = (placement.translation.copy(), _pitch(R),
                            pin.getFrameJacobian(model, data, fid, _LWA))
@@ -236,20 +235,21 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
     if not feet:
         return q
     pin.framesForwardKinematics(robot.model, data, q)
-    rows, drift, oMf = [], [], data.oMf
+    drift, oMf = [], data.oMf
     for foot in feet:
-        J, _ = foot_rows(robot, kin, foot)
         placement = oMf[_row_frame(robot, foot)]
         p = placement.translation
         value = [p[0], p[2]]
         if foot.kind == "flat":
             value.append(_pitch(placement.rotation))
-        keep = slice(1 if foot.slide else 0, None)
-        rows.append(J[keep])
-        drift.append((np.array(value) - foot.anchor)[keep])
-    G, phi = np.vstack(rows), np.concatenate(drift)
-    MinvGT = np.linalg.solve(kin.M, G.T)
-    return q - MinvGT @ np.linalg.solve(G @ MinvGT, phi)
+        drift.append((np.array(value) - foot.anchor)[1 if foot.slide else 0:])
+    # [[M, -G^T], [G, 0]] [dq; y] = [0; phi] gives dq = M^-1 G^T (G M^-1 G^T)^-1 phi: the
+    # step's KKT matrix without friction (mu = 0: B = G^T)
+    K = _kkt_matrix(robot, kin, feet, 0.0)
+    nv = kin.M.shape[0]
+    rhs = np.zeros(K.shape[0])
+    rhs[nv:] = np.concatenate(drift)
+    return q - np.linalg.solve(K, rhs)[:nv]
 
 
 def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
@@ -333,7 +333,8 @@ def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
     it is made once per state and contact set (the bisection of a touch-down and the
     active set solve with the same one many times).
     """
-    key = ("kkt", mu, *((f.side, f.kind, f.slide) for f in feet))
+    sliding = any(f.slide for f in feet)
+    key = ("kkt", mu if sliding else None, *((f.side, f.kind, f.slide) for f in feet))
     K = kin.cache.get(key)
     if K is not None:
         return K

@@ -426,11 +426,12 @@ class _Walk:
         (``touching``); in the last segment a tick allows, so is every crossing point.
         """
         sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
-        resting = self._resting(kin, self._crossing(kin, sol, h))
+        crossing = self._crossing(kin, sol, h)
+        resting = self._resting(kin, crossing)
         if resting:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in resting])
-        crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
+            crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
         if crossing and last:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in crossing + resting])
@@ -578,9 +579,10 @@ class _Walk:
             return FALL_RULES[0]
         data = self.data
         pin.forwardKinematics(robot.model, data, q)
+        oMi = data.oMi
         for side in SIDES:
             for jid in robot.joint_ids[side][1:]:
-                p = data.oMi[jid].translation
+                p = oMi[jid].translation
                 if p[2] <= self.world.ground(p[0]):
                     return FALL_RULES[1]
         ref, _ = self.context

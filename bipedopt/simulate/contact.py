@@ -208,9 +208,9 @@ def foot_rows(robot, kin: Kinematics, foot: FootContact):
     if out is None:
         pos, pitch, J = kin.frames[_row_frame(robot, foot)]
         if foot.kind == "flat":
-            out = J[[0, 2, 4]], np.array([pos[0], pos[2], pitch])
+            out = J[0:5:2], np.array([pos[0], pos[2], pitch])  # rows x, z, pitch
         else:
-            out = J[[0, 2]], np.array([pos[0], pos[2]])
+            out = J[0:3:2], np.array([pos[0], pos[2]])  # rows x, z
         kin.cache[key] = out
     return out
 
@@ -245,11 +245,8 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
         drift.append((np.array(value) - foot.anchor)[1 if foot.slide else 0:])
     # [[M, -G^T], [G, 0]] [dq; y] = [0; phi] gives dq = M^-1 G^T (G M^-1 G^T)^-1 phi: the
     # step's KKT matrix without friction (mu = 0: B = G^T)
-    K = _kkt_matrix(robot, kin, feet, 0.0)
     nv = kin.M.shape[0]
-    rhs = np.zeros(K.shape[0])
-    rhs[nv:] = np.concatenate(drift)
-    return q - np.linalg.solve(K, rhs)[:nv]
+    return q - _kkt_inverse(robot, kin, feet, 0.0)[:nv, nv:] @ np.concatenate(drift)
 
 
 def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
@@ -311,10 +308,7 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     nv = kin.M.shape[0]
     if not feet:
         return np.linalg.solve(kin.M, rhs_v), []
-    K = _kkt_matrix(robot, kin, feet, mu)
-    rhs = np.zeros(K.shape[0])
-    rhs[:nv] = rhs_v
-    z = np.linalg.solve(K, rhs)
+    z = _kkt_inverse(robot, kin, feet, mu)[:, :nv] @ rhs_v  # the right side is (rhs_v, 0)
     out, start = [], nv
     for foot in feet:
         size = foot.rows
@@ -326,18 +320,23 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     return z[:nv], out
 
 
-def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
-    """The KKT matrix ``[[M, -B], [G, 0]]`` of the contacts ``feet`` at ``kin``'s state.
+def _kkt_inverse(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
+    """The inverse of the KKT matrix ``[[M, -B], [G, 0]]`` of ``feet`` at ``kin``'s state.
 
     It depends on the feet's sides, points and sliding states only (not their anchors):
-    it is made once per state and contact set (the bisection of a touch-down and the
-    active set solve with the same one many times).
+    it is made once per state and contact set, and every solve with it (the step, the
+    projection, the active set's trials, the bisection of a touch-down) is a product.
     """
     sliding = any(f.slide for f in feet)
     key = ("kkt", mu if sliding else None, *((f.side, f.kind, f.slide) for f in feet))
-    K = kin.cache.get(key)
-    if K is not None:
-        return K
+    K_inv = kin.cache.get(key)
+    if K_inv is None:
+        K_inv = kin.cache[key] = np.linalg.inv(_kkt_matrix(robot, kin, feet, mu))
+    return K_inv
+
+
+def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
+    """The KKT matrix ``[[M, -B], [G, 0]]`` of the contacts ``feet`` at ``kin``'s state."""
     nv = kin.M.shape[0]
     m = sum(foot.rows for foot in feet)
     K = np.zeros((nv + m, nv + m))
@@ -354,7 +353,6 @@ def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
         K[:nv, start:start + len(G)] = -B
         K[start:start + len(G), :nv] = G
         start += len(G)
-    kin.cache[key] = K
     return K
 
 

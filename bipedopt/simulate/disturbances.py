@@ -109,6 +109,8 @@ class World:
 
     def ground(self, x: float) -> float:
         """Ground height at x [m]."""
+        if not self.steps:
+            return 0.0
         return sum(s.height for s in self.steps if x >= s.x)
 
     def sense(self, q, v):

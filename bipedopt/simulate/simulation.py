@@ -353,6 +353,8 @@ class _Walk:
                                                       "wrench_right")}
         self.qp_failures = 0
         self.fell_reason = ""
+        self._knees_ankles = [jid for side in SIDES for jid in self.robot.joint_ids[side][1:]]
+        self._actuated = _as_slice(self.robot.actuated_v)
 
     # -- one tick -------------------------------------------------------------------------
 
@@ -395,7 +397,7 @@ class _Walk:
         return side != plan.stance_side(ref.step) and ref.time >= plan.landing_half
 
     def _tracking_error(self, ref) -> float:
-        act = self.robot.actuated_v
+        act = self._actuated
         return float(np.max(np.abs(self.q[act] - ref.q[act])))
 
     def advance(self, tau, kin=None) -> None:
@@ -544,15 +546,15 @@ class _Walk:
         """Record one segment and move to its end."""
         ref, error = self.context
         wrenches = sole_wrenches(self.robot, kin, feet, forces)
-        row = {"t": self.t, "h": h, "q": self.q.copy(), "v": self.v.copy(),
-               "a": (v_plus - self.v) / h, "tau": np.array(tau, dtype=float),
-               "closed": ~self._open(feet),
-               "sliding": np.array([any(f.slide for f in feet if f.side == side)
-                                    for side in SIDES]), "step": ref.step,
+        sliding = {f.side for f in feet if f.slide}
+        row = {"t": self.t, "h": h, "q": self.q, "v": self.v, "a": (v_plus - self.v) / h,
+               "tau": np.array(tau, dtype=float), "closed": ~self._open(feet),
+               "sliding": [side in sliding for side in SIDES], "step": ref.step,
                "phase_time": ref.time, "q_ref": ref.q, "tracking_error": error,
                "wrench_left": wrenches["left"], "wrench_right": wrenches["right"]}
+        rows = self.rows
         for key, value in row.items():
-            self.rows[key].append(value)
+            rows[key].append(value)
         self.q = project(self.robot, self.data, kin, feet, self.q + h * v_plus)
         self.v = v_plus
         self.t += h
@@ -580,11 +582,10 @@ class _Walk:
         data = self.data
         pin.forwardKinematics(robot.model, data, q)
         oMi = data.oMi
-        for side in SIDES:
-            for jid in robot.joint_ids[side][1:]:
-                p = oMi[jid].translation
-                if p[2] <= self.world.ground(p[0]):
-                    return FALL_RULES[1]
+        for jid in self._knees_ankles:
+            p = oMi[jid].translation
+            if p[2] <= self.world.ground(p[0]):
+                return FALL_RULES[1]
         ref, _ = self.context
         pitch = robot.base_v[2]
         if self.context[1] > TRACKING_BOUND or abs(q[pitch] - ref.q[pitch]) > TRACKING_BOUND:
@@ -592,6 +593,14 @@ class _Walk:
         if self.t - self.tracker.since > STEP_TIMEOUT * self.plan.T:
             return FALL_RULES[3]
         return ""
+
+
+def _as_slice(indices):
+    """``indices`` as a slice when they are consecutive (a view instead of a copy)."""
+    indices = np.asarray(indices)
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
 
 
 def _controller(controller, robot):

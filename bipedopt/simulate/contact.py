@@ -130,16 +130,14 @@ class Kinematics:
 
 
 def symmetric(M: np.ndarray) -> np.ndarray:
-    """The full matrix of pin.crba's upper triangle."""
-    M = np.array(M)
-    lower = _lower(M.shape[0])
-    M[lower] = M.T[lower]
-    return M
+    """The full matrix of pin.crba's upper triangle (a new array)."""
+    return np.where(_lower(M.shape[0]), M.T, M)
 
 
 @functools.cache
-def _lower(n: int):
-    return np.tril_indices(n, -1)
+def _lower(n: int) -> np.ndarray:
+    """The mask of the strict lower triangle of an n x n matrix."""
+    return np.tril(np.ones((n, n), dtype=bool), -1)
 
 
 def flat_ground(x: float) -> float:

@@ -184,11 +184,12 @@ class QPController:
         for fid, rows, J, T, keep in zip(layout.frames, layout.rows, jacobians, layout.maps,
                                          layout.keep, strict=True):
             acc = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector[rows]
-            A[:nv, col:col + T.shape[1]] = -(J.T @ T)
             G = J[keep]
-            A[row:row + len(G), :nv] = G
-            b[row:row + len(G)] = -acc[keep]
-            col, row = col + T.shape[1], row + len(G)
+            width = len(G)  # forces: as many as held rows
+            A[:nv, col:col + width] = -J.T if T is None else -(J.T @ T)
+            A[row:row + width, :nv] = G
+            b[row:row + width] = -acc[keep]
+            col, row = col + width, row + width
         return A, b
 
     def _jacobian(self, fid: int, kin=None) -> np.ndarray:
@@ -268,7 +269,8 @@ class QPController:
         up = np.concatenate([np.full(m, np.inf), limit])
         return _Layout(
             frames=[robot.frame_ids[c.side][c.role] for c, _ in contacts],
-            rows=[_ROWS[c.kind] for c, _ in contacts], maps=maps,
+            rows=[_ROWS[c.kind] for c, _ in contacts],
+            maps=[T if slide else None for (_, slide), T in zip(contacts, maps, strict=True)],
             keep=[slice(1 if slide else 0, None) for _, slide in contacts],
             sides=frozenset(c.side for c, _ in contacts), H=H, A=A, C=C, lo=lo, up=up,
             zero_lambda=np.zeros(nc), solver=self._solver(n, n_eq, C.shape[0]))
@@ -291,7 +293,8 @@ class _Layout:
     Attributes:
         frames: per contact the frame id of its rows.
         rows: per contact its rows of the frame's 6 x nv Jacobian.
-        maps: per contact T, wrench = T lambda (:meth:`QPController._force_map`).
+        maps: per contact T, wrench = T lambda (:meth:`QPController._force_map`); None
+            for a sticking contact (T = I).
         keep: per contact its rows held (a sliding contact: the normal ones).
         sides: the sides with a contact.
         H: the cost's Hessian without the landing task.

@@ -154,16 +154,19 @@ def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
     frames = {}
     for side in SIDES:
         for fid in robot.frame_ids[side].values():
-            placement = pin.updateFramePlacement(model, data, fid)
-            R = placement.rotation
-            frames[fid] = (placement.translation.copy(), _pitch(R),
-                           pin.getFrameJacobian(model, data, fid, _LWA))
+            position, pitch = _placement(model, data, fid)
+            frames[fid] = (position, pitch, pin.getFrameJacobian(model, data, fid, _LWA))
     return Kinematics(q, v, M, data.nle.copy(), frames, ground)
 
 
-def _pitch(R) -> float:
-    """The pitch [rad] of a rotation about y (its matrix R)."""
-    return math.atan2(R[0, 2], R[0, 0])
+def _placement(model, data, fid: int) -> tuple[np.ndarray, float]:
+    """A frame's position (3,) [m] and pitch [rad] from the joint placements in ``data``.
+
+    The frame's placement is updated in ``data`` (``pin.updateFramePlacement``); its
+    homogeneous matrix is read once (a new array).
+    """
+    H = pin.updateFramePlacement(model, data, fid).homogeneous
+    return H[:3, 3].copy(), math.atan2(H[0, 2], H[0, 0])
 
 
 def _point_frames(robot) -> list[int]:
@@ -173,10 +176,11 @@ def _point_frames(robot) -> list[int]:
 
 def heights(robot, data, q, ground) -> np.ndarray:
     """Height above the ground [m] of every point of :data:`POINTS` at q."""
-    pin.framesForwardKinematics(robot.model, data, q)
-    out, oMf = np.empty(len(POINTS)), data.oMf
+    model = robot.model
+    pin.forwardKinematics(model, data, q)
+    out = np.empty(len(POINTS))
     for k, fid in enumerate(_point_frames(robot)):
-        p = oMf[fid].translation
+        p = pin.updateFramePlacement(model, data, fid).translation
         out[k] = p[2] - ground(p[0])
     return out
 
@@ -232,15 +236,13 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
     """
     if not feet:
         return q
-    pin.framesForwardKinematics(robot.model, data, q)
-    drift, oMf = [], data.oMf
+    model = robot.model
+    pin.forwardKinematics(model, data, q)
+    drift = []
     for foot in feet:
-        placement = oMf[_row_frame(robot, foot)]
-        p = placement.translation
-        value = [p[0], p[2]]
-        if foot.kind == "flat":
-            value.append(_pitch(placement.rotation))
-        drift.append((np.array(value) - foot.anchor)[1 if foot.slide else 0:])
+        p, pitch = _placement(model, data, _row_frame(robot, foot))
+        value = np.array([p[0], p[2], pitch] if foot.kind == "flat" else [p[0], p[2]])
+        drift.append((value - foot.anchor)[1 if foot.slide else 0:])
     # [[M, -G^T], [G, 0]] [dq; y] = [0; phi] gives dq = M^-1 G^T (G M^-1 G^T)^-1 phi: the
     # step's KKT matrix without friction (mu = 0: B = G^T)
     nv = kin.M.shape[0]

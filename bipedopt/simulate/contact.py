@@ -93,15 +93,20 @@ class FootContact:
         """The :class:`~bipedopt.dynamics.contact.Contact` of this foot."""
         return Contact(self.side, self.kind)
 
-    @property
+    @functools.cached_property
     def dim(self) -> int:
         """Wrench components: 3 flat, 2 point."""
         return 3 if self.kind == "flat" else 2
 
-    @property
+    @functools.cached_property
     def rows(self) -> int:
         """Constraint rows: the components less the tangential one when sliding."""
         return self.dim - (1 if self.slide else 0)
+
+    @functools.cached_property
+    def key(self) -> tuple:
+        """(side, kind, slide): what the contact's KKT rows depend on (not the anchor)."""
+        return self.side, self.kind, self.slide
 
 
 @dataclass
@@ -266,7 +271,7 @@ def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
         anchor[1:] = ground, 0.0
     else:
         anchor[1] = max(anchor[1], ground)
-    return replace(foot, anchor=anchor)
+    return FootContact(side, points, anchor)
 
 
 @dataclass
@@ -328,7 +333,7 @@ def _kkt_inverse(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
     projection, the active set's trials, the bisection of a touch-down) is a product.
     """
     sliding = any(f.slide for f in feet)
-    key = ("kkt", mu if sliding else None, *((f.side, f.kind, f.slide) for f in feet))
+    key = ("kkt", mu if sliding else None, *(f.key for f in feet))
     K_inv = kin.cache.get(key)
     if K_inv is None:
         K_inv = kin.cache[key] = np.linalg.inv(_kkt_matrix(robot, kin, feet, mu))

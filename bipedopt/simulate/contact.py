@@ -250,8 +250,11 @@ def project(robot, data, kin: Kinematics, feet, q) -> np.ndarray:
         drift.append((value - foot.anchor)[1 if foot.slide else 0:])
     # [[M, -G^T], [G, 0]] [dq; y] = [0; phi] gives dq = M^-1 G^T (G M^-1 G^T)^-1 phi: the
     # step's KKT matrix without friction (mu = 0: B = G^T)
+    K = _kkt_matrix(robot, kin, feet, 0.0)
     nv = kin.M.shape[0]
-    return q - _kkt_inverse(robot, kin, feet, 0.0)[:nv, nv:] @ np.concatenate(drift)
+    rhs = np.zeros(K.shape[0])
+    rhs[nv:] = np.concatenate(drift)
+    return q - np.linalg.solve(K, rhs)[:nv]
 
 
 def close_foot(robot, kin: Kinematics, side: str, points) -> FootContact | None:
@@ -299,6 +302,18 @@ def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float):
     return v_plus, [i / h for i in impulses]
 
 
+def step_velocity_line(robot, kin: Kinematics, feet, tau, h: float, mu: float):
+    """(v0, v1): the end velocity of a step of length theta h with ``feet`` held is v0 + theta v1.
+
+    The step's right side ``M v + theta h (S^T Gamma - n)`` is affine in theta and its
+    KKT matrix does not depend on theta: two solves give the velocity at every fraction
+    (the bisection of a touch-down evaluates some forty).
+    """
+    v0, _ = _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
+    v1, _ = _contact_kkt(robot, kin, feet, h * (robot.S.T @ tau - kin.nle), mu)
+    return v0, v1
+
+
 def _impact_kkt(robot, kin: Kinematics, feet, mu: float):
     """v+ and the feet's impulses of an impact (eq. (3)) with contacts ``feet``."""
     return _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
@@ -313,7 +328,10 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     nv = kin.M.shape[0]
     if not feet:
         return np.linalg.solve(kin.M, rhs_v), []
-    z = _kkt_inverse(robot, kin, feet, mu)[:, :nv] @ rhs_v  # the right side is (rhs_v, 0)
+    K = _kkt_matrix(robot, kin, feet, mu)
+    rhs = np.zeros(K.shape[0])
+    rhs[:nv] = rhs_v
+    z = np.linalg.solve(K, rhs)
     out, start = [], nv
     for foot in feet:
         size = foot.rows
@@ -325,23 +343,18 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     return z[:nv], out
 
 
-def _kkt_inverse(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
-    """The inverse of the KKT matrix ``[[M, -B], [G, 0]]`` of ``feet`` at ``kin``'s state.
+def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
+    """The KKT matrix ``[[M, -B], [G, 0]]`` of the contacts ``feet`` at ``kin``'s state.
 
     It depends on the feet's sides, points and sliding states only (not their anchors):
-    it is made once per state and contact set, and every solve with it (the step, the
-    projection, the active set's trials, the bisection of a touch-down) is a product.
+    it is made once per state and contact set (the step, the projection, the active
+    set's trials and the bisection of a touch-down solve with the same one).
     """
     sliding = any(f.slide for f in feet)
     key = ("kkt", mu if sliding else None, *(f.key for f in feet))
-    K_inv = kin.cache.get(key)
-    if K_inv is None:
-        K_inv = kin.cache[key] = np.linalg.inv(_kkt_matrix(robot, kin, feet, mu))
-    return K_inv
-
-
-def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
-    """The KKT matrix ``[[M, -B], [G, 0]]`` of the contacts ``feet`` at ``kin``'s state."""
+    K = kin.cache.get(key)
+    if K is not None:
+        return K
     nv = kin.M.shape[0]
     m = sum(foot.rows for foot in feet)
     K = np.zeros((nv + m, nv + m))
@@ -358,6 +371,7 @@ def _kkt_matrix(robot, kin: Kinematics, feet, mu: float) -> np.ndarray:
         K[:nv, start:start + len(G)] = -B
         K[start:start + len(G), :nv] = G
         start += len(G)
+    kin.cache[key] = K
     return K
 
 
@@ -632,4 +646,4 @@ def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]
 
 __all__ = ["IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
            "choose_points", "close_foot", "flat_ground", "heights", "kinematics", "project",
-           "solve_impact", "solve_step", "sole_wrenches"]
+           "solve_impact", "solve_step", "sole_wrenches", "step_velocity_line"]

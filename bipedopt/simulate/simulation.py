@@ -32,7 +32,6 @@ from bipedopt.simulate.contact import (
     IMPACT_SPEED,
     POINTS,
     TOUCH_TOL,
-    _solve_kkt,
     close_foot,
     heights,
     kinematics,
@@ -41,6 +40,7 @@ from bipedopt.simulate.contact import (
     sole_wrenches,
     solve_impact,
     solve_step,
+    step_velocity_line,
 )
 from bipedopt.simulate.controller import OpenLoopController, QPController
 from bipedopt.simulate.disturbances import World, apply_disturbances
@@ -490,11 +490,12 @@ class _Walk:
         to 1e-12).
         """
         lo, hi = 0.0, 1.0
-        if self._lowest(kin, sol, tau, h, crossing, 0.0) <= TOUCH_TOL:
+        line = step_velocity_line(self.robot, kin, sol.feet, tau, h, self.mu)
+        if self._lowest(h, line, crossing, 0.0) <= TOUCH_TOL:
             return 0.0
         while hi - lo > 1e-12:
             mid = 0.5 * (lo + hi)
-            z = self._lowest(kin, sol, tau, h, crossing, mid)
+            z = self._lowest(h, line, crossing, mid)
             if z < 0.0:
                 hi = mid
             else:
@@ -503,12 +504,15 @@ class _Walk:
                     break
         return lo
 
-    def _lowest(self, kin, sol, tau, h: float, crossing, theta: float) -> float:
-        """The lowest crossing point's height [m] after the fraction theta of the step."""
+    def _lowest(self, h: float, line, crossing, theta: float) -> float:
+        """The lowest crossing point's height [m] after the fraction theta of the step.
+
+        ``line``: (v0, v1), the end velocity v0 + theta v1 of the step's fraction theta
+        (:func:`~bipedopt.simulate.contact.step_velocity_line`).
+        """
         q = self.q
         if theta > 0.0:
-            v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu)
-            q = self.q + theta * h * v_plus
+            q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
     def _impact(self) -> None:

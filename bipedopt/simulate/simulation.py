@@ -32,14 +32,15 @@ from bipedopt.simulate.contact import (
     IMPACT_SPEED,
     POINTS,
     TOUCH_TOL,
-    _solve_kkt,
     close_foot,
     heights,
     kinematics,
+    point_heights,
     project,
     sole_wrenches,
     solve_impact,
     solve_step,
+    step_velocity_line,
 )
 from bipedopt.simulate.controller import OpenLoopController, QPController
 from bipedopt.simulate.disturbances import World, apply_disturbances
@@ -352,6 +353,8 @@ class _Walk:
                                                       "wrench_right")}
         self.qp_failures = 0
         self.fell_reason = ""
+        self._knees_ankles = [jid for side in SIDES for jid in self.robot.joint_ids[side][1:]]
+        self._actuated = _as_slice(self.robot.actuated_v)
 
     # -- one tick -------------------------------------------------------------------------
 
@@ -394,7 +397,7 @@ class _Walk:
         return side != plan.stance_side(ref.step) and ref.time >= plan.landing_half
 
     def _tracking_error(self, ref) -> float:
-        act = self.robot.actuated_v
+        act = self._actuated
         return float(np.max(np.abs(self.q[act] - ref.q[act])))
 
     def advance(self, tau, kin=None) -> None:
@@ -425,11 +428,12 @@ class _Walk:
         (``touching``); in the last segment a tick allows, so is every crossing point.
         """
         sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
-        resting = self._resting(kin, self._crossing(kin, sol, h))
+        crossing = self._crossing(kin, sol, h)
+        resting = self._resting(kin, crossing)
         if resting:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in resting])
-        crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
+            crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
         if crossing and last:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
                              touching=[POINTS[i] for i in crossing + resting])
@@ -459,13 +463,9 @@ class _Walk:
         :data:`CLEARANCE` are not looked at further (the second-order term is below
         h^2 |a| / 2, microns); the others' end heights are computed exactly.
         """
-        open_points = np.flatnonzero(self._open(sol.feet))
-        near = []
-        for k in open_points:
-            pos, _, J = kin.frames[self.robot.frame_ids[POINTS[k][0]][POINTS[k][1]]]
-            if pos[2] - self.world.ground(pos[0]) + h * (J[2] @ sol.v_plus) < CLEARANCE:
-                near.append(k)
-        if not near:
+        z, Jz = point_heights(self.robot, kin)
+        near = np.flatnonzero(self._open(sol.feet) & (z + h * (Jz @ sol.v_plus) < CLEARANCE))
+        if not len(near):
             return []
         z = heights(self.robot, self.data, self.q + h * sol.v_plus, self.world.ground)
         return [k for k in near if z[k] < 0.0]
@@ -490,11 +490,12 @@ class _Walk:
         to 1e-12).
         """
         lo, hi = 0.0, 1.0
-        if self._lowest(kin, sol, tau, h, crossing, 0.0) <= TOUCH_TOL:
+        line = step_velocity_line(self.robot, kin, sol.feet, tau, h, self.mu)
+        if self._lowest(h, line, crossing, 0.0) <= TOUCH_TOL:
             return 0.0
         while hi - lo > 1e-12:
             mid = 0.5 * (lo + hi)
-            z = self._lowest(kin, sol, tau, h, crossing, mid)
+            z = self._lowest(h, line, crossing, mid)
             if z < 0.0:
                 hi = mid
             else:
@@ -503,12 +504,15 @@ class _Walk:
                     break
         return lo
 
-    def _lowest(self, kin, sol, tau, h: float, crossing, theta: float) -> float:
-        """The lowest crossing point's height [m] after the fraction theta of the step."""
+    def _lowest(self, h: float, line, crossing, theta: float) -> float:
+        """The lowest crossing point's height [m] after the fraction theta of the step.
+
+        ``line``: (v0, v1), the end velocity v0 + theta v1 of the step's fraction theta
+        (:func:`~bipedopt.simulate.contact.step_velocity_line`).
+        """
         q = self.q
         if theta > 0.0:
-            v_plus, _ = _solve_kkt(self.robot, kin, sol.feet, tau, theta * h, self.mu)
-            q = self.q + theta * h * v_plus
+            q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
     def _impact(self) -> None:
@@ -546,15 +550,15 @@ class _Walk:
         """Record one segment and move to its end."""
         ref, error = self.context
         wrenches = sole_wrenches(self.robot, kin, feet, forces)
-        row = {"t": self.t, "h": h, "q": self.q.copy(), "v": self.v.copy(),
-               "a": (v_plus - self.v) / h, "tau": np.array(tau, dtype=float),
-               "closed": ~self._open(feet),
-               "sliding": np.array([any(f.slide for f in feet if f.side == side)
-                                    for side in SIDES]), "step": ref.step,
+        sliding = {f.side for f in feet if f.slide}
+        row = {"t": self.t, "h": h, "q": self.q, "v": self.v, "a": (v_plus - self.v) / h,
+               "tau": np.array(tau, dtype=float), "closed": ~self._open(feet),
+               "sliding": [side in sliding for side in SIDES], "step": ref.step,
                "phase_time": ref.time, "q_ref": ref.q, "tracking_error": error,
                "wrench_left": wrenches["left"], "wrench_right": wrenches["right"]}
+        rows = self.rows
         for key, value in row.items():
-            self.rows[key].append(value)
+            rows[key].append(value)
         self.q = project(self.robot, self.data, kin, feet, self.q + h * v_plus)
         self.v = v_plus
         self.t += h
@@ -581,11 +585,11 @@ class _Walk:
             return FALL_RULES[0]
         data = self.data
         pin.forwardKinematics(robot.model, data, q)
-        for side in SIDES:
-            for jid in robot.joint_ids[side][1:]:
-                p = data.oMi[jid].translation
-                if p[2] <= self.world.ground(p[0]):
-                    return FALL_RULES[1]
+        oMi = data.oMi
+        for jid in self._knees_ankles:
+            p = oMi[jid].translation
+            if p[2] <= self.world.ground(p[0]):
+                return FALL_RULES[1]
         ref, _ = self.context
         pitch = robot.base_v[2]
         if self.context[1] > TRACKING_BOUND or abs(q[pitch] - ref.q[pitch]) > TRACKING_BOUND:
@@ -593,6 +597,14 @@ class _Walk:
         if self.t - self.tracker.since > STEP_TIMEOUT * self.plan.T:
             return FALL_RULES[3]
         return ""
+
+
+def _as_slice(indices):
+    """``indices`` as a slice when they are consecutive (a view instead of a copy)."""
+    indices = np.asarray(indices)
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
 
 
 def _controller(controller, robot):

@@ -1,8 +1,9 @@
 """Compute each joint's limit scale alone near the high end of each gait's feasible range.
 
-Run: ``python docs/joint_scales.py [--out docs/data/joint_scales.csv]`` (about 10 min on
-a shared core). For each gait, at a few speeds about the high end of its range in the docs
-sweep (docs/data/sweep_0.01.csv), ``limit_scales(v, gait, by="joint")``: the smallest
+Run: ``python docs/joint_scales.py [--out docs/data/joint_scales.csv] [--gait G ...]``
+(about 10 min on a shared core; ``--gait``: only those gaits' rows are computed again, the
+others kept from ``--out``). For each gait, at a few speeds about the high end of its range
+in the docs sweep (docs/data/sweep_0.01.csv), ``limit_scales(v, gait, by="joint")``: the smallest
 scale of the hip's, the knee's and the ankle's Table IV limits alone (the others printed)
 that makes the speed feasible, with the uniform λ* of the default solve. The rows feed
 the Fig. 8 companion plot (``python docs/make_figures.py --no-solve``) and the table of
@@ -19,8 +20,8 @@ from pathlib import Path
 from bipedopt.optimize.sizing import limit_scales
 
 HERE = Path(__file__).resolve().parent
-SPEEDS = {"flat-foot": (0.7, 0.725, 0.75, 0.8, 0.9), "heel-toe": (0.9, 0.925, 0.95, 1.0)}
-"""Speeds about each range's high end (flat-foot 0.725, heel-toe 0.925 m/s) [m/s]."""
+SPEEDS = {"flat-foot": (0.7, 0.725, 0.75, 0.8, 0.9), "heel-toe": (0.9, 0.935, 0.95, 1.0)}
+"""Speeds about each range's high end (flat-foot 0.725, heel-toe 0.935 m/s) [m/s]."""
 FIELDS = ("gait", "speed", "group", "scale", "status", "certified")
 
 
@@ -37,8 +38,16 @@ def main(argv: list[str]) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=HERE / "data" / "joint_scales.csv",
                         help="the CSV to write (default: docs/data/joint_scales.csv)")
+    parser.add_argument("--gait", nargs="+", choices=list(SPEEDS), default=list(SPEEDS),
+                        help="the gaits whose rows are computed (default: both)")
     args = parser.parse_args(argv)
-    rows = [row for gait, speeds in SPEEDS.items() for v in speeds for row in rows_at(gait, v)]
+    kept = []
+    if set(args.gait) != set(SPEEDS) and args.out.exists():
+        with args.out.open(newline="") as f:
+            kept = [row for row in csv.DictReader(f) if row["gait"] not in args.gait]
+    rows = kept + [row for gait, speeds in SPEEDS.items() if gait in args.gait
+                   for v in speeds for row in rows_at(gait, v)]
+    rows.sort(key=lambda row: list(SPEEDS).index(row["gait"]))
     with args.out.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS)
         writer.writeheader()

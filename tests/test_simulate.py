@@ -18,7 +18,14 @@ from bipedopt.dynamics.contact import impact as plan_impact
 from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
 from bipedopt.gait.catalog import SIDES
 from bipedopt.simulate import Simulation, load_simulation, simulate
-from bipedopt.simulate.contact import POINTS, close_foot, kinematics, solve_impact
+from bipedopt.simulate.contact import (
+    POINTS,
+    close_foot,
+    kinematics,
+    project,
+    solve_impact,
+    solve_step,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FLAT_FOOT = ROOT / "bipedopt" / "data" / "atlas" / "flat-foot" / "v0.500.npz"
@@ -111,13 +118,49 @@ def test_qp_walks_the_heel_toe_gait(heel_toe_walk):
     assert sim.qp_failures == 0
 
 
-@pytest.mark.xfail(strict=True, reason="after each landing the joints lag the plan by about "
-                   "0.027 rad (flat-foot 0.5 and heel-toe 0.9 m/s, 2 steps)")
-@pytest.mark.parametrize("gait", ["flat-foot", "heel-toe"])
+@pytest.mark.parametrize("gait", [
+    "flat-foot",
+    pytest.param("heel-toe", marks=pytest.mark.xfail(
+        strict=True, reason="heel-toe 0.9 m/s: the joints lag the plan by about 0.025 rad "
+        "while the torques saturate (2 steps)")),
+])
 def test_qp_tracks_within_0_02_rad_after_the_first_step(gait, walk, heel_toe_walk):
     """The issue's bound: joint tracking error below 0.02 rad once a step is walked."""
     sim = walk if gait == "flat-foot" else heel_toe_walk[1]
     assert sim.max_tracking_error(after_step=1) < 0.02
+
+
+def test_held_contact_ends_a_step_at_rest(flat_foot):
+    """A step keeps the held foot's contact acceleration zero, so it ends at rest (O(h^2)).
+
+    In single support at the plan's state and torques, one 1 ms step: Pinocchio's
+    ``G a + Gdot v`` of the stance sole is zero (1e-9), and its velocity at the step's end,
+    the frame velocity at (q+, v+), is below 1e-5 m/s -- a thirtieth of ``h |Gdot v|``
+    (3e-4 m/s here), the end velocity of a step holding ``G v+ = 0`` with the Jacobian at
+    the step's start.
+    """
+    robot = flat_foot.robot
+    samples = flat_foot.motion.samples(200, flat_foot.distribution)
+    single = np.flatnonzero(samples["foot_wrench"]["right"][:, 1] == 0.0)
+    k = single[len(single) // 2]
+    q, v, tau = samples["q"][k], samples["v"][k], samples["tau"][k]
+    h, data = 1e-3, robot.model.createData()
+    kin = kinematics(robot, data, q, v)
+    stance = close_foot(robot, kin, "left", {"heel", "toe"})
+    step = solve_step(robot, kin, [stance], tau, h, robot.friction)
+    assert [f.kind for f in step.feet] == ["flat"] and not step.events
+    model, ref = robot.model, robot.model.createData()
+    sole, rows = robot.frame_ids["left"]["sole"], [0, 2, 4]  # x, z, pitch
+    pin.forwardKinematics(model, ref, q, v, np.zeros(model.nv))
+    drift = pin.getFrameClassicalAcceleration(model, ref, sole, _LWA).vector[rows]
+    pin.computeJointJacobians(model, ref, q)
+    G = pin.getFrameJacobian(model, ref, sole, _LWA)[rows]
+    assert np.abs(G @ (step.v_plus - v) / h + drift).max() < 1e-9
+    assert h * np.abs(drift).max() > 3e-4  # (a step holding G v+ = 0 ends this fast)
+    q_end = project(robot, data, kin, step.feet, q + h * step.v_plus)
+    pin.forwardKinematics(model, ref, q_end, step.v_plus)
+    end = pin.getFrameVelocity(model, ref, sole, _LWA).vector[rows]
+    assert np.abs(end).max() < 1e-5
 
 
 def test_impact_leaves_zero_contact_velocity(flat_foot):

@@ -14,10 +14,16 @@ system
 
     \begin{bmatrix} M & -B \\ G & 0 \end{bmatrix}
     \begin{bmatrix} v^+ \\ \Lambda \end{bmatrix} =
-    \begin{bmatrix} M v + h (S^\top \Gamma - n(q, v)) \\ 0 \end{bmatrix},
+    \begin{bmatrix} M v + h (S^\top \Gamma - n(q, v)) \\ -h \dot G v \end{bmatrix},
     \qquad q^+ = q + h v^+,
 
-with M, n = C v + g and the Jacobians at the step's start. For a sticking contact
+with M, n = C v + g and the Jacobians at the step's start. The held rows' velocity is
+set to ``-h Gdot v``, not 0: that is the first-order change of ``G`` over the step, so
+the held points' velocity at the step's end, ``G(q^+) v^+``, is O(h^2) instead of
+``h Gdot v`` (about 1 mm/s at walking speeds), and the contact acceleration
+``G a + Gdot v`` is zero, as the controller's contact constraint (eq. (2)) asks. A held
+point left moving at ``h Gdot v`` would need a pulling force in the next step to stop
+it, or be released by the next impact as rising. For a sticking contact
 ``G = J_c`` and ``B = J_c^T``; for a sliding one ``G`` is the contact's rows without the
 tangential one and its tangential force is ``s mu f_z`` (``B = J_n^T + s mu J_t^T e_z^T``).
 After the step, q+ is projected back onto the held contacts (:func:`project`), which the
@@ -119,6 +125,8 @@ class Kinematics:
         nle: n(q, v) [N, N.m].
         frames: frame id -> (position (3,), pitch [rad], 6 x nv Jacobian in world axes).
         ground: the ground height [m] as a function of x [m].
+        drift: frame id -> its classical acceleration at zero joint acceleration,
+            ``Jdot v`` (6,) in world axes [m/s^2, rad/s^2].
 
     The terms derived from these (a foot's contact rows, the KKT matrix of a contact set)
     depend on the state alone; they are computed once per state, on first use, and kept
@@ -131,6 +139,7 @@ class Kinematics:
     nle: np.ndarray
     frames: dict
     ground: object = None
+    drift: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict, repr=False)
 
 
@@ -155,13 +164,23 @@ def kinematics(robot, data, q, v, ground=flat_ground) -> Kinematics:
     model = robot.model
     pin.computeJointJacobians(model, data, q)
     M = symmetric(pin.crba(model, data, q))
-    pin.nonLinearEffects(model, data, q, v)
-    frames = {}
+    nle = pin.nonLinearEffects(model, data, q, v).copy()
+    pin.forwardKinematics(model, data, q, v, _zeros(model.nv))
+    frames, drift = {}, {}
     for side in SIDES:
         for fid in robot.frame_ids[side].values():
             position, pitch = _placement(model, data, fid)
             frames[fid] = (position, pitch, pin.getFrameJacobian(model, data, fid, _LWA))
-    return Kinematics(q, v, M, data.nle.copy(), frames, ground)
+            drift[fid] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector
+    return Kinematics(q, v, M, nle, frames, ground, drift)
+
+
+@functools.cache
+def _zeros(n: int) -> np.ndarray:
+    """A zero vector of length n (read only)."""
+    out = np.zeros(n)
+    out.flags.writeable = False
+    return out
 
 
 def _placement(model, data, fid: int) -> tuple[np.ndarray, float]:
@@ -298,19 +317,33 @@ class StepSolution:
 def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float):
     """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held."""
     rhs_v = kin.M @ kin.v + h * (robot.S.T @ tau - kin.nle)
-    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, mu)
+    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, mu, -h * held_drift(robot, kin, feet))
     return v_plus, [i / h for i in impulses]
+
+
+def foot_drift(robot, kin: Kinematics, foot: FootContact) -> np.ndarray:
+    """``Jdot v`` of a foot's contact rows (:func:`foot_rows`) [m/s^2, rad/s^2]."""
+    acc = kin.drift[_row_frame(robot, foot)]
+    return acc[0:5:2] if foot.kind == "flat" else acc[0:3:2]
+
+
+def held_drift(robot, kin: Kinematics, feet) -> np.ndarray:
+    """``Jdot v`` of the held rows of ``feet`` (a sliding foot: its normal rows), stacked."""
+    if not feet:
+        return np.zeros(0)
+    return np.concatenate([foot_drift(robot, kin, f)[1 if f.slide else 0:] for f in feet])
 
 
 def step_velocity_line(robot, kin: Kinematics, feet, tau, h: float, mu: float):
     """(v0, v1): the end velocity of a step of length theta h with ``feet`` held is v0 + theta v1.
 
-    The step's right side ``M v + theta h (S^T Gamma - n)`` is affine in theta and its
-    KKT matrix does not depend on theta: two solves give the velocity at every fraction
-    (the bisection of a touch-down evaluates some forty).
+    The step's right side ``(M v + theta h (S^T Gamma - n), -theta h Jdot v)`` is affine
+    in theta and its KKT matrix does not depend on theta: two solves give the velocity at
+    every fraction (the bisection of a touch-down evaluates some forty).
     """
     v0, _ = _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
-    v1, _ = _contact_kkt(robot, kin, feet, h * (robot.S.T @ tau - kin.nle), mu)
+    v1, _ = _contact_kkt(robot, kin, feet, h * (robot.S.T @ tau - kin.nle), mu,
+                         -h * held_drift(robot, kin, feet))
     return v0, v1
 
 
@@ -319,8 +352,8 @@ def _impact_kkt(robot, kin: Kinematics, feet, mu: float):
     return _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
 
 
-def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
-    """Solve ``M v+ - B Lambda = rhs_v``, ``G v+ = 0`` (module docstring).
+def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float, rhs_c=None):
+    """Solve ``M v+ - B Lambda = rhs_v``, ``G v+ = rhs_c`` (module docstring; default 0).
 
     Returns v+ and per foot its impulse in contact coordinates (a sliding foot's
     tangential one is s mu times its normal one).
@@ -331,6 +364,8 @@ def _contact_kkt(robot, kin: Kinematics, feet, rhs_v, mu: float):
     K = _kkt_matrix(robot, kin, feet, mu)
     rhs = np.zeros(K.shape[0])
     rhs[:nv] = rhs_v
+    if rhs_c is not None:
+        rhs[nv:] = rhs_c
     z = np.linalg.solve(K, rhs)
     out, start = [], nv
     for foot in feet:

@@ -18,9 +18,13 @@ flat foot, the centre of pressure within the sole (the rows of
 :func:`bipedopt.dynamics.distribution.distribution_constraints`, eqs. (29), (31)); and
 ``|Gamma| <= Gamma_max`` (Table IV). The reference (q, v, a, Gamma) is the plan at the
 phase variable's time (:mod:`bipedopt.simulate.reference`). The contacts it holds are the
-ground contacts of the feet the plan has on the ground, and of a swing foot that lands
-early; a foot the plan lifts is let go. A sliding contact is held along its normal, its
-friction force ``s mu f_z``. Near the planned landing a swing foot not yet down is driven
+ground contacts of the feet the plan has on the ground (of a foot resting on a point the
+plan has lifted, the plan's points only), and of a swing foot that lands early; a foot
+the plan lifts is let go. A sliding contact is held along its normal, its
+friction force ``s mu f_z``. In a simulation (``dt`` given) the contact constraint is the
+contact step's: ``J a + J̇ v = -J v / dt``, a held contact's velocity is removed over the
+tick, so the forces the QP plans are the forces the step applies and its friction cone
+and CoP rows hold for them. Near the planned landing a swing foot not yet down is driven
 onto the ground by a landing task in the cost (:meth:`QPController._landing_task`).
 
 :class:`OpenLoopController` applies the planned torques alone.
@@ -99,15 +103,21 @@ class QPController:
         kp, kd: PD gains [1/s^2], [1/s].
         torque_weight: w_Gamma.
         mu: friction coefficient the controller honours (default: the robot's).
+        dt: the contact step's length [s], if the controller is to plan its forces:
+            the held contacts' constraint becomes ``G a + Gdot v = -G v / dt``, the
+            velocity a held contact has is removed over the tick, as the contact step
+            (:mod:`bipedopt.simulate.contact`) removes it. None: ``G a + Gdot v = 0``.
     """
 
     name = "qp"
 
     def __init__(self, robot, kp: float = KP, kd: float = KD,
-                 torque_weight: float = TORQUE_WEIGHT, mu: float | None = None):
+                 torque_weight: float = TORQUE_WEIGHT, mu: float | None = None,
+                 dt: float | None = None):
         self.robot = robot
         self.kp, self.kd, self.torque_weight = float(kp), float(kd), float(torque_weight)
         self.mu = robot.friction if mu is None else float(mu)
+        self.contact_rate = 0.0 if dt is None else 1.0 / float(dt)  # [1/s]
         self.data = robot.model.createData()
         self._layouts: dict[tuple, _Layout] = {}
         self._rows: dict[ContactSet, np.ndarray] = {}
@@ -161,10 +171,10 @@ class QPController:
         .. math::
 
             M a - S^\top \Gamma - J^\top T \lambda = -n(q, v), \qquad
-            G a = -\dot G v,
+            G a = -\dot G v - G v / dt,
 
         G the held rows of each contact's Jacobian J (a sliding contact: its normal rows)
-        and T its force map (wrench = T lambda).
+        and T its force map (wrench = T lambda); the last term only with ``dt``.
         """
         model, data, nv, na = self.robot.model, self.data, self.nv, self.na
         if kin is None:
@@ -189,6 +199,8 @@ class QPController:
             A[:nv, col:col + width] = -J.T if T is None else -(J.T @ T)
             A[row:row + width, :nv] = G
             b[row:row + width] = -acc[keep]
+            if self.contact_rate:  # the held contact's velocity, removed over the tick
+                b[row:row + width] -= self.contact_rate * (G @ v)
             col, row = col + width, row + width
         return A, b
 

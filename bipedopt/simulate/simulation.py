@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from bipedopt.dynamics.contact import Contact
 from bipedopt.exceptions import ChoiceError, ParameterError, SolutionFileError
 from bipedopt.gait.catalog import SIDES
 from bipedopt.simulate.contact import (
@@ -374,7 +375,8 @@ class _Walk:
         """Control, then advance the dynamics by dt."""
         ref = self.reference()
         q_seen, v_seen = self.world.sense(self.q, self.v)
-        held = [(f.contact, f.slide) for f in self.feet if self._holds(f.side, ref)]
+        held = [(self._held_contact(f, ref), f.slide) for f in self.feet
+                if self._holds(f.side, ref)]
         kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
         # the controller shares Pinocchio's terms when it sees the true state of its model
         shared = q_seen is self.q and getattr(self.controller, "robot", None) is self.robot
@@ -395,6 +397,20 @@ class _Walk:
             return True
         plan = self.plan
         return side != plan.stance_side(ref.step) and ref.time >= plan.landing_half
+
+    @staticmethod
+    def _held_contact(foot, ref) -> Contact:
+        """The contact the controller holds of a foot on the ground.
+
+        A point the plan has lifted while the foot still rests on it (a flat foot whose
+        heel the plan raises) is not held: the controller lifts it as planned, and the
+        contact step releases it when its normal force would pull. A foot on none of the
+        plan's points is held as it lies.
+        """
+        planned = foot.points & ref.support[foot.side]
+        if not planned or planned == foot.points:
+            return foot.contact
+        return Contact(foot.side, "flat" if len(planned) == 2 else next(iter(planned)))
 
     def _tracking_error(self, ref) -> float:
         act = self._actuated
@@ -607,9 +623,9 @@ def _as_slice(indices):
     return indices
 
 
-def _controller(controller, robot):
+def _controller(controller, robot, dt: float):
     if controller == "qp":
-        return QPController(robot)
+        return QPController(robot, dt=dt)
     if controller == "open-loop":
         return OpenLoopController()
     if callable(controller) and hasattr(controller, "name"):
@@ -660,7 +676,7 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
     start = _time.perf_counter()
     plan = PlannedGait(sol)
     world = apply_disturbances(sol.robot, disturbances)
-    walk = _Walk(sol, plan, _controller(controller, sol.robot), float(dt), world)
+    walk = _Walk(sol, plan, _controller(controller, sol.robot, float(dt)), float(dt), world)
     end_time = (steps + STEP_TIMEOUT) * plan.T
     while walk.tracker.step < steps and walk.t < end_time:
         world.before_tick(walk)

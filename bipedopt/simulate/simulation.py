@@ -532,11 +532,18 @@ class _Walk:
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
     def _impact(self) -> None:
-        """Close the points at the ground and apply the impact (KKT impulse form)."""
+        """Close the points that hit the ground and apply the impact (KKT impulse form).
+
+        A point at the ground that approaches it no faster than
+        :data:`~bipedopt.simulate.contact.IMPACT_SPEED` (one that rises, or comes to rest
+        on it) is no impact: the next step holds it if its force pushes (``touching`` of
+        :func:`~bipedopt.simulate.contact.solve_step`).
+        """
         robot = self.robot
         kin = kinematics(robot, self.data, self.q, self.v, self.world.ground)
-        z = heights(robot, self.data, self.q, self.world.ground)
-        new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet)) if z[k] <= TOUCH_TOL]
+        z, Jz = point_heights(robot, kin)
+        new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet))
+               if z[k] <= TOUCH_TOL and Jz[k] @ self.v < -IMPACT_SPEED]
         if not new:
             return
         for side, point in new:

@@ -93,6 +93,16 @@ def test_forces_lie_in_the_friction_cone(walk, flat_foot):
         assert np.max(np.abs(fx) - mu * fz) < 1e-6
 
 
+def test_every_slide_is_reported(walk):
+    """A foot that slides in a segment after one where it did not has a slip event then."""
+    slips = {(e.side, e.time) for e in walk.events_of("slip")}
+    for k, side in enumerate(SIDES):
+        onsets = np.flatnonzero(walk.sliding[1:, k] & ~walk.sliding[:-1, k]) + 1
+        for i in onsets:
+            assert any(s == side and walk.t[i - 1] <= t <= walk.t[i] for s, t in slips), (
+                f"{side} foot starts sliding at {walk.t[i]:.6f} s without a slip event")
+
+
 def test_qp_walks_the_flat_foot_gait(walk, flat_foot):
     """Two steps without falling, torques within Table IV, every QP solved."""
     assert not walk.fell, walk.fell_reason

@@ -41,7 +41,10 @@ Pinocchio's ``rnea(q, v, a)`` reproduces the recorded torques and wrenches.
 **Touch-down**: a heel or toe off the ground that ends a step below the ground is
 localised by bisection on the fraction of the step (:data:`TOUCH_TOL`); the step is cut
 there and an inelastic impact (eqs. (3)-(6), the KKT impulse form) closes the point,
-the impulses on the other contacts opening those that would pull.
+the impulses on the other contacts opening those that would pull. A point that reaches
+the ground slower than :data:`IMPACT_SPEED` is no impact: the step holds it among the
+contacts chosen by complementarity (:func:`choose_points`), its approach stopped by the
+step's impulse.
 """
 
 from __future__ import annotations
@@ -476,13 +479,15 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
     v_plus, forces = solve(feet)
     for _ in range(MAX_ACTIVE_SET):
         if touching or _opening(robot, kin, feet, forces) is not None:
-            before = _points(feet)
+            before, sliding = _points(feet), {f.side for f in feet if f.slide}
             feet, (v_plus, forces) = choose_points(robot, kin, feet, before | set(touching),
                                                    solve, mu)
             after = _points(feet)
             slipped |= {f.side for f in feet if f.slide}  # (chosen sliding: no stick now)
             events += [("liftoff", side, point) for side, point in sorted(before - after)]
             events += [("touchdown", side, point) for side, point in sorted(after - before)]
+            events += [("slip", f.side, f.kind) for f in feet
+                       if f.slide and f.side not in sliding]
             touching = ()
         change = _friction_change(robot, kin, feet, forces, v_plus, mu, slipped)
         if change is None:

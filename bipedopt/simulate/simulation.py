@@ -465,7 +465,8 @@ class _Walk:
             part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
             self._note(part.events)
             self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
-        else:
+        else:  # (the step's contacts, and so its events, are taken)
+            self._note(sol.events)
             self.q, self.t, self.feet = self.q + h * self.v, self.t + h, sol.feet
 
     def _open(self, feet) -> np.ndarray:

@@ -164,7 +164,7 @@ def simulation_frames(sim, fps: float = 30.0, rate: float = 1.0, robot=None
     robot = robot if robot is not None else robot_of(sim)
     dt = rate / fps
     t = np.arange(int(math.floor(sim.duration / dt + 1e-9)) + 1) * dt
-    if t[-1] < sim.duration - 1e-9:  # the last frame at the end (its events shown)
+    if t[-1] < sim.duration:  # the last frame at the end (its events shown)
         t = np.append(t, sim.duration)
     # the record starting at a frame's time holds it, to the clock's rounding (records
     # are at least a microsecond long)

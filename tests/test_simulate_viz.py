@@ -348,13 +348,19 @@ def test_simulation_methods_delegate_to_viz(sim):
 
 
 def test_a_loaded_simulation_keeps_its_robot_and_draws_the_same_frames(sim, flat_foot):
-    """The CLI's saved walk, loaded, draws as the same walk simulated here."""
+    """The CLI's saved walk, loaded, draws as the same walk simulated here.
+
+    Two runs of one simulation agree to its repeatability, not bit for bit (ProxSuite's
+    solves differ by ~1e-6 N.m between runs; docs/simulation.md): the walk's q to
+    1e-9 rad here, where a one-step walk has differed by 2.7e-12; the ghost's too, which
+    is the plan at the simulated phase (the hip's position).
+    """
     here = simulate(flat_foot, steps=1, disturbances=[Push(3.0, 0.2)])
     assert sim.robot.name == here.robot.name == flat_foot.robot.name
     assert sim.robot.visual_model.ngeoms == here.robot.visual_model.ngeoms > 0
     a, b = simulation_frames(here), simulation_frames(sim)
-    np.testing.assert_allclose(a.q, b.q, rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(a.q_plan, b.q_plan, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(a.q, b.q, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(a.q_plan, b.q_plan, rtol=0.0, atol=1e-9)
     assert [(m.kind, m.first) for m in a.marks] == [(m.kind, m.first) for m in b.marks]
 
 

@@ -795,7 +795,7 @@ def test_relaxation_gives_the_same_result_with_a_process_pool():
     with ProcessPoolExecutor(max_workers=2) as pool:
         there = sweep_speeds("heel-toe", SPEEDS, executor=pool, **kw)
     assert _records(here) == _records(there)
-    assert here.relaxation_rounds == there.relaxation_rounds == 3
+    assert here.relaxation_rounds == there.relaxation_rounds == 4  # (4: beside the bisected)
 
 
 def test_the_default_solver_lifts_the_dynamics_of_warm_starts_only(monkeypatch):

@@ -227,9 +227,14 @@ class CostOptimum:
         if not _converged(res) or _but_samples(problem) != _but_samples(self.problem):
             return False
         d, T_ds, _, _ = phase_numbers(problem, res.x, v)
-        return all(abs(a - b) <= SAME_COST_OPTIMUM * max(abs(a), abs(b))
+        return all(relatively_close(a, b, SAME_COST_OPTIMUM)
                    for a, b in ((float(res.f), self.cost), (float(d), self.d),
                                 (float(T_ds), self.T_ds)))
+
+
+def relatively_close(a: float, b: float, tol: float) -> bool:
+    """Whether ``a`` and ``b`` agree within ``tol`` relative to the larger of them."""
+    return abs(a - b) <= tol * max(abs(a), abs(b))
 
 
 def _but_samples(problem: GaitProblem) -> tuple:

@@ -48,6 +48,7 @@ from bipedopt.optimize.solve import (
     SolveOptions,
     check_robot_and_options,
     check_speed,
+    relatively_close,
     solve_from,
 )
 from bipedopt.optimize.starts import StartSpec, resolve_starts
@@ -307,7 +308,7 @@ def _optimum(group: list[StartRun]) -> LocalOptimum:
 
 
 def _close(a: float, b: float) -> bool:
-    return abs(a - b) <= SAME_OPTIMUM * max(abs(a), abs(b))
+    return relatively_close(a, b, SAME_OPTIMUM)
 
 
 def _seconds(sol: GaitSolution) -> float:

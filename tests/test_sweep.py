@@ -740,6 +740,73 @@ def test_a_branch_found_by_bisection_is_relaxed_into_the_grid_and_moves_the_rang
     assert res.relaxed_to_fixed_point
 
 
+def jump_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+    """The two-branch stand-in (:func:`branch_solver`), but every cold solve lands on branch
+    1, and a warm solve from a branch-1 gait more than 0.025 m/s away lands on branch 0:
+    steps to next neighbours (0.01 m/s) keep branch 1; the default call's jump from an atlas
+    entry escapes it."""
+    sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    branch = 1
+    if initial_guess is not None:
+        branch = round((initial_guess.ds_duration - 0.1) / 0.1)
+        branch = 0 if abs(initial_guess.speed - v) > 0.025 else branch
+    sol.ds_duration = 0.1 + 0.1 * branch
+    sol.cost += 0.5 * branch
+    return sol
+
+
+def _atlas_improvable(res, solver, grid=0.05) -> list[float]:
+    """The speeds of ``res`` that a warm solve from the entries an atlas of ``res`` on
+    ``grid`` gives the default call (:meth:`Atlas.neighbours`' rule, written out here)
+    improves by more than 0.1 %."""
+    from types import SimpleNamespace
+
+    entries = [p for p in res.points if abs(p.speed / grid - round(p.speed / grid)) < 1e-6
+               and p.status in ("optimal", "infeasible")]
+    out = []
+    for p in res.points:
+        below = [e for e in entries if e.speed <= p.speed and p.speed - e.speed <= 0.1 + 1e-9]
+        above = [e for e in entries if e.speed > p.speed and e.speed - p.speed <= 0.1 + 1e-9]
+        for e in below[-1:] + above[:1]:
+            guess = SimpleNamespace(speed=e.speed, cost=e.cost, status=e.status,
+                                    ds_duration=e.ds_duration)
+            sol = solver(p.speed, "heel-toe", initial_guess=guess)
+            if sol.status == "optimal" and (p.status != "optimal" or
+                                            sol.cost < p.cost - 1e-3 * abs(p.cost)):
+                out.append(p.speed)
+    return out
+
+
+def test_the_relaxation_solves_each_speed_from_its_anchors_as_the_default_call_does():
+    """Speeds every 0.01 m/s; steps of 0.01 stay on the costlier branch 1 where the chain's
+    seed landed, a jump of more than 0.025 lands on branch 0. With next neighbours only,
+    the fixed point is branch 1 everywhere, and a solve from the atlas entries at the
+    multiples of 0.05 m/s (the default call's starts) is cheaper at most speeds. With the
+    anchors (the default), the jumps from 0.45 and 0.50 bring branch 0, which spreads to
+    every speed: no speed is improved from its neighbours nor from its atlas entries."""
+    speeds = np.round(np.arange(0.40, 0.6001, 0.01), 6)
+    kw = {"resolution": 0, "solver": jump_solver, "progress": False,
+          "chain_length": len(speeds)}
+    plain = sweep_speeds("heel-toe", speeds, anchors=None, **kw)
+    assert set(_branches(plain)) == {1} and plain.relaxed_to_fixed_point
+    assert len(_atlas_improvable(plain, jump_solver)) >= 10
+    anchored = sweep_speeds("heel-toe", speeds, **kw)
+    assert set(_branches(anchored)) == {0} and anchored.relaxed_to_fixed_point
+    np.testing.assert_allclose(anchored.cost, (anchored.speeds - 0.4) ** 2 + 1.0)
+    assert _improvable(anchored, jump_solver) == []
+    assert _atlas_improvable(anchored, jump_solver) == []
+    jumps = [p for p in anchored.points if p.origin is Origin.RELAX and p.start is not None
+             and abs(p.start - p.speed) > 0.015]
+    assert jumps and all(abs(p.start / 0.05 - round(p.start / 0.05)) < 1e-6 for p in jumps)
+
+
+@pytest.mark.parametrize("anchors", [0, -0.05, float("nan"), "0.05", True])
+def test_bad_anchors_are_a_clear_error(anchors):
+    with pytest.raises(ParameterError, match="anchors"):
+        sweep_speeds("heel-toe", [0.4, 0.5], anchors=anchors, solver=fake_solver,
+                     progress=False)
+
+
 def drifting_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
     """The stand-in, except that a warm solve always costs 0.01 less than its start."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)

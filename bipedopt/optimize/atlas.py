@@ -26,9 +26,17 @@ BUILTIN = Path(__file__).resolve().parents[1] / "data" / "atlas"
 """Where the Hydroid's atlas ships."""
 REACH = 0.1
 """An entry starts a solve at most this far from its speed [m/s]."""
+GRID = 0.05
+"""The speed grid of the shipped atlas [m/s] (``bipedopt atlas --grid``), and the
+anchors a sweep solves each speed from (:mod:`bipedopt.optimize.sweep.relax`)."""
 SAMPLES = 60
 """Dense samples kept per entry (the entries are starts: their motion and multipliers count,
 not a fine picture of them)."""
+
+
+def on_grid(v: float, grid: float) -> bool:
+    """Whether the speed ``v`` is a multiple of ``grid`` (to 1e-6 of a grid step)."""
+    return abs(v / grid - round(v / grid)) < 1e-6
 
 
 def robot_key(robot) -> str:
@@ -89,8 +97,8 @@ class Atlas:
         for f in files:
             sol = load_solution(f)
             key = (sol.gait, round(sol.speed, 9))
-            on_grid = grid is None or abs(sol.speed / grid - round(sol.speed / grid)) < 1e-6
-            if on_grid and (wanted is None or sol.gait in wanted) and _better(sol, best.get(key)):
+            kept = grid is None or on_grid(sol.speed, grid)
+            if kept and (wanted is None or sol.gait in wanted) and _better(sol, best.get(key)):
                 best[key] = sol
         return cls.from_solutions(best.values())
 

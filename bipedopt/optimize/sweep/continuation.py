@@ -26,7 +26,8 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.solve import SolveOptions, check_speed
+from bipedopt.optimize.atlas import GRID as ATLAS_GRID
+from bipedopt.optimize.solve import SolveOptions, check_speed, warm_options
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
 from bipedopt.optimize.sweep.relax import relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
@@ -329,20 +330,14 @@ def _default_solver():
 def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
     """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
 
-    A warm start (``initial_guess`` given) is solved on the lifted dynamics.
-    ``ProblemOptions(lift_dynamics=True)`` is the same NLP with each sample's torques,
-    single-support wrench and the impacts as variables, whose exact Hessian is about
-    three times cheaper to evaluate. From a neighbour's optimum it reaches the same
-    statuses and range ends as the default transcription; from the built-in guess it is
-    less reliable (it can end on a costlier local optimum), so cold solves keep the
-    default transcription. Multipliers are carried between the two by row labels (the
-    lifted rows start at 0).
+    A warm start (``initial_guess`` given) is solved with :func:`warm_options` (the
+    lifted dynamics), as the default call solves from its atlas entries; cold solves keep
+    the default transcription.
     """
     from bipedopt.optimize.solve import solve_from
 
     if initial_guess is not None:
-        options = options or SolveOptions()
-        options = replace(options, problem=replace(options.problem, lift_dynamics=True))
+        options = warm_options(options)
     kw = {} if options is None else {"options": options}
     return solve_from(v, gait, initial_guess=initial_guess, **kw, **kwargs)
 
@@ -406,6 +401,7 @@ class _Sweep:
     started: set = field(default_factory=set)  # the range ends whose bisection was submitted
     finished: set[int] = field(default_factory=set)  # the chains done
     taken: int = 0  # the points already sorted into chain_points
+    anchors: float | None = None  # the grid of the relaxation's anchors [m/s]
     rounds: int | None = None  # the relaxation rounds run
     fixed_point: bool | None = None  # whether the relaxation ended at its fixed point
 
@@ -463,7 +459,8 @@ class _Sweep:
         args = (self.knots, self.robot, self.out, self.solver)
         best, self.rounds, fixed = relax_to_fixed_point(self.store, grid, args,
                                                         self.run_relax_round,
-                                                        first_round=(self.rounds or 0) + 1)
+                                                        first_round=(self.rounds or 0) + 1,
+                                                        anchors=self.anchors)
         self.fixed_point = fixed
         self.points = _unique(self.points + best)
         self.bar.stage = f"relaxed in {self.rounds} round{'' if self.rounds == 1 else 's'}" + \
@@ -561,8 +558,13 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
     return np.unique(np.round(speeds, 9))
 
 
-def _check_sweep_arguments(chain_length, jobs, executor) -> None:
+def _check_sweep_arguments(chain_length, jobs, executor, anchors=None) -> None:
     """Raise :class:`ParameterError` for a sweep argument no sweep can run with."""
+    if anchors is not None and not (isinstance(anchors, numbers.Real)
+                                    and not isinstance(anchors, bool)
+                                    and math.isfinite(anchors) and anchors > 0):
+        raise ParameterError("anchors", anchors, "None or a speed step > 0 [m/s] (the "
+                             "coarser grid whose speeds every speed is also solved from)")
     if not (isinstance(chain_length, numbers.Integral) and not isinstance(chain_length, bool)
             and chain_length >= 1):
         raise ParameterError("chain_length", chain_length, "an integer >= 1 (speeds per chain)")
@@ -577,7 +579,7 @@ def _check_sweep_arguments(chain_length, jobs, executor) -> None:
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
                  chain_length: int = CHAIN_LENGTH, jobs: int | None = None, solver=None,
-                 relax: bool = True) -> SweepResult:
+                 relax: bool = True, anchors: float | None = ATLAS_GRID) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -616,6 +618,12 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             Relaxed, the bisected speeds then join the relaxation as neighbours of the
             others (a bisection's cold restart can find a cheaper branch, or move the
             end), and the ends that move are bisected again, until nothing changes.
+        anchors: the relaxation also solves each speed from the speeds of this coarser
+            grid [m/s] nearest below and above it (default: the atlas's,
+            :data:`bipedopt.optimize.atlas.GRID`): an atlas built from the sweep on this
+            grid starts the default :func:`bipedopt.optimize_gait` there, so that the
+            sweep's answer is at least as good as the default call's. None: next
+            neighbours only.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
@@ -623,12 +631,12 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
 
     Raises:
         ParameterError: empty speeds, a speed that is not a number in (0, 10] m/s, bad
-            resolution, chain_length, jobs or executor.
+            resolution, chain_length, jobs, executor or anchors.
         ChoiceError: unknown gait.
     """
     g = get_gait(gait).name
     speeds = _checked_speeds(speeds, resolution)
-    _check_sweep_arguments(chain_length, jobs, executor)
+    _check_sweep_arguments(chain_length, jobs, executor, anchors)
     solver = solver or _default_solver()
     tmp = None
     if out is None:  # a private store: bisections warm-start from the saved solutions
@@ -637,7 +645,7 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     own = _local_pool(jobs) if executor is None and jobs and jobs > 1 else None
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
     sweep = _Sweep(g, chains, resolution, relax, own if own is not None else executor,
-                   _Progress(speeds, progress, g), knots, robot, out, solver)
+                   _Progress(speeds, progress, g), knots, robot, out, solver, anchors=anchors)
     try:
         return sweep.run()
     except KeyboardInterrupt:

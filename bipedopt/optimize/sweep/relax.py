@@ -4,7 +4,8 @@ Continuation follows one local branch of a multi-modal problem: a chain stays on
 branch its seed landed on, a cold restart can land on another, and a speed found
 infeasible or failed from one side can be optimal from the other. After the chains,
 relaxation solves every speed of the list warm from each neighbour (the next lower and
-the next higher speed) whose record is optimal, and each speed keeps its best record
+the next higher speed, and the *anchors*: the speeds of a coarser grid nearest below and
+above it, :func:`_anchors`) whose record is optimal, and each speed keeps its best record
 (:func:`~bipedopt.optimize.sweep.result._rank`: optimal before infeasible before failed,
 then the lower cost, for an infeasible speed the lower λ*). An infeasible or failed
 neighbour is no start: its gait breaks the limits, and the λ* of an infeasible speed is
@@ -32,6 +33,15 @@ The rule, in rounds:
    neighbour-consistent. :data:`MAX_ROUNDS` bounds the rounds; as a record is replaced
    only by a better one, they cannot cycle.
 
+The anchors are where :func:`bipedopt.optimize_gait` starts: an atlas built from the sweep on
+the anchors' grid (:meth:`~bipedopt.optimize.atlas.Atlas.from_store`) holds their records,
+and the default call at a speed solves from the entries nearest below and above it
+(:meth:`~bipedopt.optimize.atlas.Atlas.neighbours`), a jump over the speeds between. With
+the anchors among the neighbours, the fixed point holds every record at least as good as
+what those solves give, so the sweep and the default call give one answer. A pair with an
+anchor that is not a next neighbour is a walk of that one speed (a cheaper branch it finds
+spreads in the next round).
+
 A round's walks read only what the rounds before it left (the records, the adopted
 solutions), so the result is the same on any executor; and each round is computed from
 the stored records, so that a re-run with the same ``out`` replays the rounds from them,
@@ -42,6 +52,7 @@ from __future__ import annotations
 
 import warnings
 
+from bipedopt.optimize.atlas import REACH, on_grid
 from bipedopt.optimize.sweep.result import Origin, SweepPoint, _rank, _solve_point, _unique
 from bipedopt.optimize.sweep.store import _Store
 
@@ -85,17 +96,42 @@ def _tried(records: list[SweepPoint]) -> dict[tuple, list[float]]:
     return out
 
 
-def _due_pairs(grid: list[float], best: dict, records: list[SweepPoint]) -> list[tuple]:
+def _anchors(grid: list[float], best: dict, anchors: float | None) -> list[list[int]]:
+    """Per speed of ``grid`` (sorted), the indices of its anchors that are not next neighbours.
+
+    The anchors of ``v`` are the speeds of the list on the grid of ``anchors`` [m/s]
+    whose record is optimal or infeasible (what an atlas keeps), the nearest at or below
+    ``v`` and the nearest above it, within the atlas's reach: the entries
+    :meth:`~bipedopt.optimize.atlas.Atlas.neighbours` gives the default call at ``v``.
+    None: no anchors.
+    """
+    if not anchors:
+        return [[] for _ in grid]
+    entries = [i for i, v in enumerate(grid) if on_grid(v, anchors)
+               and getattr(best.get(_key(v)), "status", None) in ("optimal", "infeasible")]
+    out = []
+    for k, v in enumerate(grid):
+        below = [i for i in entries if grid[i] <= v and v - grid[i] <= REACH + 1e-9]
+        above = [i for i in entries if grid[i] > v and grid[i] - v <= REACH + 1e-9]
+        near = below[-1:] + above[:1]
+        out.append([j for j in near if abs(j - k) > 1])
+    return out
+
+
+def _due_pairs(grid: list[float], best: dict, records: list[SweepPoint],
+               anchors: float | None = None) -> list[tuple]:
     """The due pairs ``(speed, neighbour)`` (rule 1 of the module docstring), by speed.
 
-    ``best``: the best record per rounded speed; ``records``: every record so far. A
-    pair is due when the neighbour's record is optimal and cheaper (:func:`_cheaper`)
-    than every optimal gait of that neighbour the speed was solved from.
+    ``best``: the best record per rounded speed; ``records``: every record so far;
+    ``anchors``: the grid of the anchors (:func:`_anchors`). A pair is due when the
+    neighbour's record is optimal and cheaper (:func:`_cheaper`) than every optimal gait
+    of that neighbour the speed was solved from.
     """
     tried = _tried(records)
+    jumps = _anchors(grid, best, anchors)
     pairs = []
     for k, v in enumerate(grid):
-        for j in (k - 1, k + 1):
+        for j in (k - 1, k + 1, *jumps[k]):
             n = best.get(_key(grid[j])) if 0 <= j < len(grid) else None
             if n is None or n.status != "optimal" or _key(v) not in best:
                 continue
@@ -116,7 +152,9 @@ def _walks(grid: list[float], best: dict, pairs: list[tuple]) -> list[tuple]:
     due = {(index[_key(v)], index[_key(n)]) for v, n in pairs}
     walks = []
     for k, j in sorted(due):
-        if (j, 2 * j - k) not in due:
+        if abs(k - j) > 1:  # (from an anchor: that speed alone)
+            walks.append((float(grid[j]), [best[_key(grid[k])]], 1))
+        elif (j, 2 * j - k) not in due:
             ks, run = _walk_speeds(k, k - j, due, [_key(v) in best for v in grid])
             walks.append((float(grid[j]), [best[_key(grid[i])] for i in ks], run))
     return walks
@@ -210,7 +248,8 @@ def _adopt(store: _Store, best: dict, round_: int) -> None:
 
 
 def relax_to_fixed_point(store: _Store, grid: list[float], unit_args: tuple,
-                         run_round, first_round: int = 1) -> tuple[list[SweepPoint], int, bool]:
+                         run_round, first_round: int = 1,
+                         anchors: float | None = None) -> tuple[list[SweepPoint], int, bool]:
     """Relax the records of the speeds ``grid`` in ``store`` to a fixed point.
 
     ``unit_args``: ``(knots, robot, out, solver)`` of the work units; ``run_round(units,
@@ -219,14 +258,15 @@ def relax_to_fixed_point(store: _Store, grid: list[float], unit_args: tuple,
     rounds after that one's, so that every round reads only the records of the rounds
     before it. Returns the best record per speed, the number of the last round run and
     whether the rounds ended at a fixed point (else :data:`MAX_ROUNDS` rounds of this
-    call stopped them, with a warning).
+    call stopped them, with a warning). ``anchors``: the grid of the anchors [m/s]
+    (:func:`_anchors`), None for none.
     """
     keys = {_key(v) for v in grid}
     for round_ in range(first_round, first_round + MAX_ROUNDS + 1):
         records = [p for p in store.records() if p.relax_round < round_ and _key(p.speed) in keys]
         best = {_key(p.speed): p for p in _unique(records)}
         _adopt(store, best, round_ - 1)
-        pairs = _due_pairs(grid, best, records)
+        pairs = _due_pairs(grid, best, records, anchors)
         if not pairs or round_ >= first_round + MAX_ROUNDS:
             break
         units = [(_run_relax, (store.gait, start, path, run, round_, *unit_args))

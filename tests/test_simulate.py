@@ -193,6 +193,113 @@ def test_impact_leaves_zero_contact_velocity(flat_foot):
     assert reference.energy_loss > 0.0
 
 
+def _point_loads(robot, q, wrench: dict, closed) -> dict:
+    """Normal force [N] of each closed point of POINTS from the feet's sole wrenches.
+
+    A foot on one point carries its f_z there; a flat foot's (f_z, m_y) at the sole
+    splits between heel and toe by the lever arms along x (statics).
+    """
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    out = {}
+    for side in SIDES:
+        down = [p for (s, p), c in zip(POINTS, closed, strict=True) if s == side and c]
+        _, fz, my = wrench[side]
+        if len(down) == 1:
+            out[side, down[0]] = fz
+        elif len(down) == 2:
+            x = {p: data.oMf[robot.frame_ids[side][p]].translation[0]
+                 for p in ("sole", "heel", "toe")}
+            r_h, r_t = x["heel"] - x["sole"], x["toe"] - x["sole"]
+            heel = (my + r_t * fz) / (r_t - r_h)  # -r_h f_h - r_t f_t = m_y
+            out[side, "heel"], out[side, "toe"] = heel, fz - heel
+    return out
+
+
+def test_impacts_release_no_loaded_point(walk, flat_foot):
+    """No point that carried more than 5 N just before an impact is lifted off by it.
+
+    The walk's landings are nearly impactless (impulses of 1e-3 N.s): a loaded contact
+    must not be released by them. Each liftoff event at the time of an impact within a
+    control tick (the torques the same before and after it) is checked against the
+    point's load in the segment that ends there, its sole wrench split between its
+    points by statics.
+    """
+    robot = flat_foot.robot
+    end = walk.t + walk.h
+    impacts = {e.time for e in walk.events_of("impact")
+               if abs(e.time / walk.dt - round(e.time / walk.dt)) > 1e-6}
+    assert len(impacts) >= 3
+    for e in walk.events_of("liftoff"):
+        if e.time not in impacts:
+            continue
+        # the segment that ends at the impact (or a drift shorter than 1 us before it)
+        i = int(np.flatnonzero(end <= e.time + 1e-12)[-1])
+        assert e.time - end[i] < 1e-6
+        wrench = {side: walk.wrench[side][i] for side in SIDES}
+        load = _point_loads(robot, walk.q[i], wrench, walk.closed[i]).get((e.side, e.point), 0.0)
+        assert load < 5.0, f"{e.side} {e.point} carrying {load:.1f} N released at {e.time:.7f} s"
+
+
+def _sole_rows(robot, data, q, v, foot):
+    """Pinocchio's (x, z[, pitch]) Jacobian rows and Jdot v of a contact (sole or point)."""
+    model = robot.model
+    frame = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
+    rows = [0, 2, 4] if foot.kind == "flat" else [0, 2]
+    pin.computeJointJacobians(model, data, q)
+    pin.framesForwardKinematics(model, data, q)
+    J = pin.getFrameJacobian(model, data, frame, _LWA)[rows]
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+    return J, pin.getFrameClassicalAcceleration(model, data, frame, _LWA).vector[rows]
+
+
+@pytest.mark.parametrize("approach", [1e-4, 1e-3])
+def test_slow_landing_keeps_the_loaded_rear_contact(flat_foot, approach):
+    """A nearly impactless landing leaves the loaded rear foot on the ground, in its cone.
+
+    The plan's landing (flat-foot 0.5 m/s, t = T: the left foot flat under 535 N, the
+    right sole reaching the ground), the right sole approaching at ``approach`` [m/s].
+    The rigid impact alone would pull the left foot (its impulse -26 N.s per m/s of
+    approach) and release it; over the impact and the 1 ms step after it the foot's
+    load dominates, so it stays. Reference: Pinocchio's KKT contact dynamics
+    (``pin.forwardDynamics``) at the velocity after the impact, under the plan's
+    torques, with the contacts the step holds, gives the step's forces (1e-6 relative);
+    the left foot's pushes and lies inside its cone.
+    """
+    robot, h = flat_foot.robot, 1e-3
+    samples = flat_foot.motion.samples(200, flat_foot.distribution)
+    q, v, tau = samples["q"][-1], samples["v"][-1], samples["tau"][-1]
+    data = robot.model.createData()
+    kin = kinematics(robot, data, q, v)
+    rear = close_foot(robot, kin, "left", {"heel", "toe"})
+    landing = close_foot(robot, kin, "right", {"heel", "toe"})
+    J = np.vstack([_sole_rows(robot, data, q, v, f)[0] for f in (rear, landing)])
+    target = np.r_[0, 0, 0, 0, -approach, 0]  # the right sole straight down, the left at rest
+    v_minus = v + np.linalg.lstsq(J, target - J @ v, rcond=None)[0]
+    kin = kinematics(robot, data, q, v_minus)
+    rigid = solve_impact(robot, kin, [rear], robot.friction, set(POINTS))
+    assert {f.side for f in rigid.feet} == {"right"}  # (the impulses alone release it)
+
+    out = solve_impact(robot, kin, [rear], robot.friction, set(POINTS), step=(tau, h))
+    assert {f.side: (f.kind, f.slide) for f in out.feet} == {"left": ("flat", 0),
+                                                             "right": ("flat", 0)}
+    assert not [e for e in out.events if e[0] == "liftoff"]
+    J = np.vstack([_sole_rows(robot, data, q, out.v_plus, f)[0] for f in out.feet])
+    assert np.abs(J @ out.v_plus).max() < 1e-9
+    step = solve_step(robot, kinematics(robot, data, q, out.v_plus), out.feet, tau, h,
+                      robot.friction)
+    held = [f for f in step.feet if f.side == "left"]
+    assert [(f.kind, f.slide) for f in held] == [("flat", 0)]
+    rows = [_sole_rows(robot, data, q, out.v_plus, f) for f in step.feet]
+    J, drift = np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    pin.forwardDynamics(robot.model, data, q, out.v_plus, robot.S.T @ tau, J, drift, 0.0)
+    reference = data.lambda_c.copy()
+    forces = np.concatenate(step.forces)
+    assert np.abs(forces - reference).max() < 1e-6 * np.abs(reference).max()
+    fx, fz, _ = step.forces[step.feet.index(held[0])]
+    assert fz > 500.0 and abs(fx) <= robot.friction * fz
+
+
 def test_save_and_load_round_trip(walk, tmp_path):
     """Every array, event and field comes back; the write goes through a temporary file."""
     path = walk.save(tmp_path / "walk.npz")

@@ -40,8 +40,11 @@ Pinocchio's ``rnea(q, v, a)`` reproduces the recorded torques and wrenches.
 
 **Touch-down**: a heel or toe off the ground that ends a step below the ground is
 localised by bisection on the fraction of the step (:data:`TOUCH_TOL`); the step is cut
-there and an inelastic impact (eqs. (3)-(6), the KKT impulse form) closes the point,
-the impulses on the other contacts opening those that would pull. A point that reaches
+there and an inelastic impact (eqs. (3)-(6), the KKT impulse form) closes the point.
+The contacts after it are chosen over the impact and the control period after it
+(:func:`solve_impact` with ``step``): a contact opens where both its impulse and its
+impulse over that period (impact and forces together) would pull, so a loaded foot is
+not released by a nearly impactless landing. A point that reaches
 the ground slower than :data:`IMPACT_SPEED` is no impact: the step holds it among the
 contacts chosen by complementarity (:func:`choose_points`), its approach stopped by the
 step's impulse.
@@ -435,14 +438,27 @@ def tangential_velocity(robot, kin: Kinematics, foot: FootContact, v) -> float:
     return float(foot_rows(robot, kin, foot)[0][0] @ v)
 
 
-def _opening(robot, kin, feet, forces):
-    """(index, point, force) of the most negative normal force, or None."""
+def _opening(robot, kin, feet, forces, relief=None):
+    """(index, point, force) of the most negative normal force, or None.
+
+    ``relief``: per foot a second wrench (an impact's impulse over the step after it,
+    :func:`solve_impact`); a point then opens only where both pull.
+    """
     worst = None
     for i, (foot, force) in enumerate(zip(feet, forces, strict=True)):
+        spare = ({} if relief is None or relief[i] is None
+                 else point_normals(robot, kin, foot, relief[i]))
         for point, fn in point_normals(robot, kin, foot, force).items():
-            if fn < -FORCE_TOL and (worst is None or fn < worst[2]):
+            if (fn < -FORCE_TOL and spare.get(point, -math.inf) < -FORCE_TOL
+                    and (worst is None or fn < worst[2])):
                 worst = (i, point, fn)
     return worst
+
+
+def _outside_cone(wrench, mu: float, relief=None) -> bool:
+    """Whether a wrench's ``|f_x| <= mu f_z`` fails (with ``relief``: both wrenches')."""
+    return (abs(wrench[0]) > mu * wrench[1] + FORCE_TOL
+            and (relief is None or abs(relief[0]) > mu * relief[1] + FORCE_TOL))
 
 
 def _friction_change(robot, kin, feet, forces, v_plus, mu, slipped):
@@ -513,7 +529,7 @@ on it under contact forces (``touching`` of :func:`solve_step`)."""
 
 
 def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
-                  free=None):
+                  free=None, relief=None):
     """The contacts on a subset of ``candidates`` that meets the contact conditions.
 
     The rigid-contact complementarity, by enumeration (at most 4 points: 16 subsets):
@@ -534,6 +550,10 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
         mu: friction coefficient.
         free: the sides whose friction is checked and that may slide (default: both);
             an impact keeps the feet that were on the ground sticking (eq. (3)).
+        relief: feet -> per foot a second wrench (or None) that also admits a held
+            point or a sticking foot (:func:`solve_impact`: the impulse over the
+            impact and the step after it); a point is then released only where both
+            pull, a foot slides only where both leave the cone.
 
     Returns:
         (the feet held, solve's result for them).
@@ -545,16 +565,19 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
             released = set(candidates) - set(subset)
             trial = _feet_of(robot, kin, by_side, set(subset))
             result = solve(trial)
-            if _admissible(robot, kin, trial, result, released, mu, free):
+            spare = None if relief is None else relief(trial)
+            if _admissible(robot, kin, trial, result, released, mu, free, spare):
                 return trial, result
-            trial = _sliding_where_needed(robot, kin, trial, result, mu, free)
+            trial = _sliding_where_needed(robot, kin, trial, result, mu, free, spare)
             if trial is not None:
                 result = solve(trial)
-                if _admissible(robot, kin, trial, result, released, mu, free):
+                spare = None if relief is None else relief(trial)
+                if _admissible(robot, kin, trial, result, released, mu, free, spare):
                     return trial, result
     trial = list(feet)
     result = solve(trial)
-    while (worst := _opening(robot, kin, trial, result[1])) is not None:
+    while (worst := _opening(robot, kin, trial, result[1],
+                             None if relief is None else relief(trial))) is not None:
         i, point, _ = worst
         new = close_foot(robot, kin, trial[i].side, trial[i].points - {point})
         trial[i:i + 1] = [] if new is None else [new]
@@ -562,14 +585,18 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
     return trial, result
 
 
-def _admissible(robot, kin, feet, result, released, mu, free=None) -> bool:
-    """Forces push, sticking forces lie in the cone (sides ``free``), released points rise."""
+def _admissible(robot, kin, feet, result, released, mu, free=None, relief=None) -> bool:
+    """Forces push, sticking forces lie in the cone (sides ``free``), released points rise.
+
+    ``relief``: per foot a second wrench admitting a point or a cone where the first
+    fails (:func:`choose_points`).
+    """
     v_plus, forces = result
-    if _opening(robot, kin, feet, forces) is not None:
+    if _opening(robot, kin, feet, forces, relief) is not None:
         return False
-    if any(not f.slide and abs(w[0]) > mu * w[1] + FORCE_TOL
-           and (free is None or f.side in free)
-           for f, w in zip(feet, forces, strict=True)):
+    if any(not f.slide and (free is None or f.side in free)
+           and _outside_cone(w, mu, None if relief is None else relief[k])
+           for k, (f, w) in enumerate(zip(feet, forces, strict=True))):
         return False
     return _released_rise(robot, kin, released, v_plus)
 
@@ -586,13 +613,17 @@ def slide_direction(robot, kin: Kinematics, foot: FootContact, force) -> int:
     return int(np.sign(force[0])) or 1
 
 
-def _sliding_where_needed(robot, kin, feet, result, mu, free=None):
-    """``feet`` (of sides ``free``) that pull or leave the cone made sliding; None if none."""
+def _sliding_where_needed(robot, kin, feet, result, mu, free=None, relief=None):
+    """``feet`` (of sides ``free``) that pull or leave the cone made sliding; None if none.
+
+    ``relief``: per foot a second wrench; a foot is made sliding only where both fail.
+    """
     out, changed = [], False
-    for f, w in zip(feet, result[1], strict=True):
+    for k, (f, w) in enumerate(zip(feet, result[1], strict=True)):
+        spare = None if relief is None else relief[k]
         bad = (free is None or f.side in free) and (
-            min(point_normals(robot, kin, f, w).values()) < -FORCE_TOL
-            or abs(w[0]) > mu * w[1] + FORCE_TOL)
+            _opening(robot, kin, [f], [w], None if spare is None else [spare]) is not None
+            or _outside_cone(w, mu, spare))
         if bad and not f.slide:
             f = replace(f, slide=slide_direction(robot, kin, f, w))
             changed = True
@@ -639,8 +670,8 @@ class ImpactSolution:
     events: list
 
 
-def solve_impact(robot, kin: Kinematics, feet, mu: float,
-                 candidates=None) -> ImpactSolution:
+def solve_impact(robot, kin: Kinematics, feet, mu: float, candidates=None,
+                 step=None) -> ImpactSolution:
     r"""The impact map (eq. (3)) at ``kin``'s state, the contacts chosen by complementarity.
 
     .. math::
@@ -651,20 +682,54 @@ def solve_impact(robot, kin: Kinematics, feet, mu: float,
 
     The contacts after it are the largest subset of ``candidates`` (default: the points
     of ``feet``) whose normal impulses are >= 0 and whose released points do not sink
-    (:func:`choose_points`). A landing foot whose sticking impulse would leave the
-    friction cone (or pull) slides; the feet already on the ground stick, a ``slip``
-    event reporting an impulse of theirs outside the cone.
+    (:func:`choose_points`). Without ``step`` (a push): a landing foot whose sticking
+    impulse would leave the friction cone (or pull) slides; the feet already on the
+    ground stick, a ``slip`` event reporting an impulse of theirs outside the cone.
+
+    With ``step = (tau, h)``, the torques held over a step of length h [s] after the
+    impact (a touch-down), the forces of that step count too: the impulse over the
+    impact and the step, ``Lambda = i + h lambda``, is one KKT solve from v- (the
+    impact inside the step, as in Moreau's time-stepping). Where a foot's Lambda lies
+    in its friction cone, a point of it is held where i or Lambda pushes, and the foot
+    sticks: an impact releases a loaded point only if its pull exceeds the point's load
+    over the step. A foot whose Lambda leaves the cone would have to slide to stay: the
+    rigid impact's impulses decide for it, as without ``step``. The feet on the ground
+    keep their friction state through the impact (a sticking one sticks, eq. (3); a
+    sliding one slides, its impulse ``s mu i_n``), a ``slip`` event reporting a
+    sticking one whose i leaves the cone (and Lambda, where it is used). Where the
+    impulses dominate the forces (a hard landing) this is the rigid impact's own
+    choice; at a nearly impactless landing (1e-3 N.s on a point carrying 100 N, 0.1
+    N.s over a 1 ms step) an impulse that would pull a loaded foot off the ground for
+    microseconds no longer does.
     """
-    feet = [replace(f, slide=0) for f in feet]
+    landing = {side for side, point in set(candidates or ()) - _points(feet)}
+    relief = None
+    if step is None:
+        feet = [replace(f, slide=0) for f in feet]
+    else:
+        relief = functools.partial(_impulses_over_step, robot, kin, *step, mu)
     candidates = _points(feet) if candidates is None else set(candidates)
-    landing = {side for side, point in candidates - _points(feet)}
     feet, (v_plus, impulses) = choose_points(
         robot, kin, feet, candidates, lambda fs: _impact_kkt(robot, kin, fs, mu), mu,
-        free=landing)
+        free=landing, relief=relief)
+    over_step = [None] * len(feet) if relief is None else relief(feet)
     events = [("liftoff", side, point) for side, point in sorted(candidates - _points(feet))]
-    events += [("slip", f.side, f.kind) for f, imp in zip(feet, impulses, strict=True)
-               if f.slide or abs(imp[0]) > mu * imp[1] + FORCE_TOL]
+    events += [("slip", f.side, f.kind)
+               for f, imp, spare in zip(feet, impulses, over_step, strict=True)
+               if (f.slide and f.side in landing)
+               or (not f.slide and _outside_cone(imp, mu, spare))]
     return ImpactSolution(v_plus, feet, impulses, events)
+
+
+def _impulses_over_step(robot, kin: Kinematics, tau, h: float, mu: float, feet) -> list:
+    """Per foot ``Lambda / h`` of an impact and the step of length h after it, or None.
+
+    One KKT solve: the step from the velocity before the impact holding ``feet``, its
+    impulse Lambda the impact's and the step's forces' together (:func:`solve_impact`).
+    None for a foot whose Lambda leaves the friction cone (it would not stick).
+    """
+    return [None if _outside_cone(w, mu) else w
+            for w in _solve_kkt(robot, kin, feet, tau, h, mu)[1]]
 
 
 def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]:

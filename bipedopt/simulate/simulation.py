@@ -33,6 +33,7 @@ from bipedopt.simulate.contact import (
     IMPACT_SPEED,
     POINTS,
     TOUCH_TOL,
+    VELOCITY_TOL,
     close_foot,
     heights,
     kinematics,
@@ -434,7 +435,7 @@ class _Walk:
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
             self._before_touchdown(kin, sol, tau, h)
-            self._impact()
+            self._impact(tau)
             remaining -= h
 
     def _step(self, kin, tau, h: float, last: bool):
@@ -532,13 +533,18 @@ class _Walk:
             q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
-    def _impact(self) -> None:
+    def _impact(self, tau) -> None:
         """Close the points that hit the ground and apply the impact (KKT impulse form).
+
+        Its contacts are chosen over the impact and one control period after it under
+        the tick's torques ``tau`` (:func:`~bipedopt.simulate.contact.solve_impact`): a
+        loaded contact is released only where the impulse's pull exceeds its load.
 
         A point at the ground that approaches it no faster than
         :data:`~bipedopt.simulate.contact.IMPACT_SPEED` (one that rises, or comes to rest
         on it) is no impact: the next step holds it if its force pushes (``touching`` of
-        :func:`~bipedopt.simulate.contact.solve_step`).
+        :func:`~bipedopt.simulate.contact.solve_step`), or the impact of another point
+        closes it with that one where the impulses make it approach (:meth:`_impact_map`).
         """
         robot = self.robot
         kin = kinematics(robot, self.data, self.q, self.v, self.world.ground)
@@ -552,14 +558,39 @@ class _Walk:
             self.events.append(Event(self.t, "touchdown", side, point))
             if self.tracker.touchdown(side, point, x, self.t):
                 self.events.append(Event(self.t, "step", side, point))
-        held = {(f.side, p) for f in self.feet for p in f.points}
-        imp = solve_impact(robot, kin, self.feet, self.mu, held | set(new))
+        imp, resting = self._impact_map(kin, new, tau)
         self.v, self.feet = imp.v_plus, imp.feet
         self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
         self.events.append(Event(self.t, "impact", impulse={
             f.side: wrenches[f.side] for f in imp.feet}))
-        self._note(imp.events)
+        after = {(f.side, p) for f in imp.feet for p in f.points}
+        self._note([e for e in imp.events if e[0] != "liftoff" or e[1:] not in resting]
+                   + [("touchdown", *p) for p in sorted(resting & after)])
+
+    def _impact_map(self, kin, new, tau):
+        """The impact of the points ``new``, and the open points at the ground it closes.
+
+        An open point at the ground that the impulses make approach it (the other end of
+        a landing sole) joins the impact's candidates, and the map is solved again:
+        otherwise it would hit the ground at the same instant, an impact of its own that
+        leaves the first point approaching in turn.
+        """
+        z, Jz = point_heights(self.robot, kin)
+        at_ground = [k for k in np.flatnonzero(self._open(self.feet))
+                     if z[k] <= TOUCH_TOL and POINTS[k] not in new]
+        candidates = {(f.side, p) for f in self.feet for p in f.points} | set(new)
+        resting = set()
+        for _ in range(len(POINTS)):
+            imp = solve_impact(self.robot, kin, self.feet, self.mu, candidates,
+                               step=(tau, self.dt))
+            sinking = {POINTS[k] for k in at_ground if POINTS[k] not in resting
+                       and Jz[k] @ imp.v_plus < -VELOCITY_TOL}
+            if not sinking:
+                break
+            resting |= sinking
+            candidates |= sinking
+        return imp, resting
 
     def _note(self, events) -> None:
         for kind, side, point in events:

@@ -173,6 +173,37 @@ def test_held_contact_ends_a_step_at_rest(flat_foot):
     assert np.abs(end).max() < 1e-5
 
 
+def test_cut_step_applies_the_forces_of_the_control_period(flat_foot):
+    """A step cut short by a touch-down removes a held contact's velocity at the control rate.
+
+    In single support at the plan's state with the stance sole moving at 1 mm/s (the
+    size of a held contact's O(h^2) end velocity on a rolling toe), steps of 1 ms and
+    0.3 ms with ``period`` = 1 ms both apply the contact forces of Pinocchio's KKT
+    contact dynamics with ``G a + Gdot v = -G v / dt`` (``pin.forwardDynamics``,
+    1e-6 relative). Removing the velocity within the step instead (``period`` None)
+    makes the 0.3 ms step's forces differ by more than 5 N.
+    """
+    robot, dt = flat_foot.robot, 1e-3
+    samples = flat_foot.motion.samples(200, flat_foot.distribution)
+    single = np.flatnonzero(samples["foot_wrench"]["right"][:, 1] == 0.0)
+    k = single[len(single) // 2]
+    q, v, tau = samples["q"][k], samples["v"][k], samples["tau"][k]
+    data = robot.model.createData()
+    stance = close_foot(robot, kinematics(robot, data, q, v), "left", {"heel", "toe"})
+    J, _ = _sole_rows(robot, data, q, v, stance)
+    v = v + np.linalg.pinv(J) @ np.array([1e-3, 0.0, 0.0])  # the sole sliding 1 mm/s
+    J, drift = _sole_rows(robot, data, q, v, stance)
+    pin.forwardDynamics(robot.model, data, q, v, robot.S.T @ tau, J, drift + J @ v / dt, 0.0)
+    reference = data.lambda_c.copy()
+    kin = kinematics(robot, data, q, v)
+    for h in (dt, 0.3 * dt):
+        step = solve_step(robot, kin, [stance], tau, h, robot.friction, period=dt)
+        assert [f.kind for f in step.feet] == ["flat"] and not step.events
+        assert np.abs(step.forces[0] - reference).max() < 1e-6 * np.abs(reference).max()
+    within = solve_step(robot, kin, [stance], tau, 0.3 * dt, robot.friction)
+    assert np.abs(within.forces[0] - reference).max() > 5.0
+
+
 def test_impact_leaves_zero_contact_velocity(flat_foot):
     """A landing that hits the ground: the held contacts stop; the map is eq. (3)'s."""
     robot = flat_foot.robot

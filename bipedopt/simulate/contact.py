@@ -23,7 +23,13 @@ the held points' velocity at the step's end, ``G(q^+) v^+``, is O(h^2) instead o
 ``h Gdot v`` (about 1 mm/s at walking speeds), and the contact acceleration
 ``G a + Gdot v`` is zero, as the controller's contact constraint (eq. (2)) asks. A held
 point left moving at ``h Gdot v`` would need a pulling force in the next step to stop
-it, or be released by the next impact as rising. For a sticking contact
+it, or be released by the next impact as rising. The O(h^2) remainder (up to 1 mm/s
+on a toe the foot rolls about) is what a held point has at the next step's start: it
+is removed at the control rate, ``G v+ = -h Gdot v + (1 - h / dt) G v``
+(:func:`_held_target`), so that a step cut short by a touch-down applies the forces the
+controller planned for its rows ``G a + Gdot v = -G v / dt`` rather than the force of
+stopping it within the cut step (``G v / h``: newtons over a fraction of a millisecond,
+kilonewtons over microseconds). For a sticking contact
 ``G = J_c`` and ``B = J_c^T``; for a sliding one ``G`` is the contact's rows without the
 tangential one and its tangential force is ``s mu f_z`` (``B = J_n^T + s mu J_t^T e_z^T``).
 After the step, q+ is projected back onto the held contacts (:func:`project`), which the
@@ -320,11 +326,37 @@ class StepSolution:
     events: list = field(default_factory=list)
 
 
-def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float):
-    """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held."""
+def _solve_kkt(robot, kin: Kinematics, feet, tau, h: float, mu: float,
+               period: float | None = None):
+    """v+ and the feet's wrenches of one step of length h with contacts ``feet`` held.
+
+    ``period``: the control period [s] over which a held contact's velocity is removed
+    (:func:`solve_step`); None: over the step.
+    """
     rhs_v = kin.M @ kin.v + h * (robot.S.T @ tau - kin.nle)
-    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, mu, -h * held_drift(robot, kin, feet))
+    v_plus, impulses = _contact_kkt(robot, kin, feet, rhs_v, mu,
+                                    _held_target(robot, kin, feet, h, period))
     return v_plus, [i / h for i in impulses]
+
+
+def _held_target(robot, kin: Kinematics, feet, h: float, period: float | None):
+    r"""The held rows' velocity at the end of a step of length h: ``G v+`` [m/s, rad/s].
+
+    .. math::
+
+        G v^+ = -h \dot G v + (1 - h / T) G v
+
+    The contact acceleration ``G a + Gdot v = -G v / T`` of the controller's rows
+    (:mod:`bipedopt.simulate.controller`), T the control period: the velocity a held
+    contact has at the step's start (the O(h^2) end velocity of the step before) is
+    removed at the control rate whatever the step's length, so a step cut short by a
+    touch-down applies the forces the controller planned. ``period`` None (or h = T):
+    ``G v+ = -h Gdot v``, all of it removed in this step.
+    """
+    target = -h * held_drift(robot, kin, feet)
+    if period is None or h == period or not feet:
+        return target
+    return target + (1.0 - h / period) * held_velocity(robot, kin, feet)
 
 
 def foot_drift(robot, kin: Kinematics, foot: FootContact) -> np.ndarray:
@@ -340,16 +372,30 @@ def held_drift(robot, kin: Kinematics, feet) -> np.ndarray:
     return np.concatenate([foot_drift(robot, kin, f)[1 if f.slide else 0:] for f in feet])
 
 
-def step_velocity_line(robot, kin: Kinematics, feet, tau, h: float, mu: float):
+def held_velocity(robot, kin: Kinematics, feet) -> np.ndarray:
+    """``G v`` of the held rows of ``feet`` at ``kin``'s state (a sliding foot: normal rows)."""
+    return np.concatenate([foot_rows(robot, kin, f)[0][1 if f.slide else 0:] @ kin.v
+                           for f in feet])
+
+
+def step_velocity_line(robot, kin: Kinematics, feet, tau, h: float, mu: float,
+                       period: float | None = None):
     """(v0, v1): the end velocity of a step of length theta h with ``feet`` held is v0 + theta v1.
 
-    The step's right side ``(M v + theta h (S^T Gamma - n), -theta h Jdot v)`` is affine
-    in theta and its KKT matrix does not depend on theta: two solves give the velocity at
-    every fraction (the bisection of a touch-down evaluates some forty).
+    The step's right side ``(M v + theta h (S^T Gamma - n), -theta h Jdot v + (1 -
+    theta h / T) G v)`` (:func:`_held_target`, T = ``period``) is affine in theta and its
+    KKT matrix does not depend on theta: two solves give the velocity at every fraction
+    (the bisection of a touch-down evaluates some forty).
     """
-    v0, _ = _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
+    if period is None or not feet:
+        v0, _ = _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
+        v1, _ = _contact_kkt(robot, kin, feet, h * (robot.S.T @ tau - kin.nle), mu,
+                             -h * held_drift(robot, kin, feet))
+        return v0, v1
+    Gv = held_velocity(robot, kin, feet)
+    v0, _ = _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu, Gv)
     v1, _ = _contact_kkt(robot, kin, feet, h * (robot.S.T @ tau - kin.nle), mu,
-                         -h * held_drift(robot, kin, feet))
+                         -h * held_drift(robot, kin, feet) - (h / period) * Gv)
     return v0, v1
 
 
@@ -477,8 +523,11 @@ def _friction_change(robot, kin, feet, forces, v_plus, mu, slipped):
 
 
 def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
-               touching=()) -> StepSolution:
+               touching=(), period: float | None = None) -> StepSolution:
     """One time step of length h [s] from ``kin``'s state under torque ``tau`` (held).
+
+    ``period``: the control period [s]; a held contact's velocity is removed at its rate
+    (:func:`_held_target`). None: within the step.
 
     Where a normal force would be negative, or points off the ground rest on it
     (``touching``: at the ground without approaching velocity), the points held are
@@ -490,7 +539,7 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
     feet, events, slipped = list(feet), [], set()
 
     def solve(fs):
-        return _solve_kkt(robot, kin, fs, tau, h, mu)
+        return _solve_kkt(robot, kin, fs, tau, h, mu, period)
 
     v_plus, forces = solve(feet)
     for _ in range(MAX_ACTIVE_SET):

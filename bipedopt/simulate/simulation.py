@@ -444,16 +444,17 @@ class _Walk:
         Points at the ground that do not approach it are held as contacts at rest
         (``touching``); in the last segment a tick allows, so is every crossing point.
         """
-        sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
+        sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu, period=self.dt)
         crossing = self._crossing(kin, sol, h)
         resting = self._resting(kin, crossing)
         if resting:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
-                             touching=[POINTS[i] for i in resting])
+                             touching=[POINTS[i] for i in resting], period=self.dt)
             crossing = [i for i in self._crossing(kin, sol, h) if i not in resting]
         if crossing and last:
             sol = solve_step(self.robot, kin, self.feet, tau, h, self.mu,
-                             touching=[POINTS[i] for i in crossing + resting])
+                             touching=[POINTS[i] for i in crossing + resting],
+                             period=self.dt)
             crossing = []
         return sol, crossing
 
@@ -463,7 +464,7 @@ class _Walk:
         Shorter than :data:`MIN_SEGMENT`, the state only drifts there at its velocity.
         """
         if h >= MIN_SEGMENT:
-            part = solve_step(self.robot, kin, self.feet, tau, h, self.mu)
+            part = solve_step(self.robot, kin, self.feet, tau, h, self.mu, period=self.dt)
             self._note(part.events)
             self._segment(kin, part.feet, part.forces, part.v_plus, tau, h)
         else:  # (the step's contacts, and so its events, are taken)
@@ -508,7 +509,7 @@ class _Walk:
         to 1e-12).
         """
         lo, hi = 0.0, 1.0
-        line = step_velocity_line(self.robot, kin, sol.feet, tau, h, self.mu)
+        line = step_velocity_line(self.robot, kin, sol.feet, tau, h, self.mu, self.dt)
         if self._lowest(h, line, crossing, 0.0) <= TOUCH_TOL:
             return 0.0
         while hi - lo > 1e-12:

@@ -108,3 +108,22 @@ def test_a_smaller_start_count_is_read_off_the_optima_of_the_first_starts():
     assert bench.derived_answer(sol, 16)["cost"] == 90.0
     one = bench.derived_answer(sol, 1)
     assert (one["status"], one["limit_scale"]) == ("infeasible", 1.2)
+
+
+def test_plan_torques_scale_with_the_masses_in_single_support():
+    """bench_plan_torques: single-support torques are unique and linear in the inertias.
+
+    With every link's mass and inertia times 1.1, eq. (1) in single support (the stance
+    wrench fixed by the base rows) gives exactly 1.1 times the torques (1e-9 relative);
+    the plan of heel-toe 0.9 m/s, whose three joints reach 0.99 of their limits, then
+    needs 1.09 of them.
+    """
+    import bipedopt
+
+    bench = _load("bench_plan_torques")
+    sol = bipedopt.load_solution(bench.DEFAULT[2])
+    nominal, heavier = bench.demand(sol, 1.0, 200), bench.demand(sol, 1.1, 200)
+    np.testing.assert_allclose(heavier.single_peak, 1.1 * nominal.single_peak, rtol=1e-9)
+    assert nominal.single_over == 0.0 and nominal.double_infeasible == 0
+    assert (heavier.single_peak > 1.08).sum() >= 3 and heavier.single_joints >= 3
+    assert heavier.double_infeasible > 0

@@ -131,8 +131,8 @@ def test_qp_walks_the_heel_toe_gait(heel_toe_walk):
 @pytest.mark.parametrize("gait", [
     "flat-foot",
     pytest.param("heel-toe", marks=pytest.mark.xfail(
-        strict=True, reason="heel-toe 0.9 m/s: the joints lag the plan by about 0.025 rad "
-        "while the torques saturate (2 steps)")),
+        strict=True, reason="heel-toe 0.9 m/s: 0.025 rad in the double support after a heel "
+        "landing 9 ms (of phase) behind the plan's tangential one (2 steps)")),
 ])
 def test_qp_tracks_within_0_02_rad_after_the_first_step(gait, walk, heel_toe_walk):
     """The issue's bound: joint tracking error below 0.02 rad once a step is walked."""

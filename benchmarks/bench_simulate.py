@@ -1,7 +1,7 @@
 """Forward simulation: steps walked, tracking error and real-time factor per gait and controller.
 
 Run:  python benchmarks/bench_simulate.py [--steps 20] [--dt 0.001]
-          [--controller qp open-loop] [--mass-scale 1.0] [--hip-offset 0 1e-12 -1e-12]
+          [--controller qp open-loop] [--mass-scale 1.0] [--ensemble 1e-12]
           [SOL.npz ...]
 
 Default solutions: the optimal gaits at 0.5 m/s of the shipped atlas (flat-foot and
@@ -9,9 +9,9 @@ heel-toe) and docs/data/heel_toe_0.9.npz. Per solution, controller and initial h
 offset it prints the steps walked, whether and why the robot fell, the max joint
 tracking error after the first step, the peak torque use, the slip and impact events
 and the real-time factor (simulated seconds per wall-clock second at 1/dt control; the
-issue's goal is >= 1). ``--hip-offset``: the runs of an ensemble, the initial hip x moved
-by each offset [m] (the simulation is not bit-reproducible: an offset of 1e-12 m shows
-how far its outcome moves).
+issue's goal is >= 1). ``--ensemble DX``: three runs each, the initial hip x moved by 0,
++DX and -DX [m] (the simulation is not bit-reproducible: moving it by 1e-12 m shows how
+far its outcome moves).
 """
 
 from __future__ import annotations
@@ -68,14 +68,15 @@ def main() -> None:
     parser.add_argument("--controller", nargs="+", default=["qp", "open-loop"])
     parser.add_argument("--mass-scale", type=float, default=1.0,
                         help="every link's mass and inertia scaled (model mismatch)")
-    parser.add_argument("--hip-offset", type=float, nargs="+", default=[0.0],
-                        help="initial hip x offsets [m], one run each")
+    parser.add_argument("--ensemble", type=float, default=0.0, metavar="DX",
+                        help="three runs, the initial hip x moved by 0, +DX, -DX [m]")
     args = parser.parse_args()
+    offsets = [0.0, args.ensemble, -args.ensemble] if args.ensemble else [0.0]
     print(f"{'gait':<10} {'v':>4} {'control':<9} {'hip dx':>7} {'steps':>7} {'err[rad]':>8}"
           f" {'tau':>5} {'slips':>5} {'impacts':>7} {'RTF':>6}  outcome")
     for path in args.solutions:
         for controller in args.controller:
-            for offset in args.hip_offset:
+            for offset in offsets:
                 print(run(path, args.steps, args.dt, controller, args.mass_scale, offset),
                       flush=True)
 

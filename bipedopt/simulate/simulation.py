@@ -559,18 +559,18 @@ class _Walk:
             self.events.append(Event(self.t, "touchdown", side, point))
             if self.tracker.touchdown(side, point, x, self.t):
                 self.events.append(Event(self.t, "step", side, point))
-        imp, resting = self._impact_map(kin, new, tau)
+        imp, joined = self._impact_map(kin, new, tau)
         self.v, self.feet = imp.v_plus, imp.feet
         self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
         self.events.append(Event(self.t, "impact", impulse={
             f.side: wrenches[f.side] for f in imp.feet}))
         after = {(f.side, p) for f in imp.feet for p in f.points}
-        self._note([e for e in imp.events if e[0] != "liftoff" or e[1:] not in resting]
-                   + [("touchdown", *p) for p in sorted(resting & after)])
+        self._note([e for e in imp.events if e[0] != "liftoff" or e[1:] not in joined]
+                   + [("touchdown", *p) for p in sorted(joined & after)])
 
     def _impact_map(self, kin, new, tau):
-        """The impact of the points ``new``, and the open points at the ground it closes.
+        """The impact of the points ``new``, and the open points at the ground that joined it.
 
         An open point at the ground that the impulses make approach it (the other end of
         a landing sole) joins the impact's candidates, and the map is solved again:
@@ -581,17 +581,17 @@ class _Walk:
         at_ground = [k for k in np.flatnonzero(self._open(self.feet))
                      if z[k] <= TOUCH_TOL and POINTS[k] not in new]
         candidates = {(f.side, p) for f in self.feet for p in f.points} | set(new)
-        resting = set()
+        joined = set()
         for _ in range(len(POINTS)):
             imp = solve_impact(self.robot, kin, self.feet, self.mu, candidates,
                                step=(tau, self.dt))
-            sinking = {POINTS[k] for k in at_ground if POINTS[k] not in resting
+            sinking = {POINTS[k] for k in at_ground if POINTS[k] not in joined
                        and Jz[k] @ imp.v_plus < -VELOCITY_TOL}
             if not sinking:
                 break
-            resting |= sinking
+            joined |= sinking
             candidates |= sinking
-        return imp, resting
+        return imp, joined
 
     def _note(self, events) -> None:
         for kind, side, point in events:

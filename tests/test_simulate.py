@@ -131,8 +131,8 @@ def test_qp_walks_the_heel_toe_gait(heel_toe_walk):
 @pytest.mark.parametrize("gait", [
     "flat-foot",
     pytest.param("heel-toe", marks=pytest.mark.xfail(
-        strict=True, reason="heel-toe 0.9 m/s: the joints lag the plan by about 0.025 rad "
-        "while the torques saturate (2 steps)")),
+        strict=True, reason="heel-toe 0.9 m/s: 0.025 rad in the double support after a heel "
+        "landing 9 ms (of phase) behind the plan's tangential one (2 steps)")),
 ])
 def test_qp_tracks_within_0_02_rad_after_the_first_step(gait, walk, heel_toe_walk):
     """The issue's bound: joint tracking error below 0.02 rad once a step is walked."""
@@ -173,6 +173,37 @@ def test_held_contact_ends_a_step_at_rest(flat_foot):
     assert np.abs(end).max() < 1e-5
 
 
+def test_cut_step_applies_the_forces_of_the_control_period(flat_foot):
+    """A step cut short by a touch-down removes a held contact's velocity at the control rate.
+
+    In single support at the plan's state with the stance sole moving at 1 mm/s (the
+    size of a held contact's O(h^2) end velocity on a rolling toe), steps of 1 ms and
+    0.3 ms with ``period`` = 1 ms both apply the contact forces of Pinocchio's KKT
+    contact dynamics with ``G a + Gdot v = -G v / dt`` (``pin.forwardDynamics``,
+    1e-6 relative). Removing the velocity within the step instead (``period`` None)
+    makes the 0.3 ms step's forces differ by more than 5 N.
+    """
+    robot, dt = flat_foot.robot, 1e-3
+    samples = flat_foot.motion.samples(200, flat_foot.distribution)
+    single = np.flatnonzero(samples["foot_wrench"]["right"][:, 1] == 0.0)
+    k = single[len(single) // 2]
+    q, v, tau = samples["q"][k], samples["v"][k], samples["tau"][k]
+    data = robot.model.createData()
+    stance = close_foot(robot, kinematics(robot, data, q, v), "left", {"heel", "toe"})
+    J, _ = _sole_rows(robot, data, q, v, stance)
+    v = v + np.linalg.pinv(J) @ np.array([1e-3, 0.0, 0.0])  # the sole sliding 1 mm/s
+    J, drift = _sole_rows(robot, data, q, v, stance)
+    pin.forwardDynamics(robot.model, data, q, v, robot.S.T @ tau, J, drift + J @ v / dt, 0.0)
+    reference = data.lambda_c.copy()
+    kin = kinematics(robot, data, q, v)
+    for h in (dt, 0.3 * dt):
+        step = solve_step(robot, kin, [stance], tau, h, robot.friction, period=dt)
+        assert [f.kind for f in step.feet] == ["flat"] and not step.events
+        assert np.abs(step.forces[0] - reference).max() < 1e-6 * np.abs(reference).max()
+    within = solve_step(robot, kin, [stance], tau, 0.3 * dt, robot.friction)
+    assert np.abs(within.forces[0] - reference).max() > 5.0
+
+
 def test_impact_leaves_zero_contact_velocity(flat_foot):
     """A landing that hits the ground: the held contacts stop; the map is eq. (3)'s."""
     robot = flat_foot.robot
@@ -191,6 +222,113 @@ def test_impact_leaves_zero_contact_velocity(flat_foot):
     reference = plan_impact(robot, q, v_minus, held)
     assert np.abs(reference.v_plus - out.v_plus).max() < 1e-9
     assert reference.energy_loss > 0.0
+
+
+def _point_loads(robot, q, wrench: dict, closed) -> dict:
+    """Normal force [N] of each closed point of POINTS from the feet's sole wrenches.
+
+    A foot on one point carries its f_z there; a flat foot's (f_z, m_y) at the sole
+    splits between heel and toe by the lever arms along x (statics).
+    """
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    out = {}
+    for side in SIDES:
+        down = [p for (s, p), c in zip(POINTS, closed, strict=True) if s == side and c]
+        _, fz, my = wrench[side]
+        if len(down) == 1:
+            out[side, down[0]] = fz
+        elif len(down) == 2:
+            x = {p: data.oMf[robot.frame_ids[side][p]].translation[0]
+                 for p in ("sole", "heel", "toe")}
+            r_h, r_t = x["heel"] - x["sole"], x["toe"] - x["sole"]
+            heel = (my + r_t * fz) / (r_t - r_h)  # -r_h f_h - r_t f_t = m_y
+            out[side, "heel"], out[side, "toe"] = heel, fz - heel
+    return out
+
+
+def test_impacts_release_no_loaded_point(walk, flat_foot):
+    """No point that carried more than 5 N just before an impact is lifted off by it.
+
+    The walk's landings are nearly impactless (impulses of 1e-3 N.s): a loaded contact
+    must not be released by them. Each liftoff event at the time of an impact within a
+    control tick (the torques the same before and after it) is checked against the
+    point's load in the segment that ends there, its sole wrench split between its
+    points by statics.
+    """
+    robot = flat_foot.robot
+    end = walk.t + walk.h
+    impacts = {e.time for e in walk.events_of("impact")
+               if abs(e.time / walk.dt - round(e.time / walk.dt)) > 1e-6}
+    assert len(impacts) >= 3
+    for e in walk.events_of("liftoff"):
+        if e.time not in impacts:
+            continue
+        # the segment that ends at the impact (or a drift shorter than 1 us before it)
+        i = int(np.flatnonzero(end <= e.time + 1e-12)[-1])
+        assert e.time - end[i] < 1e-6
+        wrench = {side: walk.wrench[side][i] for side in SIDES}
+        load = _point_loads(robot, walk.q[i], wrench, walk.closed[i]).get((e.side, e.point), 0.0)
+        assert load < 5.0, f"{e.side} {e.point} carrying {load:.1f} N released at {e.time:.7f} s"
+
+
+def _sole_rows(robot, data, q, v, foot):
+    """Pinocchio's (x, z[, pitch]) Jacobian rows and Jdot v of a contact (sole or point)."""
+    model = robot.model
+    frame = robot.frame_ids[foot.side]["sole" if foot.kind == "flat" else foot.kind]
+    rows = [0, 2, 4] if foot.kind == "flat" else [0, 2]
+    pin.computeJointJacobians(model, data, q)
+    pin.framesForwardKinematics(model, data, q)
+    J = pin.getFrameJacobian(model, data, frame, _LWA)[rows]
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+    return J, pin.getFrameClassicalAcceleration(model, data, frame, _LWA).vector[rows]
+
+
+@pytest.mark.parametrize("approach", [1e-4, 1e-3])
+def test_slow_landing_keeps_the_loaded_rear_contact(flat_foot, approach):
+    """A nearly impactless landing leaves the loaded rear foot on the ground, in its cone.
+
+    The plan's landing (flat-foot 0.5 m/s, t = T: the left foot flat under 535 N, the
+    right sole reaching the ground), the right sole approaching at ``approach`` [m/s].
+    The rigid impact alone would pull the left foot (its impulse -26 N.s per m/s of
+    approach) and release it; over the impact and the 1 ms step after it the foot's
+    load dominates, so it stays. Reference: Pinocchio's KKT contact dynamics
+    (``pin.forwardDynamics``) at the velocity after the impact, under the plan's
+    torques, with the contacts the step holds, gives the step's forces (1e-6 relative);
+    the left foot's pushes and lies inside its cone.
+    """
+    robot, h = flat_foot.robot, 1e-3
+    samples = flat_foot.motion.samples(200, flat_foot.distribution)
+    q, v, tau = samples["q"][-1], samples["v"][-1], samples["tau"][-1]
+    data = robot.model.createData()
+    kin = kinematics(robot, data, q, v)
+    rear = close_foot(robot, kin, "left", {"heel", "toe"})
+    landing = close_foot(robot, kin, "right", {"heel", "toe"})
+    J = np.vstack([_sole_rows(robot, data, q, v, f)[0] for f in (rear, landing)])
+    target = np.r_[0, 0, 0, 0, -approach, 0]  # the right sole straight down, the left at rest
+    v_minus = v + np.linalg.lstsq(J, target - J @ v, rcond=None)[0]
+    kin = kinematics(robot, data, q, v_minus)
+    rigid = solve_impact(robot, kin, [rear], robot.friction, set(POINTS))
+    assert {f.side for f in rigid.feet} == {"right"}  # (the impulses alone release it)
+
+    out = solve_impact(robot, kin, [rear], robot.friction, set(POINTS), step=(tau, h))
+    assert {f.side: (f.kind, f.slide) for f in out.feet} == {"left": ("flat", 0),
+                                                             "right": ("flat", 0)}
+    assert not [e for e in out.events if e[0] == "liftoff"]
+    J = np.vstack([_sole_rows(robot, data, q, out.v_plus, f)[0] for f in out.feet])
+    assert np.abs(J @ out.v_plus).max() < 1e-9
+    step = solve_step(robot, kinematics(robot, data, q, out.v_plus), out.feet, tau, h,
+                      robot.friction)
+    held = [f for f in step.feet if f.side == "left"]
+    assert [(f.kind, f.slide) for f in held] == [("flat", 0)]
+    rows = [_sole_rows(robot, data, q, out.v_plus, f) for f in step.feet]
+    J, drift = np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows])
+    pin.forwardDynamics(robot.model, data, q, out.v_plus, robot.S.T @ tau, J, drift, 0.0)
+    reference = data.lambda_c.copy()
+    forces = np.concatenate(step.forces)
+    assert np.abs(forces - reference).max() < 1e-6 * np.abs(reference).max()
+    fx, fz, _ = step.forces[step.feet.index(held[0])]
+    assert fz > 500.0 and abs(fx) <= robot.friction * fz
 
 
 def test_save_and_load_round_trip(walk, tmp_path):

@@ -791,8 +791,9 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
     _speed_range(at, step=0.01)
     at.add_argument("--jobs", type=_positive_int, default=2, help="worker processes")
     at.add_argument("--out", default=None, help="atlas folder (default: the package's)")
-    at.add_argument("--grid", type=float, default=0.05,
-                    help="keep the solutions at multiples of this speed [m/s]")
+    at.add_argument("--grid", type=float, default=None,
+                    help="keep only the solutions at multiples of this speed [m/s] "
+                    "(default: every speed the sweep solved)")
     at.add_argument("--sweep", default=None,
                     help="the sweep's CSV (its solutions beside it, in CSV.solutions/): "
                     "resumed or reused if it exists (default: a temporary file)")

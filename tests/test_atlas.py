@@ -51,6 +51,9 @@ def test_save_load_round_trip_keeps_each_entry(tmp_path, hydroid):
     atlas = Atlas.from_solutions(_entries() + _entries((0.4,), "flat-foot"))
     back = Atlas.load(atlas.save(tmp_path / "atlas"))
     assert back.robot == atlas.robot
+    # loading reads the index; a call loads only the entries it starts from
+    assert [s.speed for s in back.neighbours("heel-toe", 0.64, hydroid)] == [0.6, 0.7]
+    assert sorted(back.entries["heel-toe"].loaded) == [1, 2]
     for gait, sols in atlas.entries.items():
         assert [s.speed for s in back.entries[gait]] == [s.speed for s in sols]
         for a, b in zip(sols, back.entries[gait], strict=True):
@@ -84,18 +87,21 @@ def test_an_unreadable_shipped_atlas_is_a_warning_and_no_atlas(tmp_path, monkeyp
 
 @pytest.mark.slow
 def test_the_default_call_at_an_atlas_speed_gives_the_sweeps_answer():
-    """Heel-toe 0.9 m/s: each atlas start is solved on the NLP with its own added samples,
-    as the sweep solves a speed from a neighbour. The entry at 0.9 m/s is the docs sweep's
-    gait there; with its neighbour's samples added too, that gait is not where IPOPT
-    ends from it (another branch, 10 % costlier). So the default call gives the docs
-    sweep's record (status, cost within its 0.1 % relaxation tolerance)."""
+    """Heel-toe 0.83 m/s: the docs sweep reached its gait there from 0.82 m/s, whose branch
+    came by a jump from 0.85; a solve from the gaits at 0.80 or 0.85 m/s lands about 3 %
+    costlier. The shipped atlas holds every speed of the docs sweep, and the entry at the
+    speed is the call's only start: the default call gives the docs sweep's record
+    (status, cost within its 0.1 % relaxation tolerance)."""
     from pathlib import Path
 
     from bipedopt import optimize_gait
     from bipedopt.optimize.sweep import SweepResult
 
     sweep = SweepResult.load(Path(__file__).parents[1] / "docs/data/sweep_0.01.csv", "heel-toe")
-    record = next(p for p in sweep.points if abs(p.speed - 0.9) < 1e-9)
-    sol = optimize_gait(0.9, "heel-toe")
+    record = next(p for p in sweep.points if abs(p.speed - 0.83) < 1e-9)
+    assert record.start == pytest.approx(0.82)
+    sol = optimize_gait(0.83, "heel-toe")
     assert sol.status == record.status == "optimal"
+    assert sol.stats["starts"]["count"] == 1
+    assert sol.stats["starts"]["best"] == "atlas 0.830 m/s"
     assert sol.cost == pytest.approx(record.cost, rel=1e-3)

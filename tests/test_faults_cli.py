@@ -174,7 +174,7 @@ def test_sweep_says_what_it_solves_and_warns_without_out(monkeypatch, capsys):
                "(default: 1)"]),
     ("play", ["(default: 127.0.0.1)", "(default: 4)", "(default: 1.0)"]),
     ("verify", ["(default: 2000)"]), ("plot", ["(default: figures)", "(default: png)"]),
-    ("atlas", ["(default: 0.01)", "(default: 2)", "(default: 0.05)"]),
+    ("atlas", ["(default: 0.01)", "(default: 2)", "(default: every speed the sweep solved)"]),
     ("compile", ["(default: flat-foot heel-toe)"]),
 ])
 def test_help_shows_the_defaults(command, defaults, capsys):

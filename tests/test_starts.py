@@ -238,7 +238,7 @@ def test_two_starts_return_the_better_single_start_and_list_both():
 
 @pytest.mark.slow
 def test_a_start_ending_on_an_earlier_starts_optimum_takes_its_certified_solution(monkeypatch):
-    """Heel-toe 0.62 m/s from the atlas (its gaits at 0.6 and 0.65 m/s): both starts' cost
+    """Heel-toe 0.625 m/s from the atlas (its gaits at 0.62 and 0.63 m/s): both starts' cost
     stages end on one optimum. Solved in turn, the second takes the first's certified
     solution, so certification runs once; the answer is that of both starts run whole
     on an executor (status, cost, λ*) to the optimum tolerance."""
@@ -249,11 +249,11 @@ def test_a_start_ending_on_an_earlier_starts_optimum_takes_its_certified_solutio
     calls, real = [], solve_module.certify
     monkeypatch.setattr(solve_module, "certify",
                         lambda *a, **k: calls.append(1) or real(*a, **k))
-    sol = optimize_gait(0.62, "heel-toe")
+    sol = optimize_gait(0.625, "heel-toe")
     assert [len(o.found_by) for o in sol.optima] == [2] and len(calls) == 1
     calls.clear()
     with ThreadPoolExecutor(1) as pool:
-        whole = optimize_gait(0.62, "heel-toe", executor=pool)
+        whole = optimize_gait(0.625, "heel-toe", executor=pool)
     assert [len(o.found_by) for o in whole.optima] == [2] and len(calls) == 2
     assert sol.stats["starts"]["iterations"] < whole.stats["starts"]["iterations"]  # (no λ*)
     assert sol.status == whole.status == "optimal" and sol.report.passed

@@ -15,20 +15,20 @@ from __future__ import annotations
 import hashlib
 import json
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 from bipedopt.exceptions import BipedOptError, ParameterError
 from bipedopt.gait.catalog import get_gait
+from bipedopt.gait.transcription import Knots
 from bipedopt.solution import GaitSolution, load_solution
 
 BUILTIN = Path(__file__).resolve().parents[1] / "data" / "atlas"
 """Where the Hydroid's atlas ships."""
 REACH = 0.1
 """An entry starts a solve at most this far from its speed [m/s]."""
-GRID = 0.05
-"""The speed grid of the shipped atlas [m/s] (``bipedopt atlas --grid``), and the
-anchors a sweep solves each speed from (:mod:`bipedopt.optimize.sweep.relax`)."""
 SAMPLES = 60
 """Dense samples kept per entry (the entries are starts: their motion and multipliers count,
 not a fine picture of them)."""
@@ -111,15 +111,15 @@ class Atlas:
         """
         if robot_key(robot) != self.robot:
             return []
-        g = get_gait(gait)
-        fits = [s for s in self.entries.get(g.name, ())
-                if abs(s.speed - v) <= reach + 1e-9 and s.distribution == distribution
-                and (knots is None or s.knots == knots)]
-        below = [s for s in fits if s.speed <= v]
-        above = [s for s in fits if s.speed > v]
-        out = ([max(below, key=lambda s: s.speed)] if below else []) + \
-              ([min(above, key=lambda s: s.speed)] if above else [])
-        return out
+        sols = self.entries.get(get_gait(gait).name, ())
+        fits = [(i, e) for i, e in enumerate(map(_header_of(sols), range(len(sols))))
+                if abs(e.speed - v) <= reach + 1e-9 and e.distribution == distribution
+                and (knots is None or e.knots == knots)]
+        below = [ie for ie in fits if ie[1].speed <= v]
+        above = [ie for ie in fits if ie[1].speed > v]
+        near = ([max(below, key=lambda ie: ie[1].speed)] if below else []) + \
+               ([min(above, key=lambda ie: ie[1].speed)] if above else [])
+        return [sols[i] for i, _ in near]
 
     def save(self, directory) -> Path:
         """Write the atlas to ``directory`` (one ``.npz`` per entry, an index ``atlas.json``)."""
@@ -127,12 +127,13 @@ class Atlas:
         index = {"robot": self.robot, "entries": {}}
         for gait, sols in self.entries.items():
             (root / gait).mkdir(parents=True, exist_ok=True)
-            names = []
+            items = []
             for sol in sols:
                 name = f"{gait}/v{sol.speed:.3f}.npz"
                 sol.save(root / name)
-                names.append(name)
-            index["entries"][gait] = names
+                items.append({"file": name, **_header(sol)._asdict(),
+                              "knots": [sol.knots.ss, sol.knots.ds]})
+            index["entries"][gait] = items
         (root / "atlas.json").write_text(json.dumps(index, indent=1))
         return root
 
@@ -145,8 +146,7 @@ class Atlas:
             raise ParameterError("atlas", str(root), "a folder written by Atlas.save "
                                  "(with its atlas.json)")
         index = json.loads(index_path.read_text())
-        entries = {gait: tuple(load_solution(root / name) for name in names)
-                   for gait, names in index["entries"].items()}
+        entries = {gait: _Entries(root, items) for gait, items in index["entries"].items()}
         return cls(index["robot"], entries)
 
     @classmethod
@@ -175,6 +175,62 @@ def _load_builtin(cls) -> Atlas | None:
                       "start from the built-in guess (`bipedopt atlas` rebuilds it)",
                       RuntimeWarning, stacklevel=3)
         return None
+
+
+class _Header(NamedTuple):
+    """What chooses an entry as a start: read from the index, without loading the entry."""
+
+    speed: float
+    status: str
+    distribution: str
+    knots: Knots
+
+
+def _header(sol: GaitSolution) -> _Header:
+    return _Header(float(sol.speed), sol.status, sol.distribution, sol.knots)
+
+
+def _header_of(sols):
+    """The header of entry i of ``sols`` (an :class:`_Entries` reads its index)."""
+    if isinstance(sols, _Entries):
+        return sols.header
+    return lambda i: _header(sols[i])
+
+
+class _Entries(Sequence):
+    """The entries of one gait of a saved atlas, each loaded when it is first asked for.
+
+    An atlas holds a few hundred solutions and a call starts from one or two of them; the
+    index (:meth:`Atlas.save`) says which, so loading the atlas reads only the index.
+    """
+
+    def __init__(self, root: Path, items: list):
+        if not all(isinstance(item, dict) for item in items):
+            items = [_header_item(root, name) for name in items]  # (an index of names)
+        self.root, self.items = root, items
+        self.loaded: dict[int, GaitSolution] = {}
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return tuple(self[k] for k in range(*i.indices(len(self))))
+        i = range(len(self))[i]
+        if i not in self.loaded:
+            self.loaded[i] = load_solution(self.root / self.items[i]["file"])
+        return self.loaded[i]
+
+    def header(self, i: int) -> _Header:
+        item = self.items[i]
+        return _Header(float(item["speed"]), item["status"], item["distribution"],
+                       Knots(*item["knots"]))
+
+
+def _header_item(root: Path, name: str) -> dict:
+    """The index item of the entry in file ``name`` (an index that lists only names)."""
+    sol = load_solution(root / name)
+    return {"file": name, **_header(sol)._asdict(), "knots": [sol.knots.ss, sol.knots.ds]}
 
 
 def _rank(sol: GaitSolution | None) -> tuple:

@@ -5,13 +5,13 @@ basin holds its start. So the answer at a speed is the best of a few solves, eac
 single-start pipeline (:class:`~bipedopt.optimize.solve.GaitSolve`: cost, λ*,
 certification) from one start:
 
-* the atlas's neighbours (:mod:`bipedopt.optimize.atlas`): the certified gaits of a relaxed
-  sweep nearest below and above the speed, warm starts on the branch the sweep found --
-  the default on the Hydroid, whose atlas ships with the package, so that the default
-  call and the sweep give the same answer; each as the sweep solves a speed from a
-  neighbour (:func:`~bipedopt.optimize.solve.warm_options`, on the NLP with the samples
-  its certification added), and the sweep solves each speed from these entries too
-  (its anchors, :mod:`bipedopt.optimize.sweep.relax`);
+* the atlas's neighbours (:mod:`bipedopt.optimize.atlas`): the certified gait of a relaxed
+  sweep at the speed, or those nearest below and above it, warm starts on the branch the
+  sweep found -- the default on the Hydroid, whose atlas (every speed of the docs sweep)
+  ships with the package, so that the default call and the sweep give the same answer;
+  each as the sweep solves a speed from a neighbour
+  (:func:`~bipedopt.optimize.solve.warm_options`, on the NLP with the samples its
+  certification added);
 * the built-in starts asked for (``starts=k``, :mod:`bipedopt.optimize.starts`), cold, which
   span the gait's structural choices; with neither, the built-in guess alone.
 
@@ -60,6 +60,9 @@ from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
 SAME_OPTIMUM = 1e-4
 """Two end points are the same local optimum when their statuses agree and their costs
 and step lengths agree within this (relative)."""
+
+SAME_SPEED = 1e-9
+"""An atlas entry this close to the speed [m/s] is at the speed."""
 
 STATUS_RANK = {"optimal": 0, "infeasible": 1, "failed": 2}
 """Order of preference of the statuses (a certified gait first)."""
@@ -149,7 +152,10 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
 
     An atlas starts a solve of its own robot, gait, knots and distribution, with the
     default transcription (the atlas's gaits are of that NLP; any other transcription
-    option asks for another NLP), and only when no ``initial_guess`` is given.
+    option asks for another NLP), and only when no ``initial_guess`` is given. An entry
+    at ``v`` itself is the only start: it is the relaxed sweep's answer at ``v``, which
+    the sweep's fixed point holds at least as good (within 0.1 %) as a solve from each
+    of its neighbours; else the entries nearest below and above ``v``.
 
     Raises:
         ParameterError: ``atlas`` is not an Atlas, None or False.
@@ -165,8 +171,9 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
     problem = (options or SolveOptions()).problem
     if replace(problem, extra_samples=()) != ProblemOptions(distribution=problem.distribution):
         return []
-    return atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
+    near = atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
                             distribution)
+    return [s for s in near if abs(s.speed - v) <= SAME_SPEED] or near
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:

@@ -26,10 +26,9 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.atlas import GRID as ATLAS_GRID
 from bipedopt.optimize.solve import SolveOptions, check_speed, warm_options
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
-from bipedopt.optimize.sweep.relax import relax_to_fixed_point
+from bipedopt.optimize.sweep.relax import ANCHORS, relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
     Origin,
     SweepPoint,
@@ -579,7 +578,7 @@ def _check_sweep_arguments(chain_length, jobs, executor, anchors=None) -> None:
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
                  chain_length: int = CHAIN_LENGTH, jobs: int | None = None, solver=None,
-                 relax: bool = True, anchors: float | None = ATLAS_GRID) -> SweepResult:
+                 relax: bool = True, anchors: float | None = ANCHORS) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -619,11 +618,12 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             others (a bisection's cold restart can find a cheaper branch, or move the
             end), and the ends that move are bisected again, until nothing changes.
         anchors: the relaxation also solves each speed from the speeds of this coarser
-            grid [m/s] nearest below and above it (default: the atlas's,
-            :data:`bipedopt.optimize.atlas.GRID`): an atlas built from the sweep on this
-            grid starts the default :func:`bipedopt.optimize_gait` there, so that the
-            sweep's answer is at least as good as the default call's. None: next
-            neighbours only.
+            grid [m/s] nearest below and above it (default
+            :data:`~bipedopt.optimize.sweep.relax.ANCHORS`, 0.05): a jump over the speeds
+            between can land on a branch that steps to next neighbours miss, and an atlas
+            built from the sweep on this grid starts the default
+            :func:`bipedopt.optimize_gait` there, so that the sweep's answer is at least
+            as good as the default call's. None: next neighbours only.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)

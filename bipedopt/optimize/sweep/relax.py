@@ -61,6 +61,11 @@ from bipedopt.optimize.sweep.store import _Store
 RELAX_TOLERANCE = 1e-3
 """A relative cost change below this is no gain: it starts no walk and ends a round."""
 
+ANCHORS = 0.05
+"""The anchors' grid by default [m/s] (:func:`_anchors`): a solve from a speed up to this
+far away can land on a branch that steps of the list's own spacing do not reach, and it
+is the grid of the coarsest atlas the package builds (``bipedopt atlas --grid``)."""
+
 MAX_ROUNDS = 10
 """Rounds at most; a relaxation that has pairs due after them stops with a warning."""
 

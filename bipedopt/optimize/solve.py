@@ -242,8 +242,7 @@ def warm_options(options: SolveOptions | None) -> SolveOptions:
     transcription; from the built-in guess it is less reliable (it can end on a costlier
     local optimum), so cold solves keep the default transcription. Multipliers are
     carried between the two by row labels (the lifted rows start at 0). The sweep solves
-    every speed from a neighbour so and the default call each atlas entry, so that the
-    two solve one NLP from one start.
+    every speed from a neighbour so.
     """
     options = options or SolveOptions()
     return replace(options, problem=replace(options.problem, lift_dynamics=True))

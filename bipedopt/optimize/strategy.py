@@ -9,9 +9,8 @@ certification) from one start:
   sweep at the speed, or those nearest below and above it, warm starts on the branch the
   sweep found -- the default on the Hydroid, whose atlas (every speed of the docs sweep)
   ships with the package, so that the default call and the sweep give the same answer;
-  each as the sweep solves a speed from a neighbour
-  (:func:`~bipedopt.optimize.solve.warm_options`, on the NLP with the samples its
-  certification added);
+  each on the NLP with the samples its certification added, as the sweep solves a speed
+  from a neighbour;
 * the built-in starts asked for (``starts=k``, :mod:`bipedopt.optimize.starts`), cold, which
   span the gait's structural choices; with neither, the built-in guess alone.
 
@@ -52,7 +51,6 @@ from bipedopt.optimize.solve import (
     check_speed,
     relatively_close,
     solve_from,
-    warm_options,
 )
 from bipedopt.optimize.starts import StartSpec, resolve_starts
 from bipedopt.solution import GaitSolution, LocalOptimum, WarmStart
@@ -138,8 +136,7 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError("executor", executor, "a concurrent.futures.Executor")
     t0 = time.perf_counter()
-    warm = warm_options(options)
-    starts_ = [*((StartSpec(name=f"atlas {s.speed:.3f} m/s"), s, warm) for s in near),
+    starts_ = [*((StartSpec(name=f"atlas {s.speed:.3f} m/s"), s, options) for s in near),
                *((spec, spec, options) for spec in specs)]
     runs = solve_starts(v, g.name, robot, knots, distribution, starts_, executor)
     best = pick_best(runs)

@@ -330,8 +330,7 @@ def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
     """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
 
     A warm start (``initial_guess`` given) is solved with :func:`warm_options` (the
-    lifted dynamics), as the default call solves from its atlas entries; cold solves keep
-    the default transcription.
+    lifted dynamics); cold solves keep the default transcription.
     """
     from bipedopt.optimize.solve import solve_from
 

@@ -37,10 +37,8 @@ The anchors are where :func:`bipedopt.optimize_gait` starts: an atlas built from
 sweep on the anchors' grid (:meth:`~bipedopt.optimize.atlas.Atlas.from_store`) holds
 their records, and the default call at a speed solves from the entries nearest below and
 above it (:meth:`~bipedopt.optimize.atlas.Atlas.neighbours`), a jump over the speeds
-between, as the sweep solves from a neighbour
-(:func:`~bipedopt.optimize.solve.warm_options`). With the anchors among the neighbours,
-the fixed point holds every record at least as good as what those solves give: the
-default call finds no gait the sweep missed. A pair with an anchor that is not a next
+between. With the anchors among the neighbours, the fixed point holds every record at
+least as good as what those jumps give. A pair with an anchor that is not a next
 neighbour is a walk of that one speed (a cheaper branch it finds spreads in the next
 round).
 

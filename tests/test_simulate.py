@@ -128,16 +128,33 @@ def test_qp_walks_the_heel_toe_gait(heel_toe_walk):
     assert sim.qp_failures == 0
 
 
-@pytest.mark.parametrize("gait", [
-    "flat-foot",
-    pytest.param("heel-toe", marks=pytest.mark.xfail(
-        strict=True, reason="heel-toe 0.9 m/s: 0.025 rad in the double support after a heel "
-        "landing 9 ms (of phase) behind the plan's tangential one (2 steps)")),
-])
+@pytest.mark.parametrize("gait", ["flat-foot", "heel-toe"])
 def test_qp_tracks_within_0_02_rad_after_the_first_step(gait, walk, heel_toe_walk):
     """The issue's bound: joint tracking error below 0.02 rad once a step is walked."""
     sim = walk if gait == "flat-foot" else heel_toe_walk[1]
     assert sim.max_tracking_error(after_step=1) < 0.02
+
+
+def test_heel_lands_close_behind_the_plan(heel_toe_walk):
+    """Heel-toe 0.9 m/s: each heel strike within 6 mm of hip travel of the plan's.
+
+    The reference is the plan's own touch-down: the hip's lead over the landed heel in
+    the plan at t = 0 (left heel down), against the recorded hip and heel at each step's
+    touch-down. 6 mm is about 5 ms at the hip's 1.15 m/s; a landing task imposed before
+    the plan's landing (fighting the plan's own deceleration of the heel) makes the heel
+    land 9-11 mm behind.
+    """
+    sol, sim = heel_toe_walk
+    robot = sol.robot
+    heel = {side: robot.model.frames[robot.frame_ids[side]["heel"]].name for side in SIDES}
+    q0 = sol._motion().samples(200, sol.distribution)["q"][0]
+    planned = q0[0] - robot.frame_position(q0, heel["left"])[0]
+    steps = sim.events_of("step")
+    assert len(steps) == 2 and all(e.point == "heel" for e in steps)
+    for event in steps:
+        i = int(np.flatnonzero(np.isclose(sim.t, event.time, rtol=0, atol=1e-12))[0])
+        lead = sim.q[i, 0] - robot.frame_position(sim.q[i], heel[event.side])[0]
+        assert abs(lead - planned) < 6e-3, (event.time, lead - planned)
 
 
 def test_held_contact_ends_a_step_at_rest(flat_foot):

@@ -24,8 +24,8 @@ the plan lifts is let go. A sliding contact is held along its normal, its
 friction force ``s mu f_z``. In a simulation (``dt`` given) the contact constraint is the
 contact step's: ``J a + J̇ v = -J v / dt``, a held contact's velocity is removed over the
 tick, so the forces the QP plans are the forces the step applies and its friction cone
-and CoP rows hold for them. Near the planned landing a swing foot not yet down is driven
-onto the ground by a landing task in the cost (:meth:`QPController._landing_task`).
+and CoP rows hold for them. A swing foot not yet down when the plan's landing has passed
+is driven onto the ground by a landing task in the cost (:meth:`QPController._landing_task`).
 
 :class:`OpenLoopController` applies the planned torques alone.
 """
@@ -218,11 +218,12 @@ class QPController:
             \tfrac{w}{2} \| J_p a + \dot J_p v - k (v_{land} - J_p v) \|^2,
             \qquad v_{land} = (0, -v_{down}),
 
-        with J_p the point's (x, z) Jacobian rows. Near the planned landing
-        (:attr:`~bipedopt.simulate.reference.Reference.landing`) a swing foot not yet down
-        stops moving along the ground and descends at :data:`LANDING_SPEED`: the plan's
-        own approach slows to zero velocity at the ground, so a foot a little behind it
-        would never land, and one a little ahead would land moving along the ground.
+        with J_p the point's (x, z) Jacobian rows. Once the reference asks for it
+        (:attr:`~bipedopt.simulate.reference.Reference.landing`: the plan's landing has
+        passed, :data:`~bipedopt.simulate.reference.LANDING_WINDOW`) a swing foot not yet
+        down stops moving along the ground and descends at :data:`LANDING_SPEED`: the
+        plan's own approach slows to zero velocity at the ground, so a foot a little behind
+        it would never land.
         """
         model, data = self.robot.model, self.data
         side, role = landing

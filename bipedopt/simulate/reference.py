@@ -57,13 +57,15 @@ class Reference:
     landing: tuple[str, str] | None = None
 
 
-LANDING_WINDOW = {"heel": 0.005, "sole": 0.0}
+LANDING_WINDOW = {"heel": 0.0, "sole": 0.0}
 """[s] before the planned landing, by landing point, from which the controller drives a
 swing foot that is not down yet onto the ground (the landing task of
-:mod:`bipedopt.simulate.controller`); at 0 only a foot late for the landing. The plan's
-last milliseconds are where its foot slows to rest at the ground: driving it down much
-earlier makes it land early; a heel landing (the foot pitched, the heel the only point
-near the ground) is driven for the last 5 ms, a flat landing only when late."""
+:mod:`bipedopt.simulate.controller`); at 0 only a foot late for the landing. Before the
+planned landing the plan's own approach, tracked joint by joint, brings the foot to the
+ground: its landing point slows to rest there along both axes. The landing task asks
+instead that the point stop along the ground at once and descend at a constant speed;
+imposed while the plan's foot still decelerates, it fights that deceleration with the
+swing hip's torque, lifts the point and delays the landing."""
 
 
 class PlannedGait:

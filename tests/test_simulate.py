@@ -157,6 +157,26 @@ def test_heel_lands_close_behind_the_plan(heel_toe_walk):
         assert abs(lead - planned) < 6e-3, (event.time, lead - planned)
 
 
+def test_released_point_stays_up_through_its_tick(heel_toe_walk):
+    """Heel-toe 0.9 m/s: a point an impact releases does not return within the tick.
+
+    The foot-flat impact releases the rear toe, as the plan's impact map does (the plan
+    lifts it there). The controller answers the release at once; torques planned with
+    the toe held would press it back onto the ground within the control period, where it
+    would slide. Checked from the records: no touch-down of a released point within dt
+    of its lift-off, and no slip in the walk.
+    """
+    _, sim = heel_toe_walk
+    impacts = {e.time for e in sim.events_of("impact")}
+    released = [e for e in sim.events_of("liftoff") if e.time in impacts]
+    assert len(released) >= 2  # a rear toe at each foot-flat impact
+    for lift in released:
+        back = [e for e in sim.events_of("touchdown") if (e.side, e.point) ==
+                (lift.side, lift.point) and lift.time < e.time <= lift.time + sim.dt]
+        assert not back, (lift.time, [e.time for e in back])
+    assert not sim.events_of("slip")
+
+
 def test_held_contact_ends_a_step_at_rest(flat_foot):
     """A step keeps the held foot's contact acceleration zero, so it ends at rest (O(h^2)).
 

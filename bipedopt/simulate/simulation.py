@@ -374,18 +374,22 @@ class _Walk:
 
     def tick(self) -> None:
         """Control, then advance the dynamics by dt."""
+        kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
+        self.advance(self._control(kin), kin)
+
+    def _control(self, kin) -> np.ndarray:
+        """The controller's torques at the present state (``kin``: Pinocchio's terms at it)."""
         ref = self.reference()
         q_seen, v_seen = self.world.sense(self.q, self.v)
         held = [(self._held_contact(f, ref), f.slide) for f in self.feet
                 if self._holds(f.side, ref)]
-        kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
         # the controller shares Pinocchio's terms when it sees the true state of its model
         shared = q_seen is self.q and getattr(self.controller, "robot", None) is self.robot
         command = self.controller(q_seen, v_seen, ref, held, kin if shared else None)
         if command.status not in ("solved", "open-loop"):
             self.qp_failures += 1
         self.context = (ref, self._tracking_error(ref))
-        self.advance(command.tau, kin)
+        return command.tau
 
     def _holds(self, side: str, ref) -> bool:
         """Whether the controller holds the contact of a foot on the ground.
@@ -420,14 +424,23 @@ class _Walk:
     def advance(self, tau, kin=None) -> None:
         """Advance by dt under ``tau``, cutting the tick at touch-downs for their impacts.
 
-        ``kin``: Pinocchio's terms at the tick's start, if computed.
+        ``kin``: Pinocchio's terms at the tick's start, if computed. An impact that
+        releases a point on the ground is a contact event the controller answers at
+        once: the rest of the tick runs under its torques for the state and contacts
+        after the impact. The tick's torques were planned with that point held and
+        pushing; kept, they drive the released point back onto the ground within the
+        tick (a heel-toe gait's rear toe, which the foot-flat impact releases as the plan
+        does, returns 0.2-0.3 ms later and slides until the next tick).
         """
         remaining = self.dt
+        released = False
         for k in range(MAX_SEGMENTS):
             if remaining <= 1e-12:
                 return
             if kin is None or k > 0:
                 kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
+            if released:
+                tau = self._control(kin)
             sol, crossing = self._step(kin, tau, remaining, last=k == MAX_SEGMENTS - 1)
             if not crossing:
                 self._note(sol.events)
@@ -435,7 +448,7 @@ class _Walk:
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
             self._before_touchdown(kin, sol, tau, h)
-            self._impact(tau)
+            released = self._impact(tau)
             remaining -= h
 
     def _step(self, kin, tau, h: float, last: bool):
@@ -534,8 +547,10 @@ class _Walk:
             q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
-    def _impact(self, tau) -> None:
+    def _impact(self, tau) -> bool:
         """Close the points that hit the ground and apply the impact (KKT impulse form).
+
+        Returns whether it released a point that was on the ground (a ``liftoff``).
 
         Its contacts are chosen over the impact and one control period after it under
         the tick's torques ``tau`` (:func:`~bipedopt.simulate.contact.solve_impact`): a
@@ -553,7 +568,7 @@ class _Walk:
         new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet))
                if z[k] <= TOUCH_TOL and Jz[k] @ self.v < -IMPACT_SPEED]
         if not new:
-            return
+            return False
         for side, point in new:
             x = kin.frames[robot.frame_ids[side][point]][0][0]
             self.events.append(Event(self.t, "touchdown", side, point))
@@ -566,8 +581,9 @@ class _Walk:
         self.events.append(Event(self.t, "impact", impulse={
             f.side: wrenches[f.side] for f in imp.feet}))
         after = {(f.side, p) for f in imp.feet for p in f.points}
-        self._note([e for e in imp.events if e[0] != "liftoff" or e[1:] not in joined]
-                   + [("touchdown", *p) for p in sorted(joined & after)])
+        events = [e for e in imp.events if e[0] != "liftoff" or e[1:] not in joined]
+        self._note(events + [("touchdown", *p) for p in sorted(joined & after)])
+        return any(e[0] == "liftoff" for e in events)
 
     def _impact_map(self, kin, new, tau):
         """The impact of the points ``new``, and the open points at the ground that joined it.

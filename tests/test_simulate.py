@@ -177,28 +177,6 @@ def test_released_point_stays_up_through_its_tick(heel_toe_walk):
     assert not sim.events_of("slip")
 
 
-def test_landing_toe_sticks_before_its_heel_lands(walk):
-    """Flat-foot 0.5 m/s: a foot landing toe first is held before its heel lands.
-
-    The plan lands the foot flat and at rest; the simulated foot touches down toe first,
-    1-1.5 ms before its heel, under torques planned without it. The controller answers
-    that touch-down with torques planned with the toe held (inside its friction cone):
-    a slide of the landing toe, if any, ends (a ``stick`` event) before the heel lands.
-    Torques kept from the tick drive the toe along the ground until its heel lands.
-    """
-    steps = walk.events_of("step")
-    assert len(steps) == 2 and all(e.point == "toe" for e in steps)
-    for step in steps:
-        heel = min([e.time for e in walk.events_of("touchdown")
-                    if e.side == step.side and e.point == "heel" and e.time >= step.time]
-                   + [walk.duration])  # (the walk ends at the tick of its last step)
-        mine = [e for e in walk.events if e.side == step.side and step.time <= e.time < heel]
-        slips = [e.time for e in mine if e.kind == "slip"]
-        if slips:
-            assert any(e.kind == "stick" and e.time >= slips[-1] for e in mine), (
-                step.time, slips, heel)
-
-
 def test_held_contact_ends_a_step_at_rest(flat_foot):
     """A step keeps the held foot's contact acceleration zero, so it ends at rest (O(h^2)).
 
@@ -311,9 +289,9 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
 
     The walk's landings are nearly impactless (impulses of 1e-3 N.s): a loaded contact
     must not be released by them. Each liftoff event at the time of an impact within a
-    control tick (the torques the same before and after it: not one the controller
-    answered) is checked against the point's load in the segment that ends there, its
-    sole wrench split between its points by statics.
+    control tick (the torques the same before and after it) is checked against the
+    point's load in the segment that ends there, its sole wrench split between its
+    points by statics.
     """
     robot = flat_foot.robot
     end = walk.t + walk.h
@@ -321,7 +299,7 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
                if abs(e.time / walk.dt - round(e.time / walk.dt)) > 1e-6}
     assert len(impacts) >= 3
     for e in walk.events_of("liftoff"):
-        if e.time not in impacts or not _same_torques_across(walk, e.time):
+        if e.time not in impacts:
             continue
         # the segment that ends at the impact (or a drift shorter than 1 us before it)
         i = int(np.flatnonzero(end <= e.time + 1e-12)[-1])
@@ -329,18 +307,6 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
         wrench = {side: walk.wrench[side][i] for side in SIDES}
         load = _point_loads(robot, walk.q[i], wrench, walk.closed[i]).get((e.side, e.point), 0.0)
         assert load < 5.0, f"{e.side} {e.point} carrying {load:.1f} N released at {e.time:.7f} s"
-
-
-def _same_torques_across(walk, time: float) -> bool:
-    """Whether the segments that end and start at ``time`` have the same torques.
-
-    They differ where the controller answered the impact (a release, or a foot that
-    would slide under the tick's torques): a contact released then is the controller's
-    choice, not the impact's.
-    """
-    before = np.flatnonzero(walk.t + walk.h <= time + 1e-12)[-1]
-    after = np.flatnonzero(walk.t >= time - 1e-12)
-    return not len(after) or np.array_equal(walk.tau[before], walk.tau[after[0]])
 
 
 def _sole_rows(robot, data, q, v, foot):

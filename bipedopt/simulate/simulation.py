@@ -448,7 +448,7 @@ class _Walk:
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
             self._before_touchdown(kin, sol, tau, h)
-            tau, released = self._impact(tau)
+            released = self._impact(tau)
             remaining -= h
 
     def _step(self, kin, tau, h: float, last: bool):
@@ -547,20 +547,14 @@ class _Walk:
             q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
-    def _impact(self, tau) -> tuple[np.ndarray, bool]:
+    def _impact(self, tau) -> bool:
         """Close the points that hit the ground and apply the impact (KKT impulse form).
 
-        Returns the torques for the rest of the tick and whether the impact released a
-        point that was on the ground (a ``liftoff``, which the controller answers).
+        Returns whether it released a point that was on the ground (a ``liftoff``).
 
         Its contacts are chosen over the impact and one control period after it under
         the tick's torques ``tau`` (:func:`~bipedopt.simulate.contact.solve_impact`): a
         loaded contact is released only where the impulse's pull exceeds its load.
-        Where under them a foot would slide, the controller answers the touch-down:
-        the tick's torques were planned without the new contact (a flat foot landing
-        toe first), its torques after the impact with the feet held
-        (:meth:`_answer`) honour their friction cones, and the contacts are chosen
-        under those.
 
         A point at the ground that approaches it no faster than
         :data:`~bipedopt.simulate.contact.IMPACT_SPEED` (one that rises, or comes to rest
@@ -574,17 +568,13 @@ class _Walk:
         new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet))
                if z[k] <= TOUCH_TOL and Jz[k] @ self.v < -IMPACT_SPEED]
         if not new:
-            return tau, False
+            return False
         for side, point in new:
             x = kin.frames[robot.frame_ids[side][point]][0][0]
             self.events.append(Event(self.t, "touchdown", side, point))
             if self.tracker.touchdown(side, point, x, self.t):
                 self.events.append(Event(self.t, "step", side, point))
         imp, joined = self._impact_map(kin, new, tau)
-        answered = any(f.slide for f in imp.feet)
-        if answered:
-            tau = self._answer(imp)
-            imp, joined = self._impact_map(kin, new, tau)
         self.v, self.feet = imp.v_plus, imp.feet
         self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
@@ -593,17 +583,7 @@ class _Walk:
         after = {(f.side, p) for f in imp.feet for p in f.points}
         events = [e for e in imp.events if e[0] != "liftoff" or e[1:] not in joined]
         self._note(events + [("touchdown", *p) for p in sorted(joined & after)])
-        return tau, not answered and any(e[0] == "liftoff" for e in events)
-
-    def _answer(self, imp) -> np.ndarray:
-        """The controller's torques just after the impact ``imp``, its feet held sticking."""
-        before = self.v, self.feet
-        self.v, self.feet = imp.v_plus, [replace(f, slide=0) for f in imp.feet]
-        try:
-            kin = kinematics(self.robot, self.data, self.q, self.v, self.world.ground)
-            return self._control(kin)
-        finally:
-            self.v, self.feet = before
+        return any(e[0] == "liftoff" for e in events)
 
     def _impact_map(self, kin, new, tau):
         """The impact of the points ``new``, and the open points at the ground that joined it.

@@ -232,22 +232,6 @@ class CostOptimum:
                                 (float(T_ds), self.T_ds)))
 
 
-def warm_options(options: SolveOptions | None) -> SolveOptions:
-    """The options of a solve warm from a certified gait at a neighbouring speed.
-
-    Such a solve runs on the lifted dynamics: ``ProblemOptions(lift_dynamics=True)`` is
-    the same NLP with each sample's torques, single-support wrench and the impacts as
-    variables, whose exact Hessian is about three times cheaper to evaluate. From a
-    neighbour's optimum it reaches the same statuses and range ends as the default
-    transcription; from the built-in guess it is less reliable (it can end on a costlier
-    local optimum), so cold solves keep the default transcription. Multipliers are
-    carried between the two by row labels (the lifted rows start at 0). The sweep solves
-    every speed from a neighbour so.
-    """
-    options = options or SolveOptions()
-    return replace(options, problem=replace(options.problem, lift_dynamics=True))
-
-
 def relatively_close(a: float, b: float, tol: float) -> bool:
     """Whether ``a`` and ``b`` agree within ``tol`` relative to the larger of them."""
     return abs(a - b) <= tol * max(abs(a), abs(b))

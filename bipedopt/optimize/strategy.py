@@ -136,9 +136,9 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     if executor is not None and not callable(getattr(executor, "submit", None)):
         raise ParameterError("executor", executor, "a concurrent.futures.Executor")
     t0 = time.perf_counter()
-    starts_ = [*((StartSpec(name=f"atlas {s.speed:.3f} m/s"), s, options) for s in near),
-               *((spec, spec, options) for spec in specs)]
-    runs = solve_starts(v, g.name, robot, knots, distribution, starts_, executor)
+    starts_ = [*((StartSpec(name=f"atlas {s.speed:.3f} m/s"), s) for s in near),
+               *((spec, spec) for spec in specs)]
+    runs = solve_starts(v, g.name, robot, knots, distribution, options, starts_, executor)
     best = pick_best(runs)
     return with_optima(runs[best], collect_optima(runs), runs, time.perf_counter() - t0)
 
@@ -196,40 +196,38 @@ def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec
             for i, spec in enumerate(resolve_starts(starts))]
 
 
-def solve_starts(v: float, gait: str, robot, knots, distribution: str,
-                 starts: list[tuple[StartSpec, object, SolveOptions | None]],
+def solve_starts(v: float, gait: str, robot, knots, distribution: str, options,
+                 starts: list[tuple[StartSpec, object]],
                  executor: Executor | None) -> list[StartRun]:
     """Solve from every start (:func:`solve_start`), in the starts' order.
 
-    Each start is a triple: its spec, what the solve begins at (the spec itself, cold,
-    or a solution, warm) and the solve's options. On an executor the units run in
-    parallel (:func:`solve_start_detached`); their solutions come back without solver
-    state and are given the caller's robot, whose built problems this process keeps
+    Each start is a pair (its spec, what the solve begins at: the spec itself, cold, or a
+    solution, warm). On an executor the units run in parallel
+    (:func:`solve_start_detached`); their solutions come back without solver state and
+    are given the caller's robot, whose built problems this process keeps
     (:func:`bipedopt.optimize.cache.problem_of`).
     """
-    args = (v, gait, robot, knots, distribution)
+    args = (v, gait, robot, knots, distribution, options)
     if executor is None:
-        solutions = solve_in_turn(args, [(start, opts) for _, start, opts in starts])
+        solutions = solve_in_turn(args, [start for _, start in starts])
     else:
-        futures = [executor.submit(solve_start_detached, *args, opts, start)
-                   for _, start, opts in starts]
+        futures = [executor.submit(solve_start_detached, *args, start) for _, start in starts]
         here = robot or default_robot()
         solutions = [replace(f.result(), robot=here) for f in futures]
-    return [StartRun(spec, sol, _seconds(sol)) for (spec, _, _), sol in zip(starts, solutions,
-                                                                             strict=True)]
+    return [StartRun(spec, sol, _seconds(sol)) for (spec, _), sol in zip(starts, solutions,
+                                                                          strict=True)]
 
 
-def solve_in_turn(args: tuple, starts: list[tuple]) -> list[GaitSolution]:
+def solve_in_turn(args: tuple, starts: list) -> list[GaitSolution]:
     """The starts' solves one after the other, here.
 
-    ``args``: ``(v, gait, robot, knots, distribution)``; ``starts``: (start, options)
-    pairs. A start whose cost stage ends on the optimum an earlier start's did,
-    certified, takes that start's solution (:meth:`GaitSolve.run` with ``earlier``): one
-    optimum is certified and given its λ* once. (In parallel every start runs whole.)
+    A start whose cost stage ends on the optimum an earlier start's did, certified,
+    takes that start's solution (:meth:`GaitSolve.run` with ``earlier``): one optimum is
+    certified and given its λ* once. (In parallel every start runs whole.)
     """
     solutions, earlier = [], []
-    for start, options in starts:
-        solve = GaitSolve(*args[:4], start, args[4], options)
+    for start in starts:
+        solve = GaitSolve(*args[:4], start, *args[4:])
         sol = solve.run(tuple(earlier))
         reached = solve.cost_optimum(sol) if "same_as" not in sol.stats else None
         if reached is not None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
-from bipedopt.optimize.solve import SolveOptions, check_speed, warm_options
+from bipedopt.optimize.solve import SolveOptions, check_speed
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
 from bipedopt.optimize.sweep.relax import ANCHORS, relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
@@ -329,13 +329,20 @@ def _default_solver():
 def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
     """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
 
-    A warm start (``initial_guess`` given) is solved with :func:`warm_options` (the
-    lifted dynamics); cold solves keep the default transcription.
+    A warm start (``initial_guess`` given) is solved on the lifted dynamics.
+    ``ProblemOptions(lift_dynamics=True)`` is the same NLP with each sample's torques,
+    single-support wrench and the impacts as variables, whose exact Hessian is about
+    three times cheaper to evaluate. From a neighbour's optimum it reaches the same
+    statuses and range ends as the default transcription; from the built-in guess it is
+    less reliable (it can end on a costlier local optimum), so cold solves keep the
+    default transcription. Multipliers are carried between the two by row labels (the
+    lifted rows start at 0).
     """
     from bipedopt.optimize.solve import solve_from
 
     if initial_guess is not None:
-        options = warm_options(options)
+        options = options or SolveOptions()
+        options = replace(options, problem=replace(options.problem, lift_dynamics=True))
     kw = {} if options is None else {"options": options}
     return solve_from(v, gait, initial_guess=initial_guess, **kw, **kwargs)
 

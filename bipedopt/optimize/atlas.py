@@ -112,14 +112,16 @@ class Atlas:
         if robot_key(robot) != self.robot:
             return []
         sols = self.entries.get(get_gait(gait).name, ())
-        fits = [(i, e) for i, e in enumerate(map(_header_of(sols), range(len(sols))))
-                if abs(e.speed - v) <= reach + 1e-9 and e.distribution == distribution
-                and (knots is None or e.knots == knots)]
-        below = [ie for ie in fits if ie[1].speed <= v]
-        above = [ie for ie in fits if ie[1].speed > v]
-        near = ([max(below, key=lambda ie: ie[1].speed)] if below else []) + \
-               ([min(above, key=lambda ie: ie[1].speed)] if above else [])
-        return [sols[i] for i, _ in near]
+        heads = [sols.header(i) if isinstance(sols, _Entries) else _header(sols[i])
+                 for i in range(len(sols))]
+        fits = [i for i, h in enumerate(heads)
+                if abs(h.speed - v) <= reach + 1e-9 and h.distribution == distribution
+                and (knots is None or h.knots == knots)]
+        below = [i for i in fits if heads[i].speed <= v]
+        above = [i for i in fits if heads[i].speed > v]
+        near = ([max(below, key=lambda i: heads[i].speed)] if below else []) + \
+               ([min(above, key=lambda i: heads[i].speed)] if above else [])
+        return [sols[i] for i in near]
 
     def save(self, directory) -> Path:
         """Write the atlas to ``directory`` (one ``.npz`` per entry, an index ``atlas.json``)."""
@@ -131,8 +133,7 @@ class Atlas:
             for sol in sols:
                 name = f"{gait}/v{sol.speed:.3f}.npz"
                 sol.save(root / name)
-                items.append({"file": name, **_header(sol)._asdict(),
-                              "knots": [sol.knots.ss, sol.knots.ds]})
+                items.append(_index_item(name, sol))
             index["entries"][gait] = items
         (root / "atlas.json").write_text(json.dumps(index, indent=1))
         return root
@@ -190,11 +191,9 @@ def _header(sol: GaitSolution) -> _Header:
     return _Header(float(sol.speed), sol.status, sol.distribution, sol.knots)
 
 
-def _header_of(sols):
-    """The header of entry i of ``sols`` (an :class:`_Entries` reads its index)."""
-    if isinstance(sols, _Entries):
-        return sols.header
-    return lambda i: _header(sols[i])
+def _index_item(name: str, sol: GaitSolution) -> dict:
+    """The index's item of the entry ``sol`` saved as ``name``: its file and header."""
+    return {"file": name, **_header(sol)._asdict(), "knots": [sol.knots.ss, sol.knots.ds]}
 
 
 class _Entries(Sequence):
@@ -206,16 +205,15 @@ class _Entries(Sequence):
 
     def __init__(self, root: Path, items: list):
         if not all(isinstance(item, dict) for item in items):
-            items = [_header_item(root, name) for name in items]  # (an index of names)
+            items = [_index_item(name, load_solution(root / name))  # (an index of names)
+                     for name in items]
         self.root, self.items = root, items
         self.loaded: dict[int, GaitSolution] = {}
 
     def __len__(self) -> int:
         return len(self.items)
 
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return tuple(self[k] for k in range(*i.indices(len(self))))
+    def __getitem__(self, i: int) -> GaitSolution:
         i = range(len(self))[i]
         if i not in self.loaded:
             self.loaded[i] = load_solution(self.root / self.items[i]["file"])
@@ -225,12 +223,6 @@ class _Entries(Sequence):
         item = self.items[i]
         return _Header(float(item["speed"]), item["status"], item["distribution"],
                        Knots(*item["knots"]))
-
-
-def _header_item(root: Path, name: str) -> dict:
-    """The index item of the entry in file ``name`` (an index that lists only names)."""
-    sol = load_solution(root / name)
-    return {"file": name, **_header(sol)._asdict(), "knots": [sol.knots.ss, sol.knots.ds]}
 
 
 def _rank(sol: GaitSolution | None) -> tuple:

@@ -585,20 +585,24 @@ def _improvable(res, solver) -> list[float]:
 
     The stand-ins read only a guess's speed, cost, status and branch (ds_duration).
     """
-    from types import SimpleNamespace
-
     out = []
     for k, p in enumerate(res.points):
         for n in res.points[max(k - 1, 0):k] + res.points[k + 1:k + 2]:
-            if n.status != "optimal":
-                continue
-            guess = SimpleNamespace(speed=n.speed, cost=n.cost, status=n.status,
-                                    ds_duration=n.ds_duration)
-            sol = solver(p.speed, "heel-toe", initial_guess=guess)
-            if sol.status == "optimal" and (p.status != "optimal" or
-                                            sol.cost < p.cost - 1e-3 * abs(p.cost)):
+            if n.status == "optimal" and _improves(solver, p, n):
                 out.append(p.speed)
     return out
+
+
+def _improves(solver, p: SweepPoint, start: SweepPoint) -> bool:
+    """Whether a warm solve of ``p``'s speed from the record ``start`` beats ``p``: optimal
+    where ``p`` is not, or cheaper by more than 0.1 %."""
+    from types import SimpleNamespace
+
+    guess = SimpleNamespace(speed=start.speed, cost=start.cost, status=start.status,
+                            ds_duration=start.ds_duration)
+    sol = solver(p.speed, "heel-toe", initial_guess=guess)
+    return sol.status == "optimal" and (p.status != "optimal" or
+                                        sol.cost < p.cost - 1e-3 * abs(p.cost))
 
 
 def _records(res) -> list[SweepPoint]:
@@ -758,22 +762,14 @@ def jump_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=
 def _atlas_improvable(res, solver, grid=0.05) -> list[float]:
     """The speeds of ``res`` that a warm solve from the entries an atlas of ``res`` on
     ``grid`` gives the default call (:meth:`Atlas.neighbours`' rule, written out here)
-    improves by more than 0.1 %."""
-    from types import SimpleNamespace
-
+    improves (:func:`_improves`)."""
     entries = [p for p in res.points if abs(p.speed / grid - round(p.speed / grid)) < 1e-6
                and p.status in ("optimal", "infeasible")]
     out = []
     for p in res.points:
         below = [e for e in entries if e.speed <= p.speed and p.speed - e.speed <= 0.1 + 1e-9]
         above = [e for e in entries if e.speed > p.speed and e.speed - p.speed <= 0.1 + 1e-9]
-        for e in below[-1:] + above[:1]:
-            guess = SimpleNamespace(speed=e.speed, cost=e.cost, status=e.status,
-                                    ds_duration=e.ds_duration)
-            sol = solver(p.speed, "heel-toe", initial_guess=guess)
-            if sol.status == "optimal" and (p.status != "optimal" or
-                                            sol.cost < p.cost - 1e-3 * abs(p.cost)):
-                out.append(p.speed)
+        out += [p.speed for e in below[-1:] + above[:1] if _improves(solver, p, e)]
     return out
 
 

@@ -574,7 +574,7 @@ class _Walk:
             self.events.append(Event(self.t, "touchdown", side, point))
             if self.tracker.touchdown(side, point, x, self.t):
                 self.events.append(Event(self.t, "step", side, point))
-        imp, joined = self._impact_map(kin, new, tau)
+        imp, joined = self._impact_map(kin, (z, Jz), new, tau)
         self.v, self.feet = imp.v_plus, imp.feet
         self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
@@ -585,15 +585,16 @@ class _Walk:
         self._note(events + [("touchdown", *p) for p in sorted(joined & after)])
         return any(e[0] == "liftoff" for e in events)
 
-    def _impact_map(self, kin, new, tau):
+    def _impact_map(self, kin, heights, new, tau):
         """The impact of the points ``new``, and the open points at the ground that joined it.
 
         An open point at the ground that the impulses make approach it (the other end of
         a landing sole) joins the impact's candidates, and the map is solved again:
         otherwise it would hit the ground at the same instant, an impact of its own that
-        leaves the first point approaching in turn.
+        leaves the first point approaching in turn. ``heights``: the points' heights and
+        their rows (:func:`~bipedopt.simulate.contact.point_heights` at ``kin``).
         """
-        z, Jz = point_heights(self.robot, kin)
+        z, Jz = heights
         at_ground = [k for k in np.flatnonzero(self._open(self.feet))
                      if z[k] <= TOUCH_TOL and POINTS[k] not in new]
         candidates = {(f.side, p) for f in self.feet for p in f.points} | set(new)

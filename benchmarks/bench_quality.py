@@ -17,8 +17,9 @@ and reads the sweep's record at each speed (``--sweep``: a CSV of ``bipedopt swe
 default: the sweep is run here, both gaits at step 0.01 with its ends bisected). The best
 known answer at a speed is the cheapest optimal gait any of these found (or, if none is
 optimal, the smallest λ*); each path's *regret* is its cost over the best known, minus 1.
-Printed: the regret of every path at every speed, every status that disagrees with the
-best known, each path's median time, and the targets of the issue (sweep within 0.5 %,
+Printed: the regret of every path at every speed (at a speed infeasible on the path and
+for the best known: its λ* over the smallest λ* found), every status that disagrees with
+the best known, each path's median time, and the targets of the issue (sweep within 0.5 %,
 default within 1 %, ``starts=16`` within 2 % at >= 90 % of the speeds).
 
 The robustness run (``--seeds``) repeats the sweep with the built-in starts perturbed by
@@ -153,8 +154,23 @@ def regret(a: dict, b: dict) -> float:
     return a["cost"] / b["cost"] - 1.0
 
 
+def scale_excess(a: dict, b: dict) -> float:
+    """At a speed both find infeasible: λ* over the best known λ*, minus 1 (else NaN).
+
+    The targets are on costs; this shows how far from the smallest λ* found a path's
+    infeasible answer is (λ* is where the speed becomes feasible with every limit scaled).
+    """
+    if a["status"] != "infeasible" or b["status"] != "infeasible":
+        return math.nan
+    return a["limit_scale"] / b["limit_scale"] - 1.0
+
+
 def report(paths: dict, speeds: dict) -> list[str]:
-    """Print the regret table and return one line per missed target."""
+    """Print the regret table and return one line per missed target.
+
+    A cell is the path's status and its regret; at a speed infeasible on the path and
+    for the best known, its λ* over the smallest found instead (``λ+``).
+    """
     best = best_known(paths)
     names = list(paths)
     print(f"\n{'gait':<10} {'v':>5} {'best':>10}  " + " ".join(f"{n:>11}" for n in names))
@@ -167,8 +183,13 @@ def report(paths: dict, speeds: dict) -> list[str]:
             for n in names:
                 a = paths[n].get(key)
                 r = regret(a, b) if a else math.nan
-                cells.append(f"{a['status'][:3] if a else '-':>3} {100 * r:+6.2f}%"
-                             if a and math.isfinite(r) else f"{(a or {}).get('status', '-'):>11}")
+                x = scale_excess(a, b) if a else math.nan
+                if math.isfinite(x):
+                    cells.append(f"inf λ+{100 * x:5.2f}%")
+                elif a and math.isfinite(r):
+                    cells.append(f"{a['status'][:3]} {100 * r:+6.2f}%")
+                else:
+                    cells.append(f"{(a or {}).get('status', '-'):>11}")
             label = f"{b['cost']:10.1f}" if b["status"] == "optimal" else \
                 f"λ*{b['limit_scale']:8.3f}"
             print(f"{gait:<10} {v:5.2f} {label}  " + " ".join(cells))
@@ -180,8 +201,11 @@ def report(paths: dict, speeds: dict) -> list[str]:
                 if math.isfinite(paths[n][k]["seconds"])]
         worst = max(rs)
         median = f"{statistics.median(secs):.2f} s" if secs else "untimed"
+        xs = [scale_excess(paths[n][k], best[k]) for k in best if k in paths[n]]
+        xs = [x for x in xs if math.isfinite(x)]
+        lam = f", λ* up to {100 * max(xs):.2f} % above the smallest" if xs else ""
         print(f"{n:<12} worst regret {100 * worst:+.2f} %, median {median}, "
-              f"status disagreements {sum(not math.isfinite(r) for r in rs)}")
+              f"status disagreements {sum(not math.isfinite(r) for r in rs)}{lam}")
         if n in TARGETS and worst > TARGETS[n]:
             missed.append(f"{n}: worst regret {100 * worst:.2f} % > {100 * TARGETS[n]:.1f} %")
     k, tol, share = STARTS_TARGET

@@ -5,6 +5,7 @@ an inactive x0 - x1 >= -5) has its optimum 0.5 at (0.5, 1.5).
 """
 
 import importlib.util
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -127,3 +128,23 @@ def test_plan_torques_scale_with_the_masses_in_single_support():
     assert nominal.single_over == 0.0 and nominal.double_infeasible == 0
     assert (heavier.single_peak > 1.08).sum() >= 3 and heavier.single_joints >= 3
     assert heavier.double_infeasible > 0
+
+
+def test_quality_reports_the_limit_scale_above_the_smallest_found_at_infeasible_speeds():
+    """bench_quality: λ* over the smallest λ* of any path at a speed infeasible on both.
+
+    The sweep's λ* 1.155 against a start's 1.118 is 3.31 % above it (to 1e-12); a cost
+    regret or another status gives NaN, so it is never taken for a cost.
+    """
+    bench = _load("bench_quality")
+    sweep = bench._answer("infeasible", 1788.8, 1.155, 1.0)
+    starts = bench._answer("infeasible", 1624.9, 1.118, 1.0)
+    paths = {"sweep": {("heel-toe", 1.05): sweep}, "starts=1": {("heel-toe", 1.05): starts}}
+    best = bench.best_known(paths)[("heel-toe", 1.05)]
+    assert best is starts
+    assert abs(bench.scale_excess(sweep, best) - (1.155 / 1.118 - 1)) < 1e-12
+    assert bench.scale_excess(starts, best) == 0.0
+    optimal = bench._answer("optimal", 900.0, 0.9, 1.0)
+    assert math.isnan(bench.scale_excess(optimal, best))
+    assert math.isnan(bench.scale_excess(sweep, optimal))
+    assert bench.regret(sweep, best) == 0.0  # (the cost targets do not see λ*)

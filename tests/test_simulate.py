@@ -112,6 +112,47 @@ def test_qp_walks_the_flat_foot_gait(walk, flat_foot):
     assert walk.events_of("impact") and walk.events_of("liftoff")
 
 
+def test_flat_foot_walks_without_slipping(walk):
+    """Flat-foot 0.5 m/s, two steps: no foot slides (the issue's "no slip").
+
+    The landing foot touches down toe first, 2-3 ms of phase late, under torques
+    planned without it; the controller answers the touch-down, and the rear toe that
+    the plan lifts at the end of the double support lifts off instead of sliding.
+    """
+    assert not walk.events_of("slip")
+    assert not walk.sliding.any()
+    assert len(walk.events_of("step")) == 2
+
+
+def test_rear_toe_lifts_off_rather_than_sliding(walk, flat_foot):
+    """A point that sticking would pull and that rises when released lifts off.
+
+    At the rear toe's lift-off (the end of the flat-foot gait's double support) the
+    recorded torques, checked with Pinocchio's contact dynamics (``G a + Gdot v = -G v
+    / dt``), would hold the toe sticking only by pulling on the ground, and released,
+    the toe accelerates away from it. Rigid Coulomb contact also admits a slide there,
+    its friction force pressing the toe down (Painleve's indeterminacy); the step takes
+    the lift-off: the toe is open in the segment that starts there, and nothing slides.
+    """
+    robot, dt = flat_foot.robot, walk.dt
+    liftoff = next(e for e in walk.events_of("liftoff") if (e.side, e.point) == ("right", "toe"))
+    i = int(np.flatnonzero(np.isclose(walk.t, liftoff.time, rtol=0.0, atol=1e-12))[0])
+    q, v, tau = walk.q[i], walk.v[i], walk.tau[i]
+    assert walk.closed[i - 1, POINTS.index(("right", "toe"))] and not walk.sliding[i - 1, 1]
+    assert not walk.closed[i, POINTS.index(("right", "toe"))] and not walk.sliding[i].any()
+    model, data = robot.model, robot.model.createData()
+    left = close_foot(robot, kinematics(robot, data, q, v), "left", {"heel", "toe"})
+    toe = close_foot(robot, kinematics(robot, data, q, v), "right", {"toe"})
+    J_l, drift_l = _sole_rows(robot, data, q, v, left)
+    J_t, drift_t = _sole_rows(robot, data, q, v, toe)
+    J, drift = np.vstack([J_l, J_t]), np.concatenate([drift_l, drift_t])
+    pin.forwardDynamics(model, data, q, v, robot.S.T @ tau, J, drift + J @ v / dt, 0.0)
+    assert data.lambda_c[4] < -1.0  # [N] sticking, the toe would pull
+    a = pin.forwardDynamics(model, data, q, v, robot.S.T @ tau, J_l,
+                            drift_l + J_l @ v / dt, 0.0).copy()
+    assert J_t[1] @ a + drift_t[1] > 1.0  # [m/s^2] the released toe rises
+
+
 @pytest.fixture(scope="module")
 def heel_toe_walk():
     """Two steps of the heel-toe gait at 0.9 m/s under the QP controller."""
@@ -289,9 +330,9 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
 
     The walk's landings are nearly impactless (impulses of 1e-3 N.s): a loaded contact
     must not be released by them. Each liftoff event at the time of an impact within a
-    control tick (the torques the same before and after it) is checked against the
-    point's load in the segment that ends there, its sole wrench split between its
-    points by statics.
+    control tick (the torques the same before and after it: not one the controller
+    answered) is checked against the point's load in the segment that ends there, its
+    sole wrench split between its points by statics.
     """
     robot = flat_foot.robot
     end = walk.t + walk.h
@@ -299,7 +340,7 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
                if abs(e.time / walk.dt - round(e.time / walk.dt)) > 1e-6}
     assert len(impacts) >= 3
     for e in walk.events_of("liftoff"):
-        if e.time not in impacts:
+        if e.time not in impacts or not _same_torques_across(walk, e.time):
             continue
         # the segment that ends at the impact (or a drift shorter than 1 us before it)
         i = int(np.flatnonzero(end <= e.time + 1e-12)[-1])
@@ -307,6 +348,18 @@ def test_impacts_release_no_loaded_point(walk, flat_foot):
         wrench = {side: walk.wrench[side][i] for side in SIDES}
         load = _point_loads(robot, walk.q[i], wrench, walk.closed[i]).get((e.side, e.point), 0.0)
         assert load < 5.0, f"{e.side} {e.point} carrying {load:.1f} N released at {e.time:.7f} s"
+
+
+def _same_torques_across(walk, time: float) -> bool:
+    """Whether the segments that end and start at ``time`` have the same torques.
+
+    They differ where the controller answered the impact (a release, or a foot that
+    would slide under the tick's torques): a contact released then is the controller's
+    choice (the plan lifts the rear heel at the landing), not the impact's.
+    """
+    before = np.flatnonzero(walk.t + walk.h <= time + 1e-12)[-1]
+    after = np.flatnonzero(walk.t >= time - 1e-12)
+    return not len(after) or np.array_equal(walk.tau[before], walk.tau[after[0]])
 
 
 def _sole_rows(robot, data, q, v, foot):

@@ -42,7 +42,15 @@ Pinocchio's ``rnea(q, v, a)`` reproduces the recorded torques and wrenches.
 * a normal force that would be negative opens the point (of a flat foot: the heel or
   toe whose share of ``(f_z, m_y)`` is negative; the most negative first, then re-solve);
 * a sticking force outside the friction cone ``|f_x| <= mu f_z`` starts sliding (a
-  ``slip`` event); a sliding contact whose velocity stops or reverses sticks again.
+  ``slip`` event); a sliding contact whose velocity stops or reverses sticks again;
+* a contact that could be held only sliding (its sticking force pulls or leaves the
+  cone) and whose points, released, would rise lifts off instead
+  (:func:`_lifting_off`): rigid Coulomb contact has two solutions there (Painleve's
+  indeterminacy, a negative normal compliance of the sliding contact), and the
+  sliding one exists only because its friction force presses the point into the
+  ground; a point the torques lift has no load to slide under. (The flat-foot gait's
+  rear toe at its planned lift-off: held sticking it would pull, released it rises,
+  held sliding it would press 100 N into the ground.)
 
 **Touch-down**: a heel or toe off the ground that ends a step below the ground is
 localised by bisection on the fraction of the step (:data:`TOUCH_TOL`); the step is cut
@@ -399,6 +407,14 @@ def step_velocity_line(robot, kin: Kinematics, feet, tau, h: float, mu: float,
     return v0, v1
 
 
+def sticking_impact_velocity(robot, kin: Kinematics, feet) -> np.ndarray:
+    """The velocity after an impact (eq. (3)) at ``kin``'s state, ``feet`` held sticking.
+
+    Every foot of ``feet`` sticks, whatever its friction state there.
+    """
+    return _impact_kkt(robot, kin, [replace(f, slide=0) for f in feet], 0.0)[0]
+
+
 def _impact_kkt(robot, kin: Kinematics, feet, mu: float):
     """v+ and the feet's impulses of an impact (eq. (3)) with contacts ``feet``."""
     return _contact_kkt(robot, kin, feet, kin.M @ kin.v, mu)
@@ -546,7 +562,7 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
         if touching or _opening(robot, kin, feet, forces) is not None:
             before, sliding = _points(feet), {f.side for f in feet if f.slide}
             feet, (v_plus, forces) = choose_points(robot, kin, feet, before | set(touching),
-                                                   solve, mu)
+                                                   solve, mu, lift_first=True)
             after = _points(feet)
             slipped |= {f.side for f in feet if f.slide}  # (chosen sliding: no stick now)
             events += [("liftoff", side, point) for side, point in sorted(before - after)]
@@ -559,11 +575,35 @@ def solve_step(robot, kin: Kinematics, feet, tau, h: float, mu: float,
             break
         i, slide, event = change
         if event == "slip":
+            lifted = _lifting_off(robot, kin, feet, [i], solve)
+            if lifted is not None:
+                events += [("liftoff", feet[i].side, p) for p in sorted(feet[i].points)]
+                feet, (v_plus, forces) = lifted
+                continue
             slipped.add(feet[i].side)
         feet[i] = replace(close_foot(robot, kin, feet[i].side, feet[i].points), slide=slide)
         events.append((event, feet[i].side, feet[i].kind))
         v_plus, forces = solve(feet)
     return StepSolution(v_plus, forces, feet, events)
+
+
+def _lifting_off(robot, kin, feet, indices, solve, mu=None, released=()):
+    """``feet`` without the feet at ``indices`` and solve's result, if their points rise.
+
+    The rule for a sticking contact that could be held only sliding (module
+    docstring): where releasing it leaves each of its points rising (normal velocity
+    >= -VELOCITY_TOL) it lifts off rather than slides. With ``mu`` the rest must stay
+    admissible (:func:`_admissible`, ``released`` the points already let go); None if
+    the rule does not apply.
+    """
+    gone = {(feet[k].side, p) for k in indices for p in feet[k].points}
+    trial = [f for k, f in enumerate(feet) if k not in indices]
+    result = solve(trial)
+    if mu is None:
+        ok = _released_rise(robot, kin, gone, result[0])
+    else:
+        ok = _admissible(robot, kin, trial, result, set(released) | gone, mu)
+    return (trial, result) if ok else None
 
 
 def _points(feet) -> set:
@@ -578,7 +618,7 @@ on it under contact forces (``touching`` of :func:`solve_step`)."""
 
 
 def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
-                  free=None, relief=None):
+                  free=None, relief=None, lift_first: bool = False):
     """The contacts on a subset of ``candidates`` that meets the contact conditions.
 
     The rigid-contact complementarity, by enumeration (at most 4 points: 16 subsets):
@@ -603,6 +643,9 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
             point or a sticking foot (:func:`solve_impact`: the impulse over the
             impact and the step after it); a point is then released only where both
             pull, a foot slides only where both leave the cone.
+        lift_first: a foot that would start sliding (its sticking force pulls or
+            leaves the cone) is released instead where its points, released, rise and
+            the rest stays admissible (the time step: :func:`_lifting_off`).
 
     Returns:
         (the feet held, solve's result for them).
@@ -622,7 +665,11 @@ def choose_points(robot, kin: Kinematics, feet, candidates, solve, mu: float,
                 result = solve(trial)
                 spare = None if relief is None else relief(trial)
                 if _admissible(robot, kin, trial, result, released, mu, free, spare):
-                    return trial, result
+                    starting = [k for k, f in enumerate(trial) if f.slide
+                                and not getattr(by_side.get(f.side), "slide", 0)]
+                    lifted = (_lifting_off(robot, kin, trial, starting, solve, mu, released)
+                              if lift_first and starting else None)
+                    return (trial, result) if lifted is None else lifted
     trial = list(feet)
     result = solve(trial)
     while (worst := _opening(robot, kin, trial, result[1],
@@ -800,4 +847,5 @@ def sole_wrenches(robot, kin: Kinematics, feet, forces) -> dict[str, np.ndarray]
 
 __all__ = ["IMPACT_SPEED", "POINTS", "TOUCH_TOL", "FootContact", "Kinematics",
            "choose_points", "close_foot", "flat_ground", "heights", "kinematics", "project",
-           "solve_impact", "solve_step", "sole_wrenches", "step_velocity_line"]
+           "solve_impact", "solve_step", "sole_wrenches", "step_velocity_line",
+           "sticking_impact_velocity"]

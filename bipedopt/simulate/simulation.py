@@ -43,6 +43,7 @@ from bipedopt.simulate.contact import (
     solve_impact,
     solve_step,
     step_velocity_line,
+    sticking_impact_velocity,
 )
 from bipedopt.simulate.controller import OpenLoopController, QPController
 from bipedopt.simulate.disturbances import World, apply_disturbances
@@ -430,7 +431,8 @@ class _Walk:
         after the impact. The tick's torques were planned with that point held and
         pushing; kept, they drive the released point back onto the ground within the
         tick (a heel-toe gait's rear toe, which the foot-flat impact releases as the plan
-        does, returns 0.2-0.3 ms later and slides until the next tick).
+        does, returns 0.2-0.3 ms later and slides until the next tick). A touch-down
+        under which a foot would slide is answered in :meth:`_impact`.
         """
         remaining = self.dt
         released = False
@@ -448,7 +450,7 @@ class _Walk:
                 return
             h = remaining * self._bisect(kin, sol, tau, remaining, crossing)
             self._before_touchdown(kin, sol, tau, h)
-            released = self._impact(tau)
+            tau, released = self._impact(tau, remaining - h)
             remaining -= h
 
     def _step(self, kin, tau, h: float, last: bool):
@@ -547,14 +549,21 @@ class _Walk:
             q = self.q + theta * h * (line[0] + theta * line[1])
         return float(heights(self.robot, self.data, q, self.world.ground)[crossing].min())
 
-    def _impact(self, tau) -> bool:
+    def _impact(self, tau, rest: float = 0.0) -> tuple[np.ndarray, bool]:
         """Close the points that hit the ground and apply the impact (KKT impulse form).
 
-        Returns whether it released a point that was on the ground (a ``liftoff``).
+        Returns the torques for the rest of the tick (``rest`` [s] of it are left) and
+        whether the impact released a point that was on the ground (a ``liftoff``)
+        under the tick's torques, which the controller then answers (:meth:`advance`).
 
         Its contacts are chosen over the impact and one control period after it under
         the tick's torques ``tau`` (:func:`~bipedopt.simulate.contact.solve_impact`): a
         loaded contact is released only where the impulse's pull exceeds its load.
+        Where under them a foot would slide, in the impact or in the rest of the tick
+        (:meth:`_slides_after`), the controller answers the touch-down
+        (:meth:`_answer`): the tick's torques were planned without the new contact, its
+        torques for the state after the impact honour the friction cones of the feet
+        it holds, and the contacts are chosen under those.
 
         A point at the ground that approaches it no faster than
         :data:`~bipedopt.simulate.contact.IMPACT_SPEED` (one that rises, or comes to rest
@@ -568,13 +577,18 @@ class _Walk:
         new = [POINTS[k] for k in np.flatnonzero(self._open(self.feet))
                if z[k] <= TOUCH_TOL and Jz[k] @ self.v < -IMPACT_SPEED]
         if not new:
-            return False
+            return tau, False
         for side, point in new:
             x = kin.frames[robot.frame_ids[side][point]][0][0]
             self.events.append(Event(self.t, "touchdown", side, point))
             if self.tracker.touchdown(side, point, x, self.t):
                 self.events.append(Event(self.t, "step", side, point))
         imp, joined = self._impact_map(kin, (z, Jz), new, tau)
+        slides = any(f.slide for f in imp.feet) or self._slides_after(kin, imp, tau, rest)
+        answer = self._answer(kin, imp) if slides else None
+        if answer is not None:
+            tau = answer
+            imp, joined = self._impact_map(kin, (z, Jz), new, tau)
         self.v, self.feet = imp.v_plus, imp.feet
         self.q = project(robot, self.data, kin, self.feet, self.q)
         wrenches = sole_wrenches(robot, kin, imp.feet, imp.impulses)
@@ -583,7 +597,47 @@ class _Walk:
         after = {(f.side, p) for f in imp.feet for p in f.points}
         events = [e for e in imp.events if e[0] != "liftoff" or e[1:] not in joined]
         self._note(events + [("touchdown", *p) for p in sorted(joined & after)])
-        return any(e[0] == "liftoff" for e in events)
+        return tau, answer is None and any(e[0] == "liftoff" for e in events)
+
+    def _slides_after(self, kin, imp, tau, rest: float) -> bool:
+        """Whether a foot starts sliding in the rest of the tick after the impact ``imp``.
+
+        The step of length ``rest`` [s] under the tick's torques from the state after
+        the impact (``kin``: the terms at the impact). The impact's contacts are chosen over a
+        whole control period; the forces over a shorter rest can still leave a cone.
+        """
+        if rest < MIN_SEGMENT:
+            return False
+        q = project(self.robot, self.data, kin, imp.feet, self.q)
+        after = kinematics(self.robot, self.data, q, imp.v_plus, self.world.ground)
+        step = solve_step(self.robot, after, imp.feet, tau, rest, self.mu, period=self.dt)
+        return any(kind == "slip" for kind, _, _ in step.events)
+
+    def _answer(self, kin, imp) -> np.ndarray | None:
+        """The controller's torques just after the impact ``imp``, or None if its QP fails.
+
+        The controller sees the state of a sticking impact (every foot of ``imp`` held,
+        :func:`~bipedopt.simulate.contact.sticking_impact_velocity` at ``kin``): the
+        contacts it then holds are chosen under its torques over the impact and the
+        period after it (Lambda = i + dt lambda), and stick where Lambda lies in the
+        cone. The state of ``imp`` itself, whose landing foot slides under the tick's
+        torques, would ask the controller to stop that slide within the tick, which
+        the torque limits need not allow. Where the QP fails (no torques within Table
+        IV hold the feet, a hard landing), the tick's torques are kept.
+        """
+        saved = self.v, self.feet, self.context, self.qp_failures
+        self.v = sticking_impact_velocity(self.robot, kin, imp.feet)
+        self.feet = [replace(f, slide=0) for f in imp.feet]
+        try:
+            tau = self._control(kinematics(self.robot, self.data, self.q, self.v,
+                                           self.world.ground))
+            solved = self.qp_failures == saved[3]
+        finally:
+            self.v, self.feet = saved[0], saved[1]
+        if not solved:
+            self.context = saved[2]
+            return None
+        return tau
 
     def _impact_map(self, kin, heights, new, tau):
         """The impact of the points ``new``, and the open points at the ground that joined it.

@@ -37,6 +37,23 @@ def test_another_robot_gets_no_neighbours(hydroid):
     assert atlas.neighbours("heel-toe", 0.6, stronger) == []
 
 
+def test_a_robot_with_its_masses_scaled_after_loading_is_another_robot(hydroid):
+    """The model's inertias are part of the identity, not only the URDF it was loaded from.
+
+    ``scaled_robot`` keeps the URDF text and changes the Pinocchio model (masses and
+    rotational inertias x1.1): no atlas entry of the Hydroid starts its solves. Scaled by
+    1 it is the Hydroid again (same key: the inertias, not the instance, decide).
+    """
+    from bipedopt.simulate.disturbances import scaled_robot
+
+    atlas = Atlas.from_solutions(_entries())
+    heavier = scaled_robot(hydroid, 1.1)
+    assert heavier.urdf == hydroid.urdf
+    assert robot_key(heavier) != atlas.robot
+    assert atlas.neighbours("heel-toe", 0.6, heavier) == []
+    assert robot_key(scaled_robot(hydroid, 1.0)) == atlas.robot
+
+
 def test_failed_solutions_are_left_out_and_an_empty_atlas_is_an_error():
     entries = _entries()
     failed = dataclasses.replace(entries[0], speed=0.55, status="failed")

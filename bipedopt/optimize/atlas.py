@@ -40,11 +40,20 @@ def on_grid(v: float, grid: float) -> bool:
 
 
 def robot_key(robot) -> str:
-    """A robot's identity for an atlas: its model, spec and limits (hash of its URDF and spec)."""
+    """A robot's identity for an atlas: its model, limits and friction (a hash of them).
+
+    The model counts by its URDF and by the inertias of the Pinocchio model the NLP is
+    built from (mass, centre of mass and rotational inertia of every body): a robot
+    whose model was changed after loading (e.g. the masses scaled, as
+    :class:`bipedopt.simulate.MassScale` does) is another robot, whose gaits an atlas of
+    the first does not hold.
+    """
     spec = robot.spec
-    text = json.dumps({"urdf": robot.urdf, "limits": [robot.torque_limit.tolist(),
-                                                       robot.velocity_limit.tolist(),
-                                                       robot.power_limit.tolist()],
+    inertias = [[float(i.mass), *i.lever.tolist(), *i.inertia.ravel().tolist()]
+                for i in robot.model.inertias]
+    text = json.dumps({"urdf": robot.urdf, "inertias": inertias,
+                       "limits": [robot.torque_limit.tolist(), robot.velocity_limit.tolist(),
+                                  robot.power_limit.tolist()],
                        "friction": spec.friction}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -52,19 +52,23 @@ STARTS_TARGET = (16, 0.02, 0.9)  # starts=16 within 2 % at >= 90 % of the speeds
 
 
 class PerturbedSolver:
-    """The sweep's solver with its cold solves from a perturbed built-in start (picklable)."""
+    """The sweep's solver with its cold solves from perturbed built-in starts (picklable).
+
+    A cold solve from ``starts=k`` (a chain's seed) is the best of the first k built-in
+    starts, each perturbed with the same seed.
+    """
 
     def __init__(self, seed: int, scale: float = 1.0):
         self.seed, self.scale = seed, scale
 
-    def __call__(self, v, gait, *, initial_guess=None, options=None, **kwargs):
+    def __call__(self, v, gait, *, initial_guess=None, options=None, starts=1, **kwargs):
         if initial_guess is not None:
             return solve_gait(v, gait, initial_guess=initial_guess, options=options, **kwargs)
         from bipedopt.optimize.starts import builtin_starts
 
-        spec = builtin_starts(1)[0].perturbed(self.seed, self.scale)
+        specs = [s.perturbed(self.seed, self.scale) for s in builtin_starts(starts)]
         kwargs.setdefault("atlas", False)
-        return optimize_gait(v, gait, starts=[spec], options=options, **kwargs)
+        return optimize_gait(v, gait, starts=specs, options=options, **kwargs)
 
 
 def _answer(status: str, cost: float, scale: float, seconds: float) -> dict:

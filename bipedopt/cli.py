@@ -35,7 +35,7 @@ from pathlib import Path
 
 from bipedopt import __version__
 from bipedopt.exceptions import BipedOptError, ParameterError
-from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH
+from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH, SEED_STARTS
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -249,7 +249,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     _announce_sweep(args, speeds)
     kw = {"knots": args.knots, "resolution": args.resolution, "out": args.out,
           "progress": not args.quiet, "relax": args.relax,
-          "chain_length": args.chain_length}
+          "chain_length": args.chain_length, "seed_starts": args.seed_starts}
     results = sweep_gaits(args.gait, speeds, jobs=args.jobs, **kw)
     for res in results:
         ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
@@ -403,6 +403,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}") from err
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}")
+    return value
+
+
+def _start_count(text: str) -> int:
+    """A number of built-in starts (1 .. 16)."""
+    from bipedopt.optimize.starts import builtin_starts
+
+    value, most = _positive_int(text), len(builtin_starts())
+    if value > most:
+        raise argparse.ArgumentTypeError(f"expected 1 .. {most} (built-in starts); got {text!r}")
     return value
 
 
@@ -755,6 +765,9 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.add_argument("--chain-length", type=_positive_int, default=CHAIN_LENGTH, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
                     "cold once")
+    sw.add_argument("--seed-starts", type=_start_count, default=SEED_STARTS, metavar="K",
+                    help="built-in starts (1 .. 16) each chain's cold seed is solved from; "
+                    "the best is kept")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
 

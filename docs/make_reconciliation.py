@@ -211,11 +211,12 @@ class VariantSolver:
 
     variant: Variant
 
-    def __call__(self, v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+    def __call__(self, v, gait, *, robot=None, knots=None, initial_guess=None, options=None,
+                 starts=1):
         """Solve ``gait`` at ``v`` as :func:`solve_gait` does, on the variant."""
         robot = self.variant.biped() or robot
         return solve_gait(v, gait, robot=robot, knots=knots, initial_guess=initial_guess,
-                          options=self.variant.options(gait, options))
+                          options=self.variant.options(gait, options), starts=starts)
 
 
 def _joint_limit(kind: str, what: str, value: float) -> dict:

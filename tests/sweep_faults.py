@@ -23,7 +23,7 @@ CALLS = "BIPEDOPT_TEST_CALLS"
 HOLD = "hold"  # (the call log's line of a held record)
 
 
-def slow_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def slow_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """``test_sweep.fake_solver``, lasting ``BIPEDOPT_TEST_SLEEP`` seconds (after its log)."""
     from test_sweep import fake_solver
 

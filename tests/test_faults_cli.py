@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from bipedopt.cli import BROKEN_PIPE, _margin_lines, main
-from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH
+from bipedopt.optimize.sweep.continuation import CHAIN_LENGTH, SEED_STARTS
 from bipedopt.verify import Check, VerificationReport
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +62,7 @@ def test_bad_values_are_one_line_errors(argv, message, capsys, tmp_path, monkeyp
     ["sweep", "--chain-length", "0"], ["sweep", "--jobs", "-1"], ["atlas", "--jobs", "0"],
     ["sweep", "--resolution", "-0.1"], ["play", "x.npz", "--port", "0"],
     ["play", "x.npz", "--port", "http"], ["sweep", "--knots", "three"],
+    ["sweep", "--seed-starts", "0"], ["sweep", "--seed-starts", "17"],
 ])
 def test_bad_arguments_are_usage_errors(argv, capsys):
     with pytest.raises(SystemExit) as info:
@@ -171,7 +172,7 @@ def test_sweep_says_what_it_solves_and_warns_without_out(monkeypatch, capsys):
     ("optimize", ["(default: 0.9)", "(default: heel-toe)", "(default: qp)", "(default: 4)"]),
     ("sweep", ["(default: flat-foot heel-toe)", "(default: 0.1)", "(default: 1.2)",
                "(default: 0.05)", "(default: 0.005)", f"(default: {CHAIN_LENGTH})",
-               "(default: 1)"]),
+               "(default: 1)", f"(default: {SEED_STARTS})"]),
     ("play", ["(default: 127.0.0.1)", "(default: 4)", "(default: 1.0)"]),
     ("verify", ["(default: 2000)"]), ("plot", ["(default: figures)", "(default: png)"]),
     ("atlas", ["(default: 0.01)", "(default: 2)", "(default: every speed the sweep solved)"]),

@@ -163,6 +163,10 @@ def test_sweep_speeds_refuses_bad_speeds_before_solving(speeds, message):
     ({"resolution": -0.01}, r"resolution = -0\.01 is invalid"),
     ({"executor": "pool"}, r"executor = 'pool' is invalid: it must be None or a "
                            r"concurrent\.futures\.Executor"),
+    ({"seed_starts": 0}, r"seed_starts = 0 is invalid: it must be an integer in 1 \.\. 16"),
+    ({"seed_starts": 17}, r"seed_starts = 17 is invalid"),
+    ({"seed_starts": 2.0}, r"seed_starts = 2\.0 is invalid"),
+    ({"seed_starts": True}, r"seed_starts = True is invalid"),
 ])
 def test_sweep_speeds_refuses_bad_arguments_before_solving(kwargs, message):
     with pytest.raises(ParameterError, match=message):
@@ -179,6 +183,9 @@ def test_sweep_gaits_checks_every_argument_before_the_pool_starts():
     with ThreadPoolExecutor(1) as pool, pytest.raises(ParameterError, match=r"speeds\[0\]"):
         sweep_gaits(["heel-toe", "flat-foot"], ["fast"], jobs=2, solver=never_solve,
                     executor=pool, progress=False)
+    with pytest.raises(ParameterError, match=r"seed_starts = 17 is invalid"):
+        sweep_gaits(["heel-toe", "flat-foot"], [0.5], jobs=2, solver=never_solve,
+                    seed_starts=17, progress=False)
 
 
 # -- robot specs --------------------------------------------------------------------------

@@ -2,8 +2,7 @@
 
 The orchestration is tested with a cheap deterministic stand-in for optimize_gait whose
 feasible range is known exactly ([LOW, HIGH]); it returns real GaitSolution objects so
-that saving and warm-start loading go through the real code. One slow test runs the
-real solver on three speeds.
+that saving and warm-start loading go through the real code.
 """
 
 import csv
@@ -19,13 +18,14 @@ import pytest
 from bipedopt.exceptions import ChoiceError, ParameterError
 from bipedopt.gait.transcription import Knots
 from bipedopt.optimize.sweep import Origin, SweepPoint, SweepResult, plot_sweeps, sweep_speeds
+from bipedopt.optimize.sweep.continuation import SEED_STARTS
 from bipedopt.solution import GaitSolution
 
 LOW, HIGH = 0.315, 0.782  # [m/s] the stand-in's feasible range
 CALLS = "BIPEDOPT_TEST_CALLS"  # file where the stand-in logs every solve
 
 
-def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def fake_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """Feasible iff LOW <= v <= HIGH; cost (v - 0.4)^2 + 1; logs the call."""
     log = os.environ.get(CALLS)
     if log:
@@ -480,7 +480,7 @@ def test_cli_sweep_unknown_gait_is_a_one_line_error(capsys):
     assert "unknown gait 'hopping'" in capsys.readouterr().err
 
 
-def dying_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def dying_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """The stand-in, except that the worker process dies at high speed (like an OOM kill)."""
     if v > 0.6:
         os._exit(1)
@@ -515,7 +515,7 @@ def test_problem_cache_is_bounded(monkeypatch):
     assert solve.cached_problem(None, "heel-toe", (3, 3), "paper", opts) is not first  # evicted
 
 
-def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def holey_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """The stand-in with a failed (uncertified) speed inside the feasible range."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
     if abs(v - 0.5) < 1e-9:
@@ -561,7 +561,7 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
     assert plain.relaxation_rounds is None and plain.feasible_intervals() != []
 
 
-def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """A two-branch stand-in: a cold solve lands on branch 1 (cost + 0.5) at v >= 0.5 and
     on branch 0 below; a warm solve stays on its guess's branch (stored in ds_duration)."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
@@ -608,6 +608,52 @@ def _improves(solver, p: SweepPoint, start: SweepPoint) -> bool:
 def _records(res) -> list[SweepPoint]:
     """The points of ``res`` but their seconds (wall time)."""
     return [replace(p, seconds=0.0) for p in res.points]
+
+
+def starts_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None,
+                  starts=1):
+    """The two-branch stand-in (:func:`branch_solver`), where a cold solve from more than
+    one start lands on branch 0 (the cheaper) at every speed; logs ``starts`` of the call."""
+    sol = branch_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
+    if initial_guess is None and starts > 1:
+        sol.ds_duration, sol.cost = 0.1, sol.cost - 0.5 * round((sol.ds_duration - 0.1) / 0.1)
+    with open(os.environ[CALLS] + ".starts", "a") as f:
+        f.write(f"{v:.9f} {'warm' if initial_guess is not None else 'cold'} {starts}\n")
+    return sol
+
+
+@pytest.mark.parametrize("seed_starts", [1, 3, SEED_STARTS])
+def test_each_chain_seed_and_only_it_is_solved_from_the_built_in_starts(call_log,
+                                                                        seed_starts):
+    """Chains of 5 speeds seeded at 0.3, 0.55 and 0.8 m/s, no relaxation: the solver is
+    asked for ``starts=seed_starts`` at the three seeds (cold) and for one start at every
+    other speed. From one start the chains seeded at 0.55 and 0.8 follow the costlier
+    branch; from more, every chain follows the cheaper one."""
+    res = sweep_speeds("heel-toe", SPEEDS, resolution=0, solver=starts_solver, progress=False,
+                       chain_length=5, relax=False, seed_starts=seed_starts)
+    calls = [line.split() for line in Path(f"{call_log}.starts").read_text().splitlines()]
+    seeds = {(f"{v:.9f}", "cold", str(seed_starts)) for v in (0.3, 0.55, 0.8)}
+    assert {tuple(c) for c in calls if c[2] != "1"} == (seeds if seed_starts > 1 else set())
+    assert sorted(c[0] for c in calls if c[1] == "cold") == sorted(v for v, _, _ in seeds)
+    assert len(calls) == len(SPEEDS)  # (every speed once: nothing is restarted here)
+    assert set(_branches(res)) == ({0, 1} if seed_starts == 1 else {0})
+
+
+def test_the_default_solver_solves_a_seed_from_the_built_in_starts_without_the_atlas(
+        monkeypatch):
+    """``solve_gait(starts=k)`` is ``optimize_gait(starts=k, atlas=False)``; a warm solve
+    has one start."""
+    import bipedopt.optimize.strategy as strategy
+    from bipedopt.optimize.sweep import solve_gait
+
+    seen = []
+    monkeypatch.setattr(strategy, "optimize_gait", lambda v, gait, **kw: seen.append(kw))
+    solve_gait(0.5, "heel-toe", starts=16, robot=None, knots=None)
+    assert seen == [{"starts": 16, "atlas": False, "options": None, "robot": None,
+                     "knots": None}]
+    with pytest.raises(ParameterError, match=r"starts = 4 is invalid: it must be 1 with an "
+                       r"initial_guess"):
+        solve_gait(0.5, "heel-toe", starts=4, initial_guess=object())
 
 
 def test_relaxation_pulls_a_costlier_chain_to_the_cheaper_branch(tmp_path, call_log):
@@ -667,7 +713,7 @@ def test_relaxation_resumes_where_it_was_interrupted(tmp_path, monkeypatch):
     assert sum(extra.values()) == 1 and not (counts(ref_log) - counts(run_log))
 
 
-def flip_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def flip_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """The stand-in, except that 0.45 m/s is optimal only warm from a slower gait: cold or
     from a faster one it is just infeasible (λ* 1.05)."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
@@ -703,7 +749,7 @@ A_TOP = 0.7  # [m/s] the high end of branch A of the stand-in below
 
 
 def bisection_branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None,
-                            options=None):
+                            options=None, starts=1):
     """Two branches: A (ds_duration 0.1) feasible up to A_TOP, just infeasible above it
     (λ* 1.05); B (0.2) the stand-in's range [LOW, HIGH] at 0.5 less cost. A warm solve
     stays on its guess's branch; a cold one lands on A, but for a cold cost-first solve
@@ -744,7 +790,7 @@ def test_a_branch_found_by_bisection_is_relaxed_into_the_grid_and_moves_the_rang
     assert res.relaxed_to_fixed_point
 
 
-def jump_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def jump_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """The two-branch stand-in (:func:`branch_solver`), but every cold solve lands on branch
     1, and a warm solve from a branch-1 gait more than 0.025 m/s away lands on branch 0:
     steps to next neighbours (0.01 m/s) keep branch 1; the default call's jump from an atlas
@@ -803,7 +849,7 @@ def test_bad_anchors_are_a_clear_error(anchors):
                      progress=False)
 
 
-def drifting_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None):
+def drifting_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):
     """The stand-in, except that a warm solve always costs 0.01 less than its start."""
     sol = fake_solver(v, gait, robot=robot, knots=knots, initial_guess=initial_guess)
     if initial_guess is not None:

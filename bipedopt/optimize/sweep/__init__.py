@@ -2,7 +2,8 @@
 
 :func:`sweep_speeds` solves a gait over a list of speeds by *continuation*: the list
 is cut into contiguous segments of at most ``chain_length`` speeds; each segment is one
-work unit that solves its middle speed cold (built-in guess), then walks up and down
+work unit that solves its middle speed cold (the best of ``seed_starts`` built-in
+starts, by default all sixteen), then walks up and down
 from it, warm-starting every speed from its neighbour's optimum (warm solves use the
 lifted dynamics, :func:`solve_gait`). A speed that fails from its neighbour is retried
 from the built-in guess before it is declared infeasible. Then every speed is solved

@@ -1,12 +1,13 @@
 """The sweep's strategy: continuation chains, restarts, relaxation and bisection of range ends.
 
 :func:`sweep_speeds` cuts the speed list into chains (:func:`_run_chain`: the middle
-speed cold, then warm up and down from it, restarting a speed that fails from its
-neighbour), relaxes the records to a fixed point by solving every speed again from its
-optimal neighbours (:mod:`~bipedopt.optimize.sweep.relax`) and bisects every boundary
-between a feasible and an infeasible speed (:func:`_run_bisection`); then relaxes again
-with the bisected speeds among the others and bisects the boundaries that moved, until
-neither changes anything (:meth:`_Sweep.relax_with_bisections`). Each of these is a
+speed cold from the built-in starts, then warm up and down from it, restarting a speed
+that fails from its neighbour), relaxes the records to a fixed point by solving every
+speed again from its optimal neighbours (:mod:`~bipedopt.optimize.sweep.relax`) and
+bisects every boundary between a feasible and an infeasible speed
+(:func:`_run_bisection`); then relaxes again with the bisected speeds among the others
+and bisects the boundaries that moved, until neither changes anything
+(:meth:`_Sweep.relax_with_bisections`). Each of these is a
 work unit, a module-level function that a process pool pickles by reference; the units
 depend on the speed list only, so the result is the same on any executor.
 """
@@ -27,6 +28,7 @@ import numpy as np
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.optimize.solve import SolveOptions, check_speed
+from bipedopt.optimize.starts import builtin_starts
 from bipedopt.optimize.sweep.executor import _local_pool, _run_units
 from bipedopt.optimize.sweep.relax import ANCHORS, relax_to_fixed_point
 from bipedopt.optimize.sweep.result import (
@@ -48,6 +50,14 @@ speed and walks warm up and down from it; the NLP is multi-modal, and a long wal
 carries its seed's branch, and the branches it switches to on the way, across many
 speeds, for relaxation to spread further. At step 0.01 m/s from 0.10 the seeds fall at
 0.25, 0.55, 0.85 and 1.15 m/s."""
+
+SEED_STARTS = 16
+"""Built-in starts a chain's seed is solved from by default (the best is kept). A chain
+carries its seed's branch across its speeds, and relaxation spreads only the branches
+some solve reached; the cheapest branch at a speed is reached from a few of the sixteen
+starts only, so a seed from one start can leave a whole chain, and after relaxation the
+sweep, on a costlier branch. The seeds are few (one per chain), so sixteen starts each
+cost the sweep little."""
 
 RESTART_SCALE = 1.1
 """A warm-started speed found infeasible with λ* <= this (or failed) is restarted from
@@ -111,7 +121,8 @@ A walk's restart asks whether a speed its warm attempt found infeasible is feasi
 another start -- λ* answers that; a bisection places a range end and tries both."""
 
 
-def _solve_with_restarts(gait, speed, guess, knots, robot, origin, solver, store, walk=None):
+def _solve_with_restarts(gait, speed, guess, knots, robot, origin, solver, store, walk=None,
+                         starts: int = 1):
     """Solve warm from ``guess``; if that is not optimal, try again before giving up.
 
     Unless the warm result is deep in an infeasible range (λ* > :data:`RESTART_SCALE`)
@@ -120,14 +131,17 @@ def _solve_with_restarts(gait, speed, guess, knots, robot, origin, solver, store
     the built-in guess (in a walk, only below a failed restart's λ*): in a walk λ*
     first; in a bisection, which places a range end, the cost first and, if that finds
     nothing, λ* first (:data:`COLD_RESTARTS`). The record's seconds and iterations
-    count every attempt; it is appended to ``store``. Returns ``(point, sol)``: the
-    stored ones when another unit recorded the speed first (:meth:`_Store.finished`).
+    count every attempt; it is appended to ``store``. ``starts``: of a cold first solve,
+    the built-in starts it is the best of (:func:`_solve_point`). Returns ``(point,
+    sol)``: the stored ones when another unit recorded the speed first
+    (:meth:`_Store.finished`).
     """
     with store.claim(speed):
         stored = store.finished(speed, origin)
         if stored is not None:
             return stored
-        point, sol = _solve_point(gait, speed, guess, knots, robot, origin, solver)
+        point, sol = _solve_point(gait, speed, guess, knots, robot, origin, solver,
+                                  starts=1 if guess is not None else starts)
         if guess is not None and _wants_restart(point):
             tries = _restart_tries(point, guess, walk)
             point, sol = _try_again(gait, speed, point, sol, tries, knots, robot, solver)
@@ -181,16 +195,17 @@ _CONTINUE = ("optimal", "infeasible")
 carries its gait at λ*, from which the next λ* is found quickly)."""
 
 
-def _run_chain(gait, speeds, knots, robot, out, solver):
+def _run_chain(gait, speeds, knots, robot, out, solver, seed_starts=1):
     """Work unit: the segment ``speeds``, cold at its middle, warm up and down from it.
 
-    A seed whose cold solve failed is solved again at the end, warm from the optimal
-    first speeds of its walks: a cold solve can fail where its neighbours' warm solves
-    succeed.
+    The seed is the best of the first ``seed_starts`` built-in starts
+    (:data:`SEED_STARTS`). A seed whose cold solve failed is solved again at the end,
+    warm from the optimal first speeds of its walks: a cold solve can fail where its
+    neighbours' warm solves succeed.
     """
     chain = _Chain(gait, knots, robot, out, solver)
     mid = len(speeds) // 2
-    points, _, seed_sol = chain.walk([speeds[mid]], Origin.SEED, None)
+    points, _, seed_sol = chain.walk([speeds[mid]], Origin.SEED, None, starts=seed_starts)
     neighbours = []  # the optimal solutions of each walk's first speed
     for run in (speeds[mid + 1:], speeds[:mid][::-1]):
         walked, sols, _ = chain.walk(run, Origin.WARM, seed_sol)
@@ -210,24 +225,28 @@ class _Chain:
         self.store = _Store(out, gait)
         self.done = self.store.done()
 
-    def walk(self, run, origin: Origin, start) -> tuple[list[SweepPoint], list, object]:
+    def walk(self, run, origin: Origin, start, starts: int = 1
+             ) -> tuple[list[SweepPoint], list, object]:
         """Solve the speeds ``run`` in order, the first warm from ``start``.
 
-        Returns the records, their solutions (None where none continues) and the solution
-        the walk ends on (its last that continues, see :data:`_CONTINUE`).
+        ``start`` None: the first cold, the best of ``starts`` built-in starts. Returns the
+        records, their solutions (None where none continues) and the solution the walk
+        ends on (its last that continues, see :data:`_CONTINUE`).
         """
         state = _Walk(optimal=start if getattr(start, "status", "") == "optimal" else None)
         last, points, sols = start, [], []
-        for v in run:
-            point, sol, last = self.step(float(v), last, origin, state)
+        for i, v in enumerate(run):
+            point, sol, last = self.step(float(v), last, origin, state,
+                                         starts if i == 0 else 1)
             points.append(point)
             sols.append(sol)
         return points, sols, last
 
-    def step(self, v: float, last, origin: Origin, walk: _Walk) -> tuple:
+    def step(self, v: float, last, origin: Origin, walk: _Walk, starts: int = 1) -> tuple:
         """One speed of a walk: its stored record if there is one, else solved from ``last``.
 
-        Returns ``(point, sol, last)``, ``last`` the solution the next speed starts from.
+        ``last`` None: cold, the best of ``starts`` built-in starts. Returns ``(point, sol,
+        last)``, ``last`` the solution the next speed starts from.
         """
         if round(v, 9) in self.done:
             point = self.done[round(v, 9)]
@@ -237,7 +256,7 @@ class _Chain:
         else:
             origin = origin if last is not None else Origin.SEED  # (after a failed seed)
             point, sol = _solve_with_restarts(self.gait, v, last, self.knots, self.robot,
-                                              origin, self.solver, self.store, walk)
+                                              origin, self.solver, self.store, walk, starts)
             if point.status in _CONTINUE:
                 last = sol
         walk.update(point, sol)
@@ -326,8 +345,11 @@ def _default_solver():
     return solve_gait
 
 
-def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
+def solve_gait(v, gait, *, initial_guess=None, options=None, starts=1, **kwargs):
     """The sweep's default solver: :func:`bipedopt.optimize_gait`, warm starts lifted.
+
+    ``starts`` > 1 (a cold solve): ``optimize_gait(starts=starts, atlas=False)``, the
+    best of that many built-in starts (a sweep builds an atlas, it never starts from one).
 
     A warm start (``initial_guess`` given) is solved on the lifted dynamics.
     ``ProblemOptions(lift_dynamics=True)`` is the same NLP with each sample's torques,
@@ -339,7 +361,13 @@ def solve_gait(v, gait, *, initial_guess=None, options=None, **kwargs):
     lifted rows start at 0).
     """
     from bipedopt.optimize.solve import solve_from
+    from bipedopt.optimize.strategy import optimize_gait
 
+    if starts != 1:
+        if initial_guess is not None:
+            raise ParameterError("starts", starts, "1 with an initial_guess (a warm solve "
+                                 "has one start)")
+        return optimize_gait(v, gait, starts=starts, atlas=False, options=options, **kwargs)
     if initial_guess is not None:
         options = options or SolveOptions()
         options = replace(options, problem=replace(options.problem, lift_dynamics=True))
@@ -407,6 +435,7 @@ class _Sweep:
     finished: set[int] = field(default_factory=set)  # the chains done
     taken: int = 0  # the points already sorted into chain_points
     anchors: float | None = None  # the grid of the relaxation's anchors [m/s]
+    seed_starts: int = 1  # the built-in starts each chain's seed is the best of
     rounds: int | None = None  # the relaxation rounds run
     fixed_point: bool | None = None  # whether the relaxation ended at its fixed point
 
@@ -432,7 +461,8 @@ class _Sweep:
 
     def run_chains(self) -> None:
         """Every chain; meanwhile the range ends whose chains are done (:meth:`follow`)."""
-        units = [(_run_chain, (self.gait, c, self.knots, self.robot, self.out, self.solver))
+        units = [(_run_chain, (self.gait, c, self.knots, self.robot, self.out, self.solver,
+                               self.seed_starts))
                  for c in self.chains]
         for batch in _run_units(self.executor, units, self._tick(), follow=self.follow):
             self.points.extend(batch)
@@ -563,8 +593,13 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
     return np.unique(np.round(speeds, 9))
 
 
-def _check_sweep_arguments(chain_length, jobs, executor, anchors=None) -> None:
+def _check_sweep_arguments(chain_length, jobs, executor, anchors=None,
+                           seed_starts=SEED_STARTS) -> None:
     """Raise :class:`ParameterError` for a sweep argument no sweep can run with."""
+    if not (isinstance(seed_starts, numbers.Integral) and not isinstance(seed_starts, bool)
+            and 1 <= seed_starts <= len(builtin_starts())):
+        raise ParameterError("seed_starts", seed_starts, f"an integer in 1 .. "
+                             f"{len(builtin_starts())} (built-in starts of each chain's seed)")
     if anchors is not None and not (isinstance(anchors, numbers.Real)
                                     and not isinstance(anchors, bool)
                                     and math.isfinite(anchors) and anchors > 0):
@@ -584,7 +619,8 @@ def _check_sweep_arguments(chain_length, jobs, executor, anchors=None) -> None:
 def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: float = 0.005,
                  executor: Executor | None = None, out=None, progress: bool = True,
                  chain_length: int = CHAIN_LENGTH, jobs: int | None = None, solver=None,
-                 relax: bool = True, anchors: float | None = ANCHORS) -> SweepResult:
+                 relax: bool = True, anchors: float | None = ANCHORS,
+                 seed_starts: int = SEED_STARTS) -> SweepResult:
     """Solve ``gait`` over ``speeds`` and find its feasible ranges (paper Fig. 8).
 
     Args:
@@ -602,16 +638,17 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             with the same file skips them (resumption).
         progress: print a progress line on stderr.
         chain_length: speeds per continuation chain (work unit, default
-            :data:`CHAIN_LENGTH`). Each chain starts cold once (the built-in guess: the
-            cost of several warm solves) and then warm. The problem is multi-modal and a
-            chain follows the branch of its seed: fewer, longer chains are faster but
-            explore fewer local optima.
+            :data:`CHAIN_LENGTH`). Each chain starts cold once (its seed, from
+            ``seed_starts`` built-in starts: the cost of many warm solves) and then
+            warm. The problem is multi-modal and a chain follows the branch of its seed:
+            fewer, longer chains are faster but explore fewer local optima.
         jobs: number of local worker processes when no executor is given.
         solver: the single-speed solver (default :func:`solve_gait`:
             :func:`bipedopt.optimize_gait`, warm starts on the lifted dynamics; tests
             inject a cheap one), called as ``solver(v, gait, robot=, knots=,
             initial_guess=)``; restarts also pass ``options=`` (a
-            :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy).
+            :class:`~bipedopt.optimize.solve.SolveOptions` without the fallback homotopy),
+            and a chain's seed ``starts=`` (``seed_starts``, when above 1).
         relax: after the chains, solve every speed again warm from each optimal
             neighbour until no speed is improved so by more than 0.1 % (its fixed point,
             :mod:`~bipedopt.optimize.sweep.relax`; the result's ``relaxation_rounds``
@@ -630,6 +667,9 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
             built from the sweep on this grid starts the default
             :func:`bipedopt.optimize_gait` there, so that the sweep's answer is at least
             as good as the default call's. None: next neighbours only.
+        seed_starts: each chain's seed is the best of the first this many built-in
+            starts (1 .. 16, default :data:`SEED_STARTS`; the solver is called with
+            ``starts=`` for it when above 1); 1: the built-in guess alone.
 
     Returns:
         The :class:`SweepResult`; on Ctrl-C the finished points are kept (in ``out``)
@@ -637,12 +677,12 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
 
     Raises:
         ParameterError: empty speeds, a speed that is not a number in (0, 10] m/s, bad
-            resolution, chain_length, jobs, executor or anchors.
+            resolution, chain_length, jobs, executor, anchors or seed_starts.
         ChoiceError: unknown gait.
     """
     g = get_gait(gait).name
     speeds = _checked_speeds(speeds, resolution)
-    _check_sweep_arguments(chain_length, jobs, executor, anchors)
+    _check_sweep_arguments(chain_length, jobs, executor, anchors, seed_starts)
     solver = solver or _default_solver()
     tmp = None
     if out is None:  # a private store: bisections warm-start from the saved solutions
@@ -651,7 +691,8 @@ def sweep_speeds(gait: str, speeds=None, *, robot=None, knots=None, resolution: 
     own = _local_pool(jobs) if executor is None and jobs and jobs > 1 else None
     chains = [list(speeds[i:i + chain_length]) for i in range(0, len(speeds), chain_length)]
     sweep = _Sweep(g, chains, resolution, relax, own if own is not None else executor,
-                   _Progress(speeds, progress, g), knots, robot, out, solver, anchors=anchors)
+                   _Progress(speeds, progress, g), knots, robot, out, solver, anchors=anchors,
+                   seed_starts=int(seed_starts))
     try:
         return sweep.run()
     except KeyboardInterrupt:
@@ -686,7 +727,8 @@ def sweep_gaits(gaits, speeds=None, *, jobs: int | None = None, **kwargs) -> lis
     for gait in gaits:  # (an unknown name: its error before any solve)
         get_gait(gait)
     _checked_speeds(speeds, kwargs.get("resolution"))
-    _check_sweep_arguments(kwargs.get("chain_length", 1), jobs, kwargs.get("executor"))
+    _check_sweep_arguments(kwargs.get("chain_length", 1), jobs, kwargs.get("executor"),
+                           kwargs.get("anchors"), kwargs.get("seed_starts", SEED_STARTS))
     if not (jobs and jobs > 1 and len(gaits) > 1):
         results = []
         for gait in gaits:

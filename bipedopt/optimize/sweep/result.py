@@ -187,13 +187,17 @@ def _binding(sol) -> list[str]:
 
 
 def _solve_point(gait, speed, guess, knots, robot, origin: Origin, solver, options=None,
-                 relax_round: int = 0):
+                 relax_round: int = 0, starts: int = 1):
     """Solve one speed from ``guess`` (None: the built-in guess); ``(point, sol)``.
 
-    The record names the start: ``guess``'s speed, and its cost if it is optimal.
+    ``starts`` > 1 (cold only): the best of the first ``starts`` built-in starts, asked
+    of the solver as ``starts=``. The record names the start: ``guess``'s speed, and its
+    cost if it is optimal.
     """
     t = time.perf_counter()
     kw = {} if options is None else {"options": options}
+    if starts > 1:
+        kw["starts"] = starts
     sol = solver(speed, gait, robot=robot, knots=knots, initial_guess=guess, **kw)
     start = None if guess is None else float(guess.speed)
     start_cost = float(guess.cost) if getattr(guess, "status", "") == "optimal" else None

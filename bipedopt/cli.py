@@ -810,6 +810,9 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
     at.add_argument("--sweep", default=None,
                     help="the sweep's CSV (its solutions beside it, in CSV.solutions/): "
                     "resumed or reused if it exists (default: a temporary file)")
+    at.add_argument("--seed-starts", type=_start_count, default=SEED_STARTS, metavar="K",
+                    help="built-in starts (1 .. 16) each chain's cold seed is solved from; "
+                    "the best is kept")
     at.set_defaults(func=_cmd_atlas)
 
 
@@ -824,7 +827,7 @@ def _cmd_atlas(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="bipedopt-atlas-") as tmp:
         out = Path(args.sweep) if args.sweep else Path(tmp) / "sweep.csv"
         sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=args.jobs, out=out,
-                    resolution=0.005, progress=False)
+                    resolution=0.005, progress=False, seed_starts=args.seed_starts)
         atlas = Atlas.from_store(out, grid=args.grid)
     folder = atlas.save(args.out or BUILTIN)
     counts = ", ".join(f"{g} {len(s)}" for g, s in atlas.entries.items())

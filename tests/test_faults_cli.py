@@ -63,6 +63,7 @@ def test_bad_values_are_one_line_errors(argv, message, capsys, tmp_path, monkeyp
     ["sweep", "--resolution", "-0.1"], ["play", "x.npz", "--port", "0"],
     ["play", "x.npz", "--port", "http"], ["sweep", "--knots", "three"],
     ["sweep", "--seed-starts", "0"], ["sweep", "--seed-starts", "17"],
+    ["atlas", "--seed-starts", "17"],
 ])
 def test_bad_arguments_are_usage_errors(argv, capsys):
     with pytest.raises(SystemExit) as info:
@@ -168,6 +169,25 @@ def test_sweep_says_what_it_solves_and_warns_without_out(monkeypatch, capsys):
     assert capsys.readouterr().err == ""
 
 
+def test_sweep_and_atlas_solve_each_seed_from_the_starts_asked_for(monkeypatch, tmp_path):
+    """``--seed-starts K`` reaches ``sweep_gaits(seed_starts=K)``; by default all 16."""
+    from types import SimpleNamespace
+
+    import bipedopt.optimize.atlas as atlas
+    import bipedopt.optimize.sweep as sweep
+
+    calls = []
+    monkeypatch.setattr(sweep, "sweep_gaits", lambda *a, **k: calls.append(k) or [])
+    monkeypatch.setattr(atlas.Atlas, "from_store", classmethod(
+        lambda cls, out, grid=None: SimpleNamespace(save=lambda path: path, entries={})))
+    one = ["--from", "0.5", "--to", "0.5"]
+    assert main(["sweep", "--quiet", *one, "--seed-starts", "3"]) == 0
+    assert main(["sweep", "--quiet", *one]) == 0
+    assert main(["atlas", *one, "--out", str(tmp_path / "a"), "--seed-starts", "1"]) == 0
+    assert main(["atlas", *one, "--out", str(tmp_path / "a")]) == 0
+    assert [k["seed_starts"] for k in calls] == [3, SEED_STARTS, 1, SEED_STARTS]
+
+
 @pytest.mark.parametrize(("command", "defaults"), [
     ("optimize", ["(default: 0.9)", "(default: heel-toe)", "(default: qp)", "(default: 4)"]),
     ("sweep", ["(default: flat-foot heel-toe)", "(default: 0.1)", "(default: 1.2)",
@@ -175,7 +195,8 @@ def test_sweep_says_what_it_solves_and_warns_without_out(monkeypatch, capsys):
                "(default: 1)", f"(default: {SEED_STARTS})"]),
     ("play", ["(default: 127.0.0.1)", "(default: 4)", "(default: 1.0)"]),
     ("verify", ["(default: 2000)"]), ("plot", ["(default: figures)", "(default: png)"]),
-    ("atlas", ["(default: 0.01)", "(default: 2)", "(default: every speed the sweep solved)"]),
+    ("atlas", ["(default: 0.01)", "(default: 2)", "(default: every speed the sweep solved)",
+               f"(default: {SEED_STARTS})"]),
     ("compile", ["(default: flat-foot heel-toe)"]),
 ])
 def test_help_shows_the_defaults(command, defaults, capsys):

@@ -387,6 +387,7 @@ def _robot_meta(robot) -> dict:
     spec = robot.spec
     example = getattr(robot, "example", None)
     return {"name": robot.name, "urdf": robot.urdf, "example": example,
+            "inertias": robot.inertia_table(),
             "spec": {"left": spec.left.__dict__, "right": spec.right.__dict__,
                      "base": list(spec.base), "friction": spec.friction,
                      "power_limits": spec.power_limits, "torque_limits": spec.torque_limits,
@@ -394,6 +395,17 @@ def _robot_meta(robot) -> dict:
 
 
 def _robot_from_meta(meta: dict):
+    """The robot of a file's metadata: its URDF (or example name) and spec, then inertias.
+
+    The inertias are the model's when it was saved: they can differ from its URDF's.
+    """
+    robot = _robot_from_urdf_meta(meta)
+    if meta and meta.get("inertias") is not None:
+        robot.set_inertias(meta["inertias"])
+    return robot
+
+
+def _robot_from_urdf_meta(meta: dict):
     from bipedopt.robot.biped import Biped, BipedSpec, LegSpec
 
     if not meta or not meta.get("urdf"):

@@ -8,6 +8,7 @@ from solutions import guess_solution
 
 from bipedopt.exceptions import ParameterError
 from bipedopt.optimize.atlas import Atlas, robot_key
+from bipedopt.solution import load_solution
 
 
 def _entries(speeds=(0.5, 0.6, 0.7), gait="heel-toe"):
@@ -52,6 +53,26 @@ def test_a_robot_with_its_masses_scaled_after_loading_is_another_robot(hydroid):
     assert robot_key(heavier) != atlas.robot
     assert atlas.neighbours("heel-toe", 0.6, heavier) == []
     assert robot_key(scaled_robot(hydroid, 1.0)) == atlas.robot
+
+
+def test_a_solution_of_the_heavier_robot_reloads_the_heavier_robot(hydroid, tmp_path):
+    """Saved and loaded, a solution of ``scaled_robot(hydroid, 1.1)`` is of a robot 1.1
+    times as heavy (to 1e-12), with every body's inertia scaled and its centre of mass
+    kept, and the same atlas key; the copy's limits are not the original's arrays."""
+    from bipedopt.simulate.disturbances import scaled_robot
+
+    heavier = scaled_robot(hydroid, 1.1)
+    assert heavier.torque_limit is not hydroid.torque_limit
+    np.testing.assert_array_equal(heavier.torque_limit, hydroid.torque_limit)
+    sol = dataclasses.replace(guess_solution(), robot=heavier)
+    back = load_solution(sol.save(tmp_path / "heavier.npz")).robot
+    assert abs(back.total_mass / hydroid.total_mass - 1.1) < 1e-12
+    for a, b in zip(back.model.inertias, hydroid.model.inertias, strict=True):
+        np.testing.assert_allclose(a.inertia, 1.1 * b.inertia, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(a.lever, b.lever, rtol=0, atol=1e-15)
+    assert robot_key(back) == robot_key(heavier) != robot_key(hydroid)
+    nominal = load_solution(guess_solution().save(tmp_path / "nominal.npz")).robot
+    assert robot_key(nominal) == robot_key(hydroid)
 
 
 def test_failed_solutions_are_left_out_and_an_empty_atlas_is_an_error():

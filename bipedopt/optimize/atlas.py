@@ -49,9 +49,7 @@ def robot_key(robot) -> str:
     the first does not hold.
     """
     spec = robot.spec
-    inertias = [[float(i.mass), *i.lever.tolist(), *i.inertia.ravel().tolist()]
-                for i in robot.model.inertias]
-    text = json.dumps({"urdf": robot.urdf, "inertias": inertias,
+    text = json.dumps({"urdf": robot.urdf, "inertias": robot.inertia_table(),
                        "limits": [robot.torque_limit.tolist(), robot.velocity_limit.tolist(),
                                   robot.power_limit.tolist()],
                        "friction": spec.friction}, sort_keys=True)

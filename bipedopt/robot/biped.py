@@ -836,6 +836,33 @@ class Biped:
 
     # -- numeric helpers ----------------------------------------------------------------
 
+    def inertia_table(self) -> list[list[float]]:
+        """Every joint's body: mass, centre of mass (3) and rotational inertia (9).
+
+        In joint order; [kg], [m], [kg.m^2] (the 3 x 3 inertia row by row). The
+        dynamics of the model, which need not be its URDF's: a model whose masses were
+        changed after loading (:func:`bipedopt.simulate.disturbances.scaled_robot`) keeps
+        the URDF text of the original.
+        """
+        return [[float(i.mass), *i.lever.tolist(), *np.asarray(i.inertia).ravel().tolist()]
+                for i in self.model.inertias]
+
+    def set_inertias(self, table) -> None:
+        """Put ``table`` (the layout of :meth:`inertia_table`) on the model.
+
+        Raises:
+            ParameterError: not one row of 13 finite numbers per joint.
+            ModelStructureError: a negative mass or rotational inertia (naming the link).
+        """
+        rows = np.asarray(table, dtype=float)
+        if rows.shape != (self.model.njoints, 13) or not np.isfinite(rows).all():
+            raise ParameterError("inertias", f"an array of shape {rows.shape}",
+                                 f"{self.model.njoints} rows (one per joint) of 13 finite "
+                                 "numbers: mass, centre of mass (3), inertia (9)")
+        for j, row in enumerate(rows):
+            self.model.inertias[j] = pin.Inertia(row[0], row[1:4], row[4:].reshape(3, 3))
+        self._check_inertias()
+
     @property
     def total_mass(self) -> float:
         """Total mass [kg]."""

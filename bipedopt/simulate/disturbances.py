@@ -127,14 +127,20 @@ class World:
 
 
 def scaled_robot(robot, factor: float):
-    """A copy of ``robot`` whose links' masses and inertias are scaled by ``factor``."""
-    model = pin.Model(robot.model)
-    for j in range(model.njoints):
-        inertia = model.inertias[j]
-        model.inertias[j] = pin.Inertia(factor * inertia.mass, inertia.lever,
-                                        factor * inertia.inertia)
+    """A copy of ``robot`` whose links' masses and inertias are scaled by ``factor``.
+
+    The copy has its own model and limit arrays; it keeps the URDF text of ``robot``
+    (kinematics, names), and a solution saved with it records the scaled inertias
+    (:meth:`~bipedopt.robot.biped.Biped.inertia_table`), so it reloads the scaled robot.
+    """
+    table = np.asarray(robot.inertia_table())
+    table[:, 0] *= factor
+    table[:, 4:] *= factor
     out = copy.copy(robot)
-    out.model = model
+    out.model = pin.Model(robot.model)
+    for name in ("torque_limit", "velocity_limit", "power_limit", "position_limit"):
+        setattr(out, name, np.array(getattr(robot, name), copy=True))
+    out.set_inertias(table)
     return out
 
 

@@ -380,17 +380,27 @@ class _Walk:
 
     def _control(self, kin) -> np.ndarray:
         """The controller's torques at the present state (``kin``: Pinocchio's terms at it)."""
+        tau, context, solved = self._command(kin, self.v, self.feet)
+        if not solved:
+            self.qp_failures += 1
+        self.context = context
+        return tau
+
+    def _command(self, kin, v, feet) -> tuple[np.ndarray, tuple, bool]:
+        """The controller at the configuration, velocity ``v``, the contacts ``feet``.
+
+        ``kin``: Pinocchio's terms at (q, v). Returns the torques, the tick's context
+        (the reference and the tracking error) and whether the controller solved; the
+        walk's state is left as it is.
+        """
         ref = self.reference()
-        q_seen, v_seen = self.world.sense(self.q, self.v)
-        held = [(self._held_contact(f, ref), f.slide) for f in self.feet
-                if self._holds(f.side, ref)]
+        q_seen, v_seen = self.world.sense(self.q, v)
+        held = [(self._held_contact(f, ref), f.slide) for f in feet if self._holds(f.side, ref)]
         # the controller shares Pinocchio's terms when it sees the true state of its model
         shared = q_seen is self.q and getattr(self.controller, "robot", None) is self.robot
         command = self.controller(q_seen, v_seen, ref, held, kin if shared else None)
-        if command.status not in ("solved", "open-loop"):
-            self.qp_failures += 1
-        self.context = (ref, self._tracking_error(ref))
-        return command.tau
+        return (command.tau, (ref, self._tracking_error(ref)),
+                command.status in ("solved", "open-loop"))
 
     def _holds(self, side: str, ref) -> bool:
         """Whether the controller holds the contact of a foot on the ground.
@@ -625,18 +635,14 @@ class _Walk:
         the torque limits need not allow. Where the QP fails (no torques within Table
         IV hold the feet, a hard landing), the tick's torques are kept.
         """
-        saved = self.v, self.feet, self.context, self.qp_failures
-        self.v = sticking_impact_velocity(self.robot, kin, imp.feet)
-        self.feet = [replace(f, slide=0) for f in imp.feet]
-        try:
-            tau = self._control(kinematics(self.robot, self.data, self.q, self.v,
-                                           self.world.ground))
-            solved = self.qp_failures == saved[3]
-        finally:
-            self.v, self.feet = saved[0], saved[1]
+        v = sticking_impact_velocity(self.robot, kin, imp.feet)
+        feet = [replace(f, slide=0) for f in imp.feet]
+        tau, context, solved = self._command(
+            kinematics(self.robot, self.data, self.q, v, self.world.ground), v, feet)
         if not solved:
-            self.context = saved[2]
+            self.qp_failures += 1
             return None
+        self.context = context
         return tau
 
     def _impact_map(self, kin, heights, new, tau):

@@ -3,7 +3,7 @@
 Run:  python benchmarks/bench_quality.py [--jobs 2] [--sweep sweep.csv] [--quick]
           [--starts 1 4 16] [--derive 4] [--seeds 0 1 2]
           [--time-workers 0.55] [--no-robustness | --robustness-only]
-          [--robust-step 0.01]
+          [--robust-step 0.01] [--store DIR]
 
 At twelve speeds per gait it solves
 
@@ -24,7 +24,10 @@ default within 1 %, ``starts=16`` within 2 % at >= 90 % of the speeds).
 
 The robustness run (``--seeds``) repeats the sweep with the built-in starts perturbed by
 seeded noise (:meth:`bipedopt.optimize.starts.StartSpec.perturbed`) and compares the
-statuses, range ends and costs of the perturbed sweeps with each other.
+statuses, range ends and costs of the perturbed sweeps with each other. ``--store DIR``
+keeps each perturbed sweep's store (``DIR/perturbed_<seed>.csv`` and its solutions), from
+which a re-run resumes and every record can be traced to its start; without it they are
+temporary.
 """
 
 from __future__ import annotations
@@ -116,14 +119,18 @@ def derived_answer(sol, k: int) -> dict:
     return _answer(best.status, best.cost, best.limit_scale, math.nan)
 
 
-def run_sweep(jobs: int, solver=None, step: float = 0.01) -> tuple[dict, list, float]:
-    """The two-gait sweep at ``step``: (gait, v) -> answer, the results, and its wall time."""
+def run_sweep(jobs: int, solver=None, step: float = 0.01,
+              out: Path | None = None) -> tuple[dict, list, float]:
+    """The two-gait sweep at ``step``: (gait, v) -> answer, the results, and its wall time.
+
+    ``out``: the sweep's store (resumed if it exists); None: a temporary one.
+    """
     speeds = np.round(np.arange(0.10, 1.20 + 1e-9, step), 6)
     t = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         results = sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=jobs, progress=False,
-                              out=Path(tmp) / "sweep.csv", **({"solver": solver} if solver
-                                                             else {}))
+                              out=out or Path(tmp) / "sweep.csv",
+                              **({"solver": solver} if solver else {}))
     wall = time.perf_counter() - t
     return _records(results), results, wall
 
@@ -223,11 +230,17 @@ def report(paths: dict, speeds: dict) -> list[str]:
     return missed
 
 
-def robustness(jobs: int, seeds, step: float = 0.01) -> list[str]:
-    """The sweep at ``step`` with perturbed built-in starts, once per seed: ends and costs."""
+def robustness(jobs: int, seeds, step: float = 0.01, store: Path | None = None) -> list[str]:
+    """The sweep at ``step`` with perturbed built-in starts, once per seed: ends and costs.
+
+    ``store``: a folder keeping each seed's sweep store (``perturbed_<seed>.csv``).
+    """
     runs = []
+    if store is not None:
+        Path(store).mkdir(parents=True, exist_ok=True)
     for seed in seeds:
-        records, results, wall = run_sweep(jobs, PerturbedSolver(seed), step)
+        out = None if store is None else Path(store) / f"perturbed_{seed}.csv"
+        records, results, wall = run_sweep(jobs, PerturbedSolver(seed), step, out)
         ends = {r.gait: r.feasible_intervals() for r in results}
         print(f"seed {seed}: {wall:.0f} s, ranges {ends}", flush=True)
         runs.append((records, ends))
@@ -285,6 +298,8 @@ def main() -> None:
                         help="also time starts=16 at heel-toe V m/s on one and on --jobs workers")
     parser.add_argument("--robust-step", type=float, default=0.01,
                         help="speed step of the perturbed sweeps [m/s]")
+    parser.add_argument("--store", type=Path, default=None, metavar="DIR",
+                        help="keep the perturbed sweeps' stores in DIR (resumable)")
     parser.add_argument("--robustness-only", action="store_true",
                         help="only the perturbed sweeps")
     parser.add_argument("--no-robustness", action="store_true")
@@ -293,7 +308,7 @@ def main() -> None:
     speeds = QUICK if args.quick else SPEEDS
     t_all = time.perf_counter()
     if args.robustness_only:
-        print_missed(robustness(args.jobs, args.seeds, args.robust_step), t_all)
+        print_missed(robustness(args.jobs, args.seeds, args.robust_step, args.store), t_all)
         return
     paths: dict[str, dict] = {}
     if args.sweep:
@@ -316,7 +331,7 @@ def main() -> None:
     if args.time_workers:
         time_workers(args.time_workers, args.jobs)
     if not args.no_robustness:
-        missed += robustness(args.jobs, args.seeds, args.robust_step)
+        missed += robustness(args.jobs, args.seeds, args.robust_step, args.store)
     print_missed(missed, t_all)
 
 

@@ -148,3 +148,25 @@ def test_quality_reports_the_limit_scale_above_the_smallest_found_at_infeasible_
     assert math.isnan(bench.scale_excess(optimal, best))
     assert math.isnan(bench.scale_excess(sweep, optimal))
     assert bench.regret(sweep, best) == 0.0  # (the cost targets do not see λ*)
+
+
+def test_the_robustness_run_keeps_each_perturbed_sweep_in_its_store(tmp_path, monkeypatch):
+    """bench_quality --store: each seed's sweep is kept in ``perturbed_<seed>.csv`` and a
+    re-run resumes from it (no solve); sweeps that agree miss no target. The solver is
+    the sweep tests' stand-in (the same answer whatever the seed)."""
+    from test_sweep import CALLS, fake_solver
+
+    from bipedopt.optimize.sweep import SweepResult
+
+    bench = _load("bench_quality")
+    monkeypatch.setattr(bench, "PerturbedSolver", lambda seed: fake_solver)
+    calls = tmp_path / "calls.txt"
+    monkeypatch.setenv(CALLS, str(calls))
+    store = tmp_path / "store"
+    assert bench.robustness(0, [0, 1], step=0.05, store=store) == []
+    solved = len(calls.read_text().splitlines())
+    for seed in (0, 1):
+        kept = SweepResult.load(store / f"perturbed_{seed}.csv", "heel-toe")
+        assert len(kept.points) >= 23 and kept.feasible_intervals()
+    assert bench.robustness(0, [0, 1], step=0.05, store=store) == []
+    assert len(calls.read_text().splitlines()) == solved

@@ -765,9 +765,7 @@ def _add_sweep(commands: argparse._SubParsersAction) -> None:
     sw.add_argument("--chain-length", type=_positive_int, default=CHAIN_LENGTH, metavar="N",
                     help="speeds per continuation chain, the work unit; each chain starts "
                     "cold once")
-    sw.add_argument("--seed-starts", type=_start_count, default=SEED_STARTS, metavar="K",
-                    help="built-in starts (1 .. 16) each chain's cold seed is solved from; "
-                    "the best is kept")
+    _seed_starts(sw)
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
 
@@ -792,6 +790,13 @@ def _speed_range(parser: argparse.ArgumentParser, step: float) -> None:
     parser.add_argument("--step", type=float, default=step, help="speed step [m/s]")
 
 
+def _seed_starts(parser: argparse.ArgumentParser) -> None:
+    """The ``--seed-starts`` argument of a command that sweeps."""
+    parser.add_argument("--seed-starts", type=_start_count, default=SEED_STARTS, metavar="K",
+                        help="built-in starts (1 .. 16) each chain's cold seed is solved "
+                        "from; the best is kept")
+
+
 def _add_atlas(commands: argparse._SubParsersAction) -> None:
     """``atlas``: the built-in robot's gait atlas, from a relaxed sweep."""
     at = commands.add_parser(
@@ -810,9 +815,7 @@ def _add_atlas(commands: argparse._SubParsersAction) -> None:
     at.add_argument("--sweep", default=None,
                     help="the sweep's CSV (its solutions beside it, in CSV.solutions/): "
                     "resumed or reused if it exists (default: a temporary file)")
-    at.add_argument("--seed-starts", type=_start_count, default=SEED_STARTS, metavar="K",
-                    help="built-in starts (1 .. 16) each chain's cold seed is solved from; "
-                    "the best is kept")
+    _seed_starts(at)
     at.set_defaults(func=_cmd_atlas)
 
 

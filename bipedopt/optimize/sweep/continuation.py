@@ -229,15 +229,14 @@ class _Chain:
              ) -> tuple[list[SweepPoint], list, object]:
         """Solve the speeds ``run`` in order, the first warm from ``start``.
 
-        ``start`` None: the first cold, the best of ``starts`` built-in starts. Returns the
+        A cold solve (``start`` None) is the best of ``starts`` built-in starts. Returns the
         records, their solutions (None where none continues) and the solution the walk
         ends on (its last that continues, see :data:`_CONTINUE`).
         """
         state = _Walk(optimal=start if getattr(start, "status", "") == "optimal" else None)
         last, points, sols = start, [], []
-        for i, v in enumerate(run):
-            point, sol, last = self.step(float(v), last, origin, state,
-                                         starts if i == 0 else 1)
+        for v in run:
+            point, sol, last = self.step(float(v), last, origin, state, starts)
             points.append(point)
             sols.append(sol)
         return points, sols, last
@@ -596,10 +595,11 @@ def _checked_speeds(speeds, resolution) -> np.ndarray:
 def _check_sweep_arguments(chain_length, jobs, executor, anchors=None,
                            seed_starts=SEED_STARTS) -> None:
     """Raise :class:`ParameterError` for a sweep argument no sweep can run with."""
+    most = len(builtin_starts())
     if not (isinstance(seed_starts, numbers.Integral) and not isinstance(seed_starts, bool)
-            and 1 <= seed_starts <= len(builtin_starts())):
-        raise ParameterError("seed_starts", seed_starts, f"an integer in 1 .. "
-                             f"{len(builtin_starts())} (built-in starts of each chain's seed)")
+            and 1 <= seed_starts <= most):
+        raise ParameterError("seed_starts", seed_starts, f"an integer in 1 .. {most} "
+                             "(built-in starts of each chain's seed)")
     if anchors is not None and not (isinstance(anchors, numbers.Real)
                                     and not isinstance(anchors, bool)
                                     and math.isfinite(anchors) and anchors > 0):

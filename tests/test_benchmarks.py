@@ -130,6 +130,26 @@ def test_plan_torques_scale_with_the_masses_in_single_support():
     assert heavier.double_infeasible > 0
 
 
+def test_the_recorded_first_qp_is_the_one_the_simulation_solved():
+    """bench_qp_repeat: the recorded inputs are the controller's first QP.
+
+    Solved in a new solver, they give the torques the simulation applied at its first
+    tick, to 1e-9 N.m (ProxSuite's answers from equal inputs differ by ~1e-13), and the
+    first QP's inputs repeat bit for bit from one simulation to the next.
+    """
+    import bipedopt
+    from bipedopt.simulate import MassScale, simulate
+
+    bench = _load("bench_qp_repeat")
+    sol = bipedopt.load_solution(bench.DEFAULT)
+    inputs = bench.first_qp(sol)
+    assert all(np.array_equal(a, b) for a, b in zip(inputs, bench.first_qp(sol), strict=True))
+    sim = simulate(sol, steps=1, dt=1e-3, controller="qp", disturbances=[MassScale(1.1)])
+    nv, na = sol.robot.model.nv, len(sol.robot.actuated_v)
+    tau = bench.solve_fresh(inputs)[nv:nv + na]
+    np.testing.assert_allclose(tau, np.asarray(sim.tau)[0], rtol=0, atol=1e-9)
+
+
 def test_quality_reports_the_limit_scale_above_the_smallest_found_at_infeasible_speeds():
     """bench_quality: λ* over the smallest λ* of any path at a speed infeasible on both.
 

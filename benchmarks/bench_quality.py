@@ -33,6 +33,7 @@ temporary.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import statistics
 import tempfile
@@ -127,10 +128,11 @@ def run_sweep(jobs: int, solver=None, step: float = 0.01,
     """
     speeds = np.round(np.arange(0.10, 1.20 + 1e-9, step), 6)
     t = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
+    with contextlib.ExitStack() as stack:
+        if out is None:
+            out = Path(stack.enter_context(tempfile.TemporaryDirectory())) / "sweep.csv"
         results = sweep_gaits(["flat-foot", "heel-toe"], speeds, jobs=jobs, progress=False,
-                              out=out or Path(tmp) / "sweep.csv",
-                              **({"solver": solver} if solver else {}))
+                              out=out, **({"solver": solver} if solver else {}))
     wall = time.perf_counter() - t
     return _records(results), results, wall
 

@@ -68,6 +68,13 @@ class Atlas:
     robot: str
     entries: dict[str, tuple[GaitSolution, ...]] = field(default_factory=dict)
 
+    def __post_init__(self):
+        # every gait's entries read their headers one way: a saved atlas's from its index
+        # (_Entries, nothing loaded), solutions in memory from themselves (_Solved)
+        object.__setattr__(self, "entries", {
+            gait: sols if isinstance(sols, _Entries | _Solved) else _Solved(sols)
+            for gait, sols in self.entries.items()})
+
     @classmethod
     def from_solutions(cls, solutions) -> Atlas:
         """An atlas of ``solutions`` (one robot; failed ones are left out)."""
@@ -118,9 +125,8 @@ class Atlas:
         """
         if robot_key(robot) != self.robot:
             return []
-        sols = self.entries.get(get_gait(gait).name, ())
-        heads = [sols.header(i) if isinstance(sols, _Entries) else _header(sols[i])
-                 for i in range(len(sols))]
+        sols = self.entries.get(get_gait(gait).name, _Solved())
+        heads = [sols.header(i) for i in range(len(sols))]
         fits = [i for i, h in enumerate(heads)
                 if abs(h.speed - v) <= reach + 1e-9 and h.distribution == distribution
                 and (knots is None or h.knots == knots)]
@@ -201,6 +207,13 @@ def _header(sol: GaitSolution) -> _Header:
 def _index_item(name: str, sol: GaitSolution) -> dict:
     """The index's item of the entry ``sol`` saved as ``name``: its file and header."""
     return {"file": name, **_header(sol)._asdict(), "knots": [sol.knots.ss, sol.knots.ds]}
+
+
+class _Solved(tuple):
+    """The entries of one gait held in memory (:meth:`Atlas.from_solutions`)."""
+
+    def header(self, i: int) -> _Header:
+        return _header(self[i])
 
 
 class _Entries(Sequence):

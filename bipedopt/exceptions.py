@@ -22,7 +22,24 @@ def near_matches(name: str, choices: Iterable[str], n: int = 3) -> list[str]:
 
 
 class BipedOptError(Exception):
-    """Base class of every error raised by bipedopt."""
+    """Base class of every error raised by bipedopt.
+
+    An error pickles with its message and fields, so that one raised in a worker process
+    (a sweep's, or an executor's of ``optimize_gait(starts=k)``) reaches the caller as
+    itself: unpickling rebuilds it without calling ``__init__``, whose arguments differ
+    from the message that ``Exception`` keeps.
+    """
+
+    def __reduce__(self):
+        return _rebuilt, (type(self), self.args, self.__dict__)
+
+
+def _rebuilt(cls, args: tuple, fields: dict) -> BipedOptError:
+    """The error of class ``cls`` with message ``args`` and attributes ``fields``."""
+    err = cls.__new__(cls)
+    Exception.__init__(err, *args)
+    err.__dict__.update(fields)
+    return err
 
 
 class URDFError(BipedOptError):

@@ -345,3 +345,63 @@ def test_player_host_and_port_are_checked_before_a_server_starts(hydroid, kwargs
     with pytest.raises(ParameterError, match=message):
         MeshcatPlayer(hydroid, **kwargs)
 
+
+
+# -- errors across processes ----------------------------------------------------------------
+
+ONE_OF_EACH = {
+    "BipedOptError": lambda E: E("plain message"),
+    "URDFError": lambda E: E("robot.urdf", "no <robot> element"),
+    "NameNotFoundError": lambda E: E("joint", "kneee", ["knee", "hip"]),
+    "JointNotFoundError": lambda E: E("kneee", ["knee", "hip"], "see robot.joint_names"),
+    "FrameNotFoundError": lambda E: E("heell", ["heel", "toe"]),
+    "DimensionError": lambda E: E("q", 9, (8,), "q has nq entries"),
+    "ParameterError": lambda E: E("speed", -1.0, "in (0, 10] m/s", "walk forward"),
+    "ChoiceError": lambda E: E("gait", "heel-too", ["heel-toe", "flat-foot"]),
+    "ModelStructureError": lambda E: E("left leg", "not planar"),
+    "LegChainError": lambda E: E("left", "knee", "rotates about x"),
+    "MissingLimitError": lambda E: E("knee", "torque", None),
+    "SingularMassMatrixError": lambda E: E("ankle", ["foot"], 0.0),
+    "SolutionFileError": lambda E: E("sol.npz", "truncated", "solve again"),
+}
+
+
+def _error_classes() -> dict[str, type]:
+    import inspect
+
+    import bipedopt.exceptions as exceptions
+
+    return {name: cls for name, cls in inspect.getmembers(exceptions, inspect.isclass)
+            if issubclass(cls, BipedOptError) and cls.__module__ == exceptions.__name__}
+
+
+def test_every_error_pickles_with_its_message_and_fields():
+    """A pickled error comes back of its class, with its message and every field: the
+    constructors' arguments differ from the message ``Exception`` keeps, so the default
+    unpickling (the class called with the message) failed."""
+    import pickle
+
+    classes = _error_classes()
+    assert set(classes) == set(ONE_OF_EACH)  # (a new error class needs its example here)
+    for name, cls in classes.items():
+        err = ONE_OF_EACH[name](cls)
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is cls and str(back) == str(err) and back.args == err.args
+        assert vars(back) == vars(err)
+
+
+def _raise_parameter_error():
+    raise ParameterError("starts", 0, "an int in 1 .. 16")
+
+
+def test_an_error_raised_in_a_worker_process_reaches_the_caller_as_itself():
+    """A worker's ParameterError is raised in the caller as such (it broke the pool:
+    ``BrokenProcessPool``, the message lost)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(1) as pool:
+        future = pool.submit(_raise_parameter_error)
+        with pytest.raises(ParameterError, match=r"starts = 0 is invalid") as caught:
+            future.result(timeout=60)
+        assert caught.value.name == "starts" and caught.value.value == 0
+        assert pool.submit(int, "7").result(timeout=60) == 7  # (the pool still works)

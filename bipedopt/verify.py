@@ -391,11 +391,22 @@ def check_stored(report: VerificationReport, solution) -> None:
                                                 motion.d / solution.speed)}),
         "stored cost": _relative({"cost": (solution.cost, claimed_cost(
             motion, solution.nlp_samples))}),
-        "stored scale": _scale_difference(solution, status),
     }
     for name, (value, where) in found.items():
         tol, unit = STORED[name]
         report.checks[name] = Check(name, value, tol, where, unit)
+    check_stored_scale(report, solution)
+
+
+def check_stored_scale(report: VerificationReport, solution) -> None:
+    """The "stored scale" check of :func:`check_stored` alone, for ``solution``'s λ*.
+
+    A feasible gait is certified before its λ* is solved (λ* is solved from the certified
+    gait): the check is then made again for the λ* the solution ends with.
+    """
+    value, where = _scale_difference(solution, getattr(solution, "status", ""))
+    tol, unit = STORED["stored scale"]
+    report.checks["stored scale"] = Check("stored scale", value, tol, where, unit)
 
 
 def _phase_counts(motion, phase: np.ndarray) -> list[int] | None:

@@ -232,6 +232,17 @@ def test_heel_toe_at_0p9_is_optimal_and_certified(solved):
     assert report.passed, str(report)
 
 
+def test_the_report_of_a_feasible_gait_judges_the_limit_scale_it_returns():
+    """A feasible gait is certified before its λ* is solved; the report's λ* row is the
+    one an independent :func:`verify` of the returned solution gives (it judged λ* nan:
+    the value before the λ* solve)."""
+    sol = optimize_gait(0.3, "flat-foot")  # (from the atlas: about a second)
+    assert sol.status == "optimal" and 0.0 < sol.limit_scale <= 1.0
+    row = sol.report.checks["stored scale"]
+    assert f"λ* {sol.limit_scale:.6g} of an optimal gait" in row.where
+    assert row == verify(sol).checks["stored scale"]
+
+
 @pytest.mark.slow
 def test_reported_cost_equals_an_independent_quadrature(solved):
     """Criterion (8) by the trapezoidal rule on 2000 samples per phase, torques from

@@ -62,6 +62,7 @@ from bipedopt.optimize.problem import GaitProblem, Knots, ProblemOptions
 from bipedopt.optimize.refine import transfer, warm_point
 from bipedopt.optimize.starts import StartSpec
 from bipedopt.solution import GaitSolution, ScalePoint, WarmStart
+from bipedopt.verify import check_stored_scale
 
 _Solvers = Solvers  # (the names under which other modules import them)
 _snap = snap
@@ -646,7 +647,13 @@ def _finish(sol: GaitSolution, *, companion=None, dual=None, report=None,
     companion = companion if companion is not None else sol.companion
     changes["warm"] = WarmStart(lam_x, lam_g, sol.warm.problem, companion,
                                 scale_point_of(companion, sol.warm.problem))
-    return replace(sol, **changes)
+    final = replace(sol, **changes)
+    if report is not None and "limit_scale" in changes and "stored scale" in report.checks:
+        # (the report was made before this λ*: its λ* check is made again for it)
+        report = replace(report, checks=dict(report.checks))
+        check_stored_scale(report, final)
+        final = replace(final, report=report)
+    return final
 
 
 def scale_point_of(companion, problem) -> ScalePoint | None:

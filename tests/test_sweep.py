@@ -383,6 +383,24 @@ def test_feasible_intervals_on_synthetic_data():
     assert SweepResult("heel-toe", None, []).feasible_intervals() == []
 
 
+def test_a_sweep_prints_as_its_counts_ranges_and_ending():
+    """repr: the speeds by status, the feasible intervals and how the sweep ended, in a
+    line (the dataclass's own repr printed every point's every field)."""
+    pattern = "iooxooofo"
+    status = {"o": "optimal", "i": "infeasible", "x": "infeasible", "f": "failed"}
+    res = SweepResult("heel-toe", None, [_point(0.1 * (k + 1), status[c])
+                                         for k, c in enumerate(pattern)],
+                      missing=[1.0], relaxation_rounds=3, relaxed_to_fixed_point=True)
+    assert repr(res) == ("SweepResult('heel-toe', 9 speeds: 6 optimal, 2 infeasible, "
+                         "1 failed; feasible [0.200, 0.300], [0.500, 0.700], [0.900, 0.900]; "
+                         "relaxed in 3 rounds to its fixed point; 1 speed missing)")
+    assert repr(SweepResult("flat-foot", None, [], interrupted=True)) == (
+        "SweepResult('flat-foot', 0 speeds: none; feasible nowhere; interrupted)")
+    p = res.points[1]
+    assert repr(p) == (f"SweepPoint(v=0.200 m/s, optimal, cost={p.cost:.1f}, "
+                       f"limit_scale={p.limit_scale:.3f}, {p.source})")
+
+
 def test_csv_and_json_round_trip(tmp_path):
     relaxed = replace(_point(0.35, "optimal"), origin=Origin.RELAX, start=0.3,
                       start_cost=1.0000000000000002, relax_round=2)

@@ -107,6 +107,10 @@ class SweepPoint:
     def __post_init__(self):
         self.origin = Origin(self.origin)
 
+    def __repr__(self) -> str:
+        return (f"SweepPoint(v={self.speed:.3f} m/s, {self.status}, cost={self.cost:.1f}, "
+                f"limit_scale={self.limit_scale:.3f}, {self.source})")
+
     @property
     def source(self) -> str:
         """How it was solved, in words: origin, round, start, attempts (the CSV column)."""
@@ -393,6 +397,24 @@ class SweepResult:
 
     def __post_init__(self):
         self.points = sorted(_unique(self.points), key=lambda p: p.speed)
+
+    def __repr__(self) -> str:
+        """The gait, its speeds by status, the feasible intervals and how it ended."""
+        counts = ", ".join(f"{n} {status}" for status in ("optimal", "infeasible", "failed")
+                           if (n := sum(p.status == status for p in self.points)))
+        ranges = ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in self.feasible_intervals())
+        ending = []
+        if self.relaxation_rounds is not None:
+            fixed = {True: " to its fixed point", False: " (round limit)"}.get(
+                self.relaxed_to_fixed_point, "")
+            ending.append(f"relaxed in {self.relaxation_rounds} rounds{fixed}")
+        if self.missing:
+            n = len(self.missing)
+            ending.append(f"{n} speed{'' if n == 1 else 's'} missing")
+        if self.interrupted:
+            ending.append("interrupted")
+        return (f"SweepResult({self.gait!r}, {len(self.points)} speeds: {counts or 'none'}; "
+                f"feasible {ranges or 'nowhere'}" + "".join(f"; {e}" for e in ending) + ")")
 
     def _array(self, name: str) -> np.ndarray:
         return np.array([getattr(p, name) for p in self.points])

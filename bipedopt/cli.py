@@ -133,8 +133,10 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     """Optimize one gait at one speed on the Hydroid, print the result, optionally save it."""
     import logging
 
+    from bipedopt.optimize.solve import check_speed
     from bipedopt.optimize.strategy import optimize_gait
 
+    check_speed(args.speed, "--speed")  # (before the line that announces the solve)
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
     print(f"optimizing {args.gait} at {args.speed} m/s ...", flush=True)

@@ -25,8 +25,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "docs" / "data" / "heel_toe_0.9.npz"
 
 
-def one_line_error(capsys) -> str:
-    err = capsys.readouterr().err
+def one_line_error(capsys, silent: bool = False) -> str:
+    """The one line on stderr; ``silent``: nothing on stdout either."""
+    out, err = capsys.readouterr()
+    assert not (silent and out), out
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith("bipedopt: error: ")
@@ -43,8 +45,9 @@ def bipedopt_process(*args, **kwargs) -> subprocess.Popen:
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["optimize", "--speed", "1e300", "--quiet"], "v = 1e+300 is invalid"),
-    (["optimize", "--speed", "nan", "--quiet"], "v = nan is invalid"),
+    (["optimize", "--speed", "1e300", "--quiet"], "--speed = 1e+300 is invalid"),
+    (["optimize", "--speed", "nan", "--quiet"], "--speed = nan is invalid"),
+    (["optimize", "--speed", "0"], "--speed = 0.0 is invalid"),
     (["sweep", "--from", "0.5", "--to", "20", "--out", "x.csv"],
      "bad speed range --from 0.5 --to 20.0 --step 0.05: need 0 < from <= to <= 10 m/s"),
     (["sweep", "--gait", "hopping", "--from", "0.5", "--to", "0.5"],
@@ -54,7 +57,7 @@ def bipedopt_process(*args, **kwargs) -> subprocess.Popen:
 def test_bad_values_are_one_line_errors(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 1
-    assert message in one_line_error(capsys)
+    assert message in one_line_error(capsys, silent=True)
     assert not (tmp_path / "x.csv").exists()
 
 

@@ -347,6 +347,28 @@ def test_player_host_and_port_are_checked_before_a_server_starts(hydroid, kwargs
 
 
 
+# -- atlas ---------------------------------------------------------------------------------
+
+
+def test_an_atlas_of_another_robot_is_refused_before_any_solve():
+    """An atlas passed for a robot it is not of would start nothing: the solve would run
+    cold from the built-in guess without a word. The shipped atlas, passed explicitly,
+    starts the Hydroid's solve as by default."""
+    from bipedopt.gait.catalog import get_gait
+    from bipedopt.optimize.atlas import Atlas
+    from bipedopt.optimize.strategy import atlas_starts
+
+    with pytest.raises(ParameterError, match=r"atlas = 'an atlas of robot 0123456789abcdef' "
+                                             r"is invalid: it must be an atlas of the robot "
+                                             r"solved for \([0-9a-f]{16}\)\. Build one"):
+        bipedopt.optimize_gait(0.5, "heel-toe", atlas=Atlas("0123456789abcdef"))
+    shipped = Atlas.builtin()
+    gait = get_gait("heel-toe")
+    near = atlas_starts(0.5, gait, None, None, "qp", None, None, shipped)
+    assert [s.speed for s in near] == [0.5]
+    assert near == atlas_starts(0.5, gait, None, None, "qp", None, None, None)
+
+
 # -- errors across processes ----------------------------------------------------------------
 
 ONE_OF_EACH = {

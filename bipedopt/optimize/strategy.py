@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 from bipedopt.exceptions import ParameterError
 from bipedopt.gait.catalog import get_gait
 from bipedopt.gait.transcription import Knots, ProblemOptions
-from bipedopt.optimize.atlas import Atlas
+from bipedopt.optimize.atlas import Atlas, robot_key
 from bipedopt.optimize.cache import default_robot
 from bipedopt.optimize.solve import (
     GaitSolve,
@@ -119,7 +119,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
     Raises:
         ParameterError: v is not a finite positive number; bad knots; bad ``starts``
             (not a count in 1 .. 16 nor a list of StartSpec, or given with
-            ``initial_guess``); an ``executor`` that is none; a bad ``atlas``.
+            ``initial_guess``); an ``executor`` that is none; a bad ``atlas``, or one
+            of another robot.
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = check_speed(v)
@@ -155,20 +156,27 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
     of its neighbours; else the entries nearest below and above ``v``.
 
     Raises:
-        ParameterError: ``atlas`` is not an Atlas, None or False.
+        ParameterError: ``atlas`` is not an Atlas, None or False; or an atlas given of
+            another robot (the shipped one, by default, starts only the Hydroid's solves).
     """
     if atlas is False or initial_guess is not None:
         return []
     if atlas is not None and not isinstance(atlas, Atlas):
         raise ParameterError("atlas", atlas, "an Atlas, None (the shipped one) or False")
-    if atlas is None:
+    robot = robot or default_robot()
+    if atlas is None:  # (the shipped atlas starts the Hydroid's solves, no other robot's)
         atlas = Atlas.builtin()
         if atlas is None:
             return []
+    elif robot_key(robot) != atlas.robot:
+        raise ParameterError("atlas", f"an atlas of robot {atlas.robot}",
+                             f"an atlas of the robot solved for ({robot_key(robot)})",
+                             "Build one from a sweep of this robot (Atlas.from_store), or pass "
+                             "atlas=False.")
     problem = (options or SolveOptions()).problem
     if replace(problem, extra_samples=()) != ProblemOptions(distribution=problem.distribution):
         return []
-    near = atlas.neighbours(gait, v, robot or default_robot(), Knots.parse(knots, gait),
+    near = atlas.neighbours(gait, v, robot, Knots.parse(knots, gait),
                             distribution)
     return [s for s in near if abs(s.speed - v) <= SAME_SPEED] or near
 

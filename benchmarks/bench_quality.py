@@ -246,6 +246,9 @@ def robustness(jobs: int, seeds, step: float = 0.01, store: Path | None = None) 
         ends = {r.gait: r.feasible_intervals() for r in results}
         print(f"seed {seed}: {wall:.0f} s, ranges {ends}", flush=True)
         runs.append((records, ends))
+    if len(runs) < 2:  # (the targets compare the seeds' sweeps with each other)
+        return [f"robustness not checked: {len(runs)} seed{'' if len(runs) == 1 else 's'} "
+                "run, the comparison needs two or more"]
     missed = []
     base_records, base_ends = runs[0]
     for seed, (records, ends) in zip(seeds[1:], runs[1:], strict=True):

@@ -190,3 +190,6 @@ def test_the_robustness_run_keeps_each_perturbed_sweep_in_its_store(tmp_path, mo
         assert len(kept.points) >= 23 and kept.feasible_intervals()
     assert bench.robustness(0, [0, 1], step=0.05, store=store) == []
     assert len(calls.read_text().splitlines()) == solved
+    # one seed compares nothing: not "every target met" (it said so)
+    assert bench.robustness(0, [0], step=0.05, store=store) == [
+        "robustness not checked: 1 seed run, the comparison needs two or more"]

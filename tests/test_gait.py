@@ -36,7 +36,8 @@ CONFIGURATIONS = {
 @pytest.mark.parametrize(("name", "canonical"), [
     ("flat-foot", "flat-foot"), ("heel-toe", "heel-toe"), ("gait1", "flat-foot"),
     ("gait2", "heel-toe"), ("GAIT1", "flat-foot"), ("Heel-Toe", "heel-toe"),
-    ("flat_foot", "flat-foot"), ("HEEL_TOE", "heel-toe"),
+    ("flat_foot", "flat-foot"), ("HEEL_TOE", "heel-toe"), ("gait 1", "flat-foot"),
+    ("Gait 2", "heel-toe"),  # (the paper's names)
 ])
 def test_get_gait_names_and_aliases(name, canonical):
     gait = get_gait(name)

@@ -278,8 +278,9 @@ HEEL_TOE = Gait(
 )
 
 GAITS: dict[str, Gait] = {g.name: g for g in (FLAT_FOOT, HEEL_TOE)}
-ALIASES = {"gait1": "flat-foot", "gait2": "heel-toe", "flat_foot": "flat-foot",
-           "heel_toe": "heel-toe"}
+ALIASES = {"gait1": "flat-foot", "gait2": "heel-toe", "gait 1": "flat-foot",
+           "gait 2": "heel-toe", "flat_foot": "flat-foot", "heel_toe": "heel-toe"}
+"""Other names of the catalog's gaits: the paper's ("gait 1", "gait 2") and spellings."""
 
 
 def get_gait(gait: str | Gait) -> Gait:

@@ -763,7 +763,7 @@ def _check_inputs(sol, steps, dt) -> None:
     if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 1):
         raise ParameterError("steps", steps, "an integer >= 1")
     if not (isinstance(dt, int | float) and math.isfinite(dt) and 0 < dt <= 0.01):
-        raise ParameterError("dt", dt, "in (0, 0.01] s", "the controller runs at 1/dt")
+        raise ParameterError("dt", dt, "in (0, 0.01] s", "The controller runs at 1/dt.")
 
 
 def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",

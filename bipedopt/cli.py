@@ -257,7 +257,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         ranges = [(round(a, 4), round(b, 4)) for a, b in res.feasible_intervals()]
         print(f"{res.gait}: feasible {ranges}{_relaxation_note(res)}")
         for end in res.binding_at_ends():
-            print(f"  {end['end']} end {end['speed']:.4f} m/s: {', '.join(end['families']) or '-'}")
+            print(_end_line(end))
         if res.missing:
             print(f"  missing (interrupted): {res.missing}")
     if any(res.interrupted for res in results):
@@ -266,6 +266,24 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         plot_sweeps(results, path=args.plot)
         print(f"figure {args.plot}")
     return 0
+
+
+def _end_line(end: dict) -> str:
+    """One end of a feasible interval: what stops it, or that the swept speeds end there.
+
+    An end with no infeasible speed beyond it is the first or last speed swept, optimal:
+    no range end of the gait, only of the list (its own binding families are given).
+    """
+    families = ", ".join(end["families"]) or "-"
+    head = f"  {end['end']} end {end['speed']:.4f} m/s: "
+    if end["beyond"] is not None:
+        line = head + f"{end['beyond']:.4f} m/s is infeasible ({families})"
+    else:
+        which = "first" if end["end"] == "low" else "last"
+        line = head + f"the {which} speed swept, optimal (binding there: {families})"
+    if end["failed"]:
+        line += f"; failed between: {', '.join(f'{v:.4f}' for v in end['failed'])} m/s"
+    return line
 
 
 def _announce_sweep(args: argparse.Namespace, speeds) -> None:

@@ -571,12 +571,32 @@ def test_cli_sweeps_several_gaits_on_one_pool_with_the_sequential_result(tmp_pat
         np.testing.assert_array_equal(pool.cost, seq.cost)
     out = capsys.readouterr().out
     # round 1 relaxes the chain; round 2 the speeds next to the bisected ones
-    assert out.count("feasible") == 4 and out.count("(relaxed in 2 rounds)") == 4
+    assert out.count(": feasible [") == 4 and out.count("(relaxed in 2 rounds)") == 4
     assert main([*args, "--gait", "heel-toe", "--no-relax", "--out",
                  str(tmp_path / "plain.csv")]) == 0
     assert "relaxed" not in capsys.readouterr().out
     plain = SweepResult.load(tmp_path / "plain.csv")
     assert plain.relaxation_rounds is None and plain.feasible_intervals() != []
+
+
+def test_cli_says_what_stops_each_range_end_and_which_end_is_the_swept_list_s():
+    """An end followed by an infeasible speed names it and its violated families; an end
+    at the first or last speed swept says so, with its own binding families (it was
+    printed as if it were a range end of the gait)."""
+    from bipedopt.cli import _end_line
+
+    pattern = "ooxfi"  # optimal 0.1-0.2, infeasible 0.3, failed 0.4, infeasible 0.5
+    status = {"o": "optimal", "i": "infeasible", "x": "infeasible", "f": "failed"}
+    res = SweepResult("heel-toe", None, [_point(0.1 * (k + 1), status[c])
+                                         for k, c in enumerate(pattern)])
+    low, high = (_end_line(e) for e in res.binding_at_ends())
+    # (the stand-in points: an optimal one binds nothing, an infeasible one "power")
+    assert low == "  low end 0.1000 m/s: the first speed swept, optimal (binding there: -)"
+    assert high == "  high end 0.2000 m/s: 0.3000 m/s is infeasible (power)"
+    gap = SweepResult("heel-toe", None, [_point(0.1, "optimal"), _point(0.2, "failed"),
+                                         _point(0.3, "infeasible")])
+    assert _end_line(gap.binding_at_ends()[1]) == (
+        "  high end 0.1000 m/s: 0.3000 m/s is infeasible (power); failed between: 0.2000 m/s")
 
 
 def branch_solver(v, gait, *, robot=None, knots=None, initial_guess=None, options=None, starts=1):

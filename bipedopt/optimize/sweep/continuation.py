@@ -399,12 +399,12 @@ class _Progress:
         n, extra = len(on_grid), len(points) - len(on_grid)
         feasible = sum(p.status == "optimal" for p in points)
         elapsed = time.perf_counter() - self.start
-        eta = elapsed / n * max(self.total - n, 0) if n else math.nan
+        # (the time left, from the time per speed so far: none before the first)
+        eta = f", ETA {elapsed / n * max(self.total - n, 0):.0f} s" if n else ""
         stage = f", {self.stage}" if self.stage else ""
         bisected = f" (+{extra} bisection)" if extra else ""
         print(f"\r{self.gait}: {n}/{self.total} speeds{bisected}, {feasible} feasible{stage}, "
-              f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s   ", end="", file=sys.stderr,
-              flush=True)
+              f"{elapsed:.0f} s elapsed{eta}   ", end="", file=sys.stderr, flush=True)
 
 
 @dataclass

@@ -164,11 +164,15 @@ def _cmd_scales(args: argparse.Namespace) -> int:
     """The smallest scale of each joint's (or family's) limits alone at one speed."""
     import logging
 
+    from bipedopt.gait.catalog import get_gait
     from bipedopt.optimize.sizing import check_out_path, limit_scales
+    from bipedopt.optimize.solve import check_speed
 
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
     check_out_path(args.out)
+    check_speed(args.speed, "--speed")  # (the arguments, before the announcement)
+    get_gait(args.gait)
     print(f"limit scales of {args.gait} at {args.speed} m/s by {args.by} ...", flush=True)
     res = limit_scales(args.speed, args.gait, by=args.by, knots=args.knots)
     print(res.table())
@@ -182,12 +186,17 @@ def _cmd_size(args: argparse.Namespace) -> int:
     """Size the actuators so that every speed up to ``--speed`` is feasible."""
     import logging
 
-    from bipedopt.optimize.sizing import check_out_path, size_actuators
+    from bipedopt.gait.catalog import get_gait
+    from bipedopt.optimize.sizing import cell_weights, check_out_path, size_actuators
+    from bipedopt.optimize.solve import check_speed
 
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
-    print(f"sizing the actuators of {args.gait} up to {args.speed} m/s ...", flush=True)
     check_out_path(args.out)
+    check_speed(args.speed, "--speed")  # (the arguments, before the announcement)
+    get_gait(args.gait)
+    cell_weights(dict(args.weight) or None)
+    print(f"sizing the actuators of {args.gait} up to {args.speed} m/s ...", flush=True)
     res = size_actuators(args.gait, args.speed, knots=args.knots,
                          weights=dict(args.weight) or None, certify=not args.no_certify)
     print(res.table())

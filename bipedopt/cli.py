@@ -120,6 +120,18 @@ def _margin_lines(margins: dict) -> list[str]:
     return lines
 
 
+def _check_speed_and_gait(args: argparse.Namespace) -> None:
+    """Check ``--speed`` and ``--gait`` of a one-speed command before it announces its solve.
+
+    A bad one: its error alone, nothing on stdout.
+    """
+    from bipedopt.gait.catalog import get_gait
+    from bipedopt.optimize.solve import check_speed
+
+    check_speed(args.speed, "--speed")
+    get_gait(args.gait)
+
+
 def _knots(text: str) -> tuple[int, int]:
     try:
         ss, ds = (int(part) for part in text.split(","))
@@ -133,10 +145,9 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     """Optimize one gait at one speed on the Hydroid, print the result, optionally save it."""
     import logging
 
-    from bipedopt.optimize.solve import check_speed
     from bipedopt.optimize.strategy import optimize_gait
 
-    check_speed(args.speed, "--speed")  # (before the line that announces the solve)
+    _check_speed_and_gait(args)
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
     print(f"optimizing {args.gait} at {args.speed} m/s ...", flush=True)
@@ -164,15 +175,12 @@ def _cmd_scales(args: argparse.Namespace) -> int:
     """The smallest scale of each joint's (or family's) limits alone at one speed."""
     import logging
 
-    from bipedopt.gait.catalog import get_gait
     from bipedopt.optimize.sizing import check_out_path, limit_scales
-    from bipedopt.optimize.solve import check_speed
 
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
     check_out_path(args.out)
-    check_speed(args.speed, "--speed")  # (the arguments, before the announcement)
-    get_gait(args.gait)
+    _check_speed_and_gait(args)
     print(f"limit scales of {args.gait} at {args.speed} m/s by {args.by} ...", flush=True)
     res = limit_scales(args.speed, args.gait, by=args.by, knots=args.knots)
     print(res.table())
@@ -186,19 +194,17 @@ def _cmd_size(args: argparse.Namespace) -> int:
     """Size the actuators so that every speed up to ``--speed`` is feasible."""
     import logging
 
-    from bipedopt.gait.catalog import get_gait
     from bipedopt.optimize.sizing import cell_weights, check_out_path, size_actuators
-    from bipedopt.optimize.solve import check_speed
 
     if not args.quiet:
         logging.basicConfig(level=logging.INFO, format="  %(message)s")
     check_out_path(args.out)
-    check_speed(args.speed, "--speed")  # (the arguments, before the announcement)
-    get_gait(args.gait)
-    cell_weights(dict(args.weight) or None)
+    _check_speed_and_gait(args)
+    weights = dict(args.weight) or None
+    cell_weights(weights)  # (an unknown limit group: its error before the announcement)
     print(f"sizing the actuators of {args.gait} up to {args.speed} m/s ...", flush=True)
-    res = size_actuators(args.gait, args.speed, knots=args.knots,
-                         weights=dict(args.weight) or None, certify=not args.no_certify)
+    res = size_actuators(args.gait, args.speed, knots=args.knots, weights=weights,
+                         certify=not args.no_certify)
     print(res.table())
     if args.out:
         print(f"wrote {res.save(args.out)}")

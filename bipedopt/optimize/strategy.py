@@ -168,9 +168,9 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
         atlas = Atlas.builtin()
         if atlas is None:
             return []
-    elif robot_key(robot) != atlas.robot:
+    elif (key := robot_key(robot)) != atlas.robot:
         raise ParameterError("atlas", f"an atlas of robot {atlas.robot}",
-                             f"an atlas of the robot solved for ({robot_key(robot)})",
+                             f"an atlas of the robot solved for ({key})",
                              "Build one from a sweep of this robot (Atlas.from_store), or pass "
                              "atlas=False.")
     problem = (options or SolveOptions()).problem

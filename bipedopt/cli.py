@@ -441,6 +441,20 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _grid_samples(text: str) -> int:
+    """A dense grid's samples per step: at least :data:`bipedopt.verify.MIN_GRID`."""
+    from bipedopt.verify import MIN_GRID
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < MIN_GRID:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer >= {MIN_GRID} (the grid samples of a step); got {text!r}")
+    return value
+
+
 def _start_count(text: str) -> int:
     """A number of built-in starts (1 .. 16)."""
     from bipedopt.optimize.starts import builtin_starts
@@ -641,8 +655,8 @@ def _add_verify(commands: argparse._SubParsersAction, solution: argparse.Argumen
         "distribution QP on a dense grid and print the certification report. Exit code 0 "
         "when every check passes, 3 when one fails, 1 for an unreadable file.",
     )
-    ver.add_argument("--samples", type=_positive_int, default=2000,
-                     help="grid samples per step")
+    ver.add_argument("--samples", type=_grid_samples, default=2000,
+                     help="grid samples per step (at least 100)")
     ver.set_defaults(func=_cmd_verify)
 
 

@@ -71,14 +71,14 @@ def test_bad_values_are_one_line_errors(argv, message, capsys, tmp_path, monkeyp
     ["sweep", "--resolution", "-0.1"], ["play", "x.npz", "--port", "0"],
     ["play", "x.npz", "--port", "http"], ["sweep", "--knots", "three"],
     ["sweep", "--seed-starts", "0"], ["sweep", "--seed-starts", "17"],
-    ["atlas", "--seed-starts", "17"],
+    ["atlas", "--seed-starts", "17"], ["verify", "x.npz", "--samples", "5"],
 ])
 def test_bad_arguments_are_usage_errors(argv, capsys):
     with pytest.raises(SystemExit) as info:
         main(argv)
     assert info.value.code == 2
     err = capsys.readouterr().err
-    assert "error: argument" in err and "Traceback" not in err
+    assert f"error: argument {argv[-2]}" in err and "Traceback" not in err
 
 
 def test_an_os_error_is_one_line(tmp_path, capsys, monkeypatch):

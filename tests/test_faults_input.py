@@ -369,6 +369,41 @@ def test_an_atlas_of_another_robot_is_refused_before_any_solve():
     assert near == atlas_starts(0.5, gait, None, None, "qp", None, None, None)
 
 
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"gait": "flat-foot"}, r"atlas = 'an atlas of the gaits: heel-toe' is invalid: it must "
+                            r"be an atlas holding flat-foot gaits\. Build one"),
+    ({"knots": (4, 3)}, r"atlas = \"an atlas of heel-toe gaits with Knots\(ss=3, ds=3\), "
+                        r"distribution 'qp'\" is invalid: it must be an atlas of heel-toe "
+                        r"gaits with Knots\(ss=4, ds=3\), distribution 'qp'"),
+    ({"distribution": "paper"}, r"must be an atlas of heel-toe gaits with Knots\(ss=3, "
+                                r"ds=3\), distribution 'paper' \(the problem solved\)"),
+    ({"options": "absolute speeds"}, r"atlas = 'an atlas with SolveOptions\(problem=\.\.\.\) "
+                                     r"other than the default transcription' is invalid"),
+])
+def test_an_atlas_that_fits_no_solve_of_the_problem_is_refused(kwargs, message):
+    """An atlas passed explicitly whose entries cannot start the solve asked for (another
+    gait, knots, distribution or transcription) would leave it cold without a word. The
+    shipped atlas (atlas=None) still starts nothing there, silently: it is the default."""
+    from bipedopt.gait.catalog import get_gait
+    from bipedopt.gait.transcription import ProblemOptions
+    from bipedopt.optimize.atlas import Atlas
+    from bipedopt.optimize.solve import SolveOptions
+    from bipedopt.optimize.strategy import atlas_starts
+
+    shipped = Atlas.builtin()
+    heel_toe_only = Atlas(shipped.robot, {"heel-toe": shipped.entries["heel-toe"]})
+    if kwargs.get("options"):
+        kwargs = {**kwargs, "options": SolveOptions(
+            problem=ProblemOptions(limited_speeds="absolute"))}
+    call = {"gait": "heel-toe", **kwargs}
+    with pytest.raises(ParameterError, match=message):
+        bipedopt.optimize_gait(0.5, **call, atlas=heel_toe_only)
+    gait = get_gait(call["gait"])
+    args = (call.get("knots"), call.get("distribution", "qp"), call.get("options"), None)
+    if "gait" not in kwargs:  # (the shipped atlas holds both gaits)
+        assert atlas_starts(0.5, gait, None, *args, None) == []
+
+
 # -- errors across processes ----------------------------------------------------------------
 
 ONE_OF_EACH = {

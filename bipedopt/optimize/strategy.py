@@ -120,7 +120,8 @@ def optimize_gait(v: float, gait: str = "heel-toe", *, robot=None, knots=None,
         ParameterError: v is not a finite positive number; bad knots; bad ``starts``
             (not a count in 1 .. 16 nor a list of StartSpec, or given with
             ``initial_guess``); an ``executor`` that is none; a bad ``atlas``, or one
-            of another robot.
+            that can start no solve of this problem (another robot, gait, knots,
+            distribution or transcription).
         ChoiceError: unknown gait or distribution mode (the message lists the valid ones).
     """
     v = check_speed(v)
@@ -156,14 +157,17 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
     of its neighbours; else the entries nearest below and above ``v``.
 
     Raises:
-        ParameterError: ``atlas`` is not an Atlas, None or False; or an atlas given of
-            another robot (the shipped one, by default, starts only the Hydroid's solves).
+        ParameterError: ``atlas`` is not an Atlas, None or False; or an atlas given that
+            can start no solve of this problem: of another robot, without gaits of this
+            gait, knots and distribution, or with another transcription
+            (:func:`check_atlas_fits`; the shipped one, by default, starts only the
+            Hydroid's solves of its own problem, and nothing otherwise).
     """
     if atlas is False or initial_guess is not None:
         return []
     if atlas is not None and not isinstance(atlas, Atlas):
         raise ParameterError("atlas", atlas, "an Atlas, None (the shipped one) or False")
-    robot = robot or default_robot()
+    robot, explicit = robot or default_robot(), atlas is not None
     if atlas is None:  # (the shipped atlas starts the Hydroid's solves, no other robot's)
         atlas = Atlas.builtin()
         if atlas is None:
@@ -174,11 +178,46 @@ def atlas_starts(v: float, gait, robot, knots, distribution: str, options, initi
                              "Build one from a sweep of this robot (Atlas.from_store), or pass "
                              "atlas=False.")
     problem = (options or SolveOptions()).problem
-    if replace(problem, extra_samples=()) != ProblemOptions(distribution=problem.distribution):
+    default = replace(problem, extra_samples=()) == ProblemOptions(
+        distribution=problem.distribution)
+    knots = Knots.parse(knots, gait)
+    if explicit:
+        check_atlas_fits(atlas, gait, knots, distribution, default)
+    elif not default:
         return []
-    near = atlas.neighbours(gait, v, robot, Knots.parse(knots, gait),
-                            distribution)
+    near = atlas.neighbours(gait, v, robot, knots, distribution)
     return [s for s in near if abs(s.speed - v) <= SAME_SPEED] or near
+
+
+def check_atlas_fits(atlas: Atlas, gait, knots: Knots, distribution: str,
+                     default_transcription: bool) -> None:
+    """Refuse an atlas passed explicitly that can start no solve of this problem.
+
+    Its entries start a solve only of their own gait, knots and distribution, with the
+    default transcription (:func:`atlas_starts`). An atlas the caller chose that holds
+    none of those would leave the solve cold without a word; one that holds some but none
+    near ``v`` is a normal case (the built-in guess then starts the solve).
+
+    Raises:
+        ParameterError: naming what the atlas holds and what the solve asks for.
+    """
+    fix = "Build one from a sweep of this problem (Atlas.from_store), or pass atlas=False."
+    if not default_transcription:
+        raise ParameterError("atlas", "an atlas with SolveOptions(problem=...) other than "
+                             "the default transcription", "given with the default "
+                             "transcription (its gaits are of that NLP)",
+                             "Pass atlas=False to solve another transcription.")
+    sols = atlas.entries.get(gait.name, ())
+    if not len(sols):
+        held = ", ".join(sorted(g for g, e in atlas.entries.items() if len(e))) or "none"
+        raise ParameterError("atlas", f"an atlas of the gaits: {held}",
+                             f"an atlas holding {gait.name} gaits", fix)
+    kinds = {(h.knots, h.distribution) for h in map(sols.header, range(len(sols)))}
+    if (knots, distribution) not in kinds:
+        held = "; ".join(f"{k}, distribution {d!r}" for k, d in sorted(kinds, key=repr))
+        raise ParameterError("atlas", f"an atlas of {gait.name} gaits with {held}",
+                             f"an atlas of {gait.name} gaits with {knots}, distribution "
+                             f"{distribution!r} (the problem solved)", fix)
 
 
 def generate_starts(starts, initial_guess=None, executor=None) -> list[StartSpec]:

@@ -517,6 +517,8 @@ class _HelpFormatter(argparse.HelpFormatter):
                 or isinstance(action, argparse._StoreTrueAction | argparse._StoreFalseAction)
                 or "default" in text):
             return text
+        if isinstance(default, list | tuple) and not default:
+            return text  # (a repeatable option given no times: nothing to show)
         if isinstance(default, list | tuple):
             default = (" " if action.nargs in ("+", "*") else ",").join(map(str, default))
         return f"{text} (default: {str(default).replace('%', '%%')})"
@@ -726,7 +728,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sim = simulate(sol, steps=args.steps, dt=args.dt, controller=args.controller,
                    disturbances=disturbances)
     print(sim)
-    kinds = ("step", "touchdown", "liftoff", "impact", "slip")
+    kinds = ("step", "touchdown", "liftoff", "impact", "slip") + (("push",) if args.push
+                                                                  else ())
     print("events: " + ", ".join(f"{len(sim.events_of(k))} {k}" for k in kinds))
     print("limit use (max |torque| / limit): " + " ".join(
         f"{n} {u:.2f}" for n, u in zip(sol.robot.actuated_joint_names,
@@ -754,16 +757,16 @@ def _add_simulate(commands: argparse._SubParsersAction,
         "the planned torques alone, with optional pushes and mass mismatch; print the "
         "steps walked, whether and why it fell, the tracking error and the limit use.",
     )
-    sim.add_argument("--steps", type=_positive_int, default=20, help="steps to walk (20)")
+    sim.add_argument("--steps", type=_positive_int, default=20, help="steps to walk")
     sim.add_argument("--dt", type=_positive_float, default=1e-3,
-                     help="control period and time step [s] (0.001)")
+                     help="control period and time step [s]")
     sim.add_argument("--controller", choices=("qp", "open-loop"), default="qp",
-                     help="qp (tracking QP) or open-loop (planned torques) (qp)")
+                     help="qp (tracking QP) or open-loop (planned torques)")
     sim.add_argument("--push", type=_push, action="append", default=[],
                      metavar="IMPULSE@TIME",
                      help="a push on the trunk along x [N.s] at a time [s]; repeatable")
     sim.add_argument("--mass-scale", type=_positive_float, default=1.0,
-                     help="scale every link's mass and inertia in the simulated robot (1)")
+                     help="scale every link's mass and inertia in the simulated robot")
     sim.add_argument("--out", default=None, metavar="SIM.npz",
                      help="save the simulation")
     sim.add_argument("--html", default=None, metavar="PAGE.html",

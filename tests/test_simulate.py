@@ -480,6 +480,21 @@ def test_cli_simulates_and_saves(tmp_path, capsys):
     assert load_simulation(out).steps_completed == 1
 
 
+def test_a_push_after_the_walk_is_reported_not_applied(tmp_path, capsys):
+    """A push later than a one-step walk never happens: the CLI says so on stderr (the
+    simulation's UserWarning, one line) and counts the pushes that did happen."""
+    from bipedopt.cli import main
+
+    argv = ["simulate", str(FLAT_FOOT), "--steps", "1", "--push", "5@100", "--push=-1@0.1"]
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    assert err.strip() == ("bipedopt: warning: push +5 N.s at 100 s was not applied: the "
+                           "walk of 1 step ended at " + err.split("ended at ")[1].strip())
+    ended = float(err.split("ended at ")[1].split()[0])
+    assert 0.2 < ended < 1.0  # (one step of the 0.5 m/s gait)
+    assert "1 push" in out and "1/1 steps" in out
+
+
 def test_cli_rejects_a_malformed_push(capsys):
     """``--push 5`` (no time) is a usage error naming the expected form."""
     from bipedopt.cli import main

@@ -20,6 +20,7 @@ import json
 import math
 import os
 import time as _time
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -788,6 +789,10 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
     Raises:
         ParameterError: a bad argument. SolutionFileError: a solution without a gait.
         ChoiceError: an unknown controller.
+
+    Warns:
+        UserWarning: a push that was not applied because the walk ended on its feet
+            before its time (a walk that fell ends there: its later pushes do not count).
     """
     _check_inputs(sol, steps, dt)
     start = _time.perf_counter()
@@ -802,6 +807,11 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
         if reason:
             walk.fell_reason = reason
             break
+    if not walk.fell_reason:
+        for push in world.pushes:  # (a push later than a walk that ended on its feet)
+            warnings.warn(f"{push} was not applied: the walk of {steps} step"
+                          f"{'' if steps == 1 else 's'} ended at {walk.t:.3f} s (ask for "
+                          "more steps, or push earlier)", UserWarning, stacklevel=2)
     return _result(sol, walk, steps, _time.perf_counter() - start)
 
 

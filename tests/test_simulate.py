@@ -556,3 +556,26 @@ def test_sensor_noise_is_seeded(flat_foot):
     first = walk_with(1)
     np.testing.assert_allclose(first, walk_with(1), rtol=0.0, atol=1e-9)
     assert np.abs(first - walk_with(2)).max() > 1e-6
+
+
+@pytest.mark.slow
+def test_a_slower_walk_is_not_a_fall_a_stall_is():
+    """The flat-foot gait at 0.7 m/s walks about 13 % slower than planned: its 18 steps
+    take longer than 20 planned step durations, and it still steps every 0.41 s, so it
+    has not fallen (the walk was cut at (steps + 2) T and called 'no step walked in 2 step
+    durations'). The heel-toe gait at 0.1 m/s stalls on one foot (its hip stops), which is
+    that fall: no step for 2 planned step durations."""
+    from bipedopt.simulate.simulation import FALL_RULES, STEP_TIMEOUT
+
+    atlas = ROOT / "bipedopt" / "data" / "atlas"
+    slow = bipedopt.load_solution(atlas / "flat-foot" / "v0.700.npz")
+    sim = simulate(slow, steps=18)
+    assert not sim.fell and sim.steps_completed == 18, sim.fell_reason
+    assert sim.duration > (18 + STEP_TIMEOUT) * slow.motion.T  # (the old cut)
+    steps = np.array([e.time for e in sim.events_of("step")])
+    assert np.diff(steps).max() < STEP_TIMEOUT * slow.motion.T
+    stall = bipedopt.load_solution(atlas / "heel-toe" / "v0.100.npz")
+    sim = simulate(stall, steps=1)
+    assert sim.fell and sim.fell_reason == FALL_RULES[3] and sim.steps_completed == 0
+    assert sim.fell_time == pytest.approx(STEP_TIMEOUT * stall.motion.T, abs=2e-3)
+    assert np.ptp(sim.q[sim.t > 0.5 * sim.fell_time, 0]) < 1e-3  # (the hip has stopped)

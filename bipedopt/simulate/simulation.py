@@ -773,7 +773,10 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
 
     Args:
         sol: an optimal (or infeasible: its torques exceed the limits) :class:`GaitSolution`.
-        steps: steps to walk (each ends with a touch-down of the swing foot).
+        steps: steps to walk (each ends with a touch-down of the swing foot). The walk
+            ends when they are walked, or when the robot falls (:data:`FALL_RULES`; the
+            last of them, no step for :data:`STEP_TIMEOUT` step durations, bounds its
+            time: a robot slower than the plan walks on while it steps).
         dt: control period and time step [s] (semi-implicit Euler, module
             :mod:`bipedopt.simulate.contact`).
         controller: ``"qp"`` (:class:`~bipedopt.simulate.controller.QPController`),
@@ -799,8 +802,9 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
     plan = PlannedGait(sol)
     world = apply_disturbances(sol.robot, disturbances)
     walk = _Walk(sol, plan, _controller(controller, sol.robot, float(dt)), float(dt), world)
-    end_time = (steps + STEP_TIMEOUT) * plan.T
-    while walk.tracker.step < steps and walk.t < end_time:
+    # (the walk ends walked or fallen: the last fall rule, no step for STEP_TIMEOUT step
+    # durations, bounds it; a robot slower than the plan walks on as long as it steps)
+    while walk.tracker.step < steps:
         world.before_tick(walk)
         walk.tick()
         reason = walk.fallen()
@@ -823,8 +827,6 @@ def _result(sol, walk: _Walk, steps: int, wall: float) -> Simulation:
     act = robot.actuated_v
     limit_use = {"torque": np.abs(tau).max(axis=0) / robot.torque_limit,
                  "power": np.abs(tau * v[:, act]).max(axis=0) / robot.power_limit}
-    if walk.fell_reason == "" and walk.tracker.step < steps:
-        walk.fell_reason = FALL_RULES[3]
     fell = walk.fell_reason != ""
     return Simulation(
         gait=sol.gait, speed=sol.speed, controller=walk.controller.name, dt=walk.dt,

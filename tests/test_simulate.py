@@ -6,6 +6,8 @@ nor sink, forces inside the friction cone; the impact map against
 :func:`bipedopt.dynamics.contact.impact`.
 """
 
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -559,23 +561,64 @@ def test_sensor_noise_is_seeded(flat_foot):
 
 
 @pytest.mark.slow
-def test_a_slower_walk_is_not_a_fall_a_stall_is():
-    """The flat-foot gait at 0.7 m/s walks about 13 % slower than planned: its 18 steps
+def test_a_slower_walk_is_not_a_fall():
+    """The flat-foot gait at 0.7 m/s walks about 11 % slower than planned: its 18 steps
     take longer than 20 planned step durations, and it still steps every 0.41 s, so it
     has not fallen (the walk was cut at (steps + 2) T and called 'no step walked in 2 step
-    durations'). The heel-toe gait at 0.1 m/s stalls on one foot (its hip stops), which is
-    that fall: no step for 2 planned step durations."""
-    from bipedopt.simulate.simulation import FALL_RULES, STEP_TIMEOUT
+    durations')."""
+    from bipedopt.simulate.simulation import STEP_TIMEOUT
 
-    atlas = ROOT / "bipedopt" / "data" / "atlas"
-    slow = bipedopt.load_solution(atlas / "flat-foot" / "v0.700.npz")
+    slow = bipedopt.load_solution(ROOT / "bipedopt" / "data" / "atlas" / "flat-foot" /
+                                  "v0.700.npz")
     sim = simulate(slow, steps=18)
     assert not sim.fell and sim.steps_completed == 18, sim.fell_reason
     assert sim.duration > (18 + STEP_TIMEOUT) * slow.motion.T  # (the old cut)
     steps = np.array([e.time for e in sim.events_of("step")])
     assert np.diff(steps).max() < STEP_TIMEOUT * slow.motion.T
-    stall = bipedopt.load_solution(atlas / "heel-toe" / "v0.100.npz")
-    sim = simulate(stall, steps=1)
+
+
+@pytest.mark.slow
+def test_a_stalled_hip_does_not_stop_the_reference():
+    """The heel-toe gait at 0.1 m/s: its hip stops 6 mm past the stance footprint, and a
+    reference indexed by the hip alone stood still with it (the robot balanced on one
+    foot until the step timeout, 0 steps). The phase advances at least MIN_PACE times
+    the plan's rate, so the walk goes on; every tick's phase time is checked."""
+    from bipedopt.simulate.simulation import MIN_PACE
+
+    sol = bipedopt.load_solution(ROOT / "bipedopt" / "data" / "atlas" / "heel-toe" /
+                                 "v0.100.npz")
+    sim = simulate(sol, steps=2)
+    assert not sim.fell and sim.steps_completed == 2, sim.fell_reason
+    held = 0
+    for k in np.unique(sim.step):
+        rows = np.flatnonzero((sim.step == k) & (sim.phase_time < sol.motion.T - 1e-9))
+        t, s = sim.t[rows] - sim.t[rows[0]], sim.phase_time[rows] - sim.phase_time[rows[0]]
+        assert (s >= MIN_PACE * t - 1e-3).all()  # (within a tick of the floor)
+        held += int((s <= MIN_PACE * t + 1e-3)[t > 0.5].sum())
+    assert held > 100  # (the floor held the reference for a while: the stall)
+
+
+def test_no_step_for_two_step_durations_is_a_fall(flat_foot, monkeypatch):
+    """A controller that holds the robot where it starts (it tracks the first reference it
+    is given), the tracking-error rule set aside: no step is walked, and the walk ends by
+    the timeout rule at 2 T."""
+    from bipedopt.simulate import simulation
+    from bipedopt.simulate.controller import QPController
+    from bipedopt.simulate.simulation import FALL_RULES, STEP_TIMEOUT
+
+    monkeypatch.setattr(simulation, "TRACKING_BOUND", math.inf)
+
+    class Hold:
+        name = "hold"
+
+        def __init__(self):
+            self.qp, self.first = QPController(flat_foot.robot, dt=1e-3), None
+
+        def __call__(self, q, v, reference, contacts, kin=None):
+            self.first = self.first or replace(reference, v=0 * reference.v,
+                                               a=0 * reference.a)
+            return self.qp(q, v, replace(self.first, step=reference.step), contacts, kin)
+
+    sim = simulate(flat_foot, steps=1, controller=Hold())
     assert sim.fell and sim.fell_reason == FALL_RULES[3] and sim.steps_completed == 0
-    assert sim.fell_time == pytest.approx(STEP_TIMEOUT * stall.motion.T, abs=2e-3)
-    assert np.ptp(sim.q[sim.t > 0.5 * sim.fell_time, 0]) < 1e-3  # (the hip has stopped)
+    assert sim.fell_time == pytest.approx(STEP_TIMEOUT * flat_foot.motion.T, abs=2e-3)

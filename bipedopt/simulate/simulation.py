@@ -57,6 +57,11 @@ TRACKING_BOUND = 0.5
 """Fall: an actuated joint or the trunk pitch this far from the reference [rad]."""
 STEP_TIMEOUT = 2.0
 """Fall: no step walked for this many planned step durations."""
+MIN_PACE = 0.5
+"""The reference advances at least this fraction of the plan's rate within a step
+(:meth:`_StepTracker.phase`): below the pace of every walk measured on the atlas' gaits
+(the slowest, the flat-foot gait at 0.7 m/s, steps at 0.89 of its plan's rate;
+docs/simulation.md), so that it holds a stalled hip, not a slow one."""
 FALL_RULES = (f"hip below {HIP_FRACTION:.0%} of the plan's lowest hip height",
               "a knee or ankle on the ground",
               f"tracking error above {TRACKING_BOUND} rad",
@@ -301,6 +306,7 @@ class _StepTracker:
     step: int = 0  # steps walked
     reference_step: int = 0
     since: float = 0.0  # time of the last step walked [s]
+    entered: tuple = (0.0, 0.0)  # (time [s], phase time [s]) the reference's step began at
 
     @property
     def origin(self) -> float:
@@ -327,15 +333,25 @@ class _StepTracker:
         self.since = t
         return True
 
-    def phase(self, x_hip: float) -> tuple[int, float, float]:
-        """(step, phase time [s], stance origin [m]) of the reference at hip position x."""
-        s = self.plan.phase_time(x_hip - self.origin)
-        if s >= self.plan.T and self.reference_step <= self.step:
+    def phase(self, x_hip: float, t: float) -> tuple[int, float, float]:
+        """(step, phase time [s], stance origin [m]) of the reference at hip position x.
+
+        The phase time is the plan's at the hip's position, but never less than
+        :data:`MIN_PACE` times the time since the reference's step began (``t`` [s]):
+        a hip that stops would stop the reference with it, a standing equilibrium of
+        the closed loop (the robot balanced on its stance foot, its reference frozen).
+        """
+        plan = self.plan
+        s = plan.phase_time(x_hip - self.origin)
+        if s >= plan.T and self.reference_step <= self.step:
             if self.reference_step == self.step:  # late: the planned footprint for now
-                self.origins.append(self.origin + self.plan.d)
+                self.origins.append(self.origin + plan.d)
             self.reference_step += 1
-            s = self.plan.phase_time(x_hip - self.origin)
-        return self.reference_step, s, self.origin
+            s = plan.phase_time(x_hip - self.origin)
+            self.entered = (t, s)
+        started, s0 = self.entered
+        return self.reference_step, max(s, min(plan.T, s0 + MIN_PACE * (t - started))), \
+            self.origin
 
 
 class _Walk:
@@ -368,7 +384,7 @@ class _Walk:
         if isinstance(self.controller, OpenLoopController):
             k = int(self.t // plan.T)
             return plan.at(k, self.t - k * plan.T, k * plan.d)
-        step, s, origin = self.tracker.phase(self.q[0])
+        step, s, origin = self.tracker.phase(self.q[0], self.t)
         ref = plan.at(step, s, origin)
         if self.tracker.late:  # the stance foot of the reference is still to land
             ref = replace(ref, landing=plan.landing_point(step - 1))

@@ -497,6 +497,24 @@ def test_a_push_after_the_walk_is_reported_not_applied(tmp_path, capsys):
     assert "1 push" in out and "1/1 steps" in out
 
 
+def test_a_ground_step_beyond_the_walk_is_reported_not_reached(flat_foot):
+    """A ground step 5 m ahead of a one-step walk is never stood on: simulate warns,
+    naming it and how far the walk's feet reached (its footprint plus the toe). One it
+    reached (at 0.1 m, height 0: the first footprint is about 0.24 m ahead) is silent."""
+    import warnings
+
+    from bipedopt.simulate import GroundStep
+
+    with pytest.warns(UserWarning, match=r"ground step \+0\.01 m at x = 5 m was not "
+                                         r"reached: the walk of 1 step stood on the ground "
+                                         r"up to x = 0\.[0-9]{3} m"):
+        sim = simulate(flat_foot, steps=1, disturbances=[GroundStep(5.0, 0.01)])
+    assert not sim.fell
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        simulate(flat_foot, steps=1, disturbances=[GroundStep(0.1, 0.0)])
+
+
 def test_cli_rejects_a_malformed_push(capsys):
     """``--push 5`` (no time) is a usage error naming the expected form."""
     from bipedopt.cli import main

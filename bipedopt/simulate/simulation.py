@@ -183,7 +183,12 @@ class Simulation:
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
 
     def max_tracking_error(self, after_step: int = 1) -> float:
-        """Max tracking error [rad] once ``after_step`` steps are walked (NaN: none)."""
+        """Max tracking error [rad] once the reference follows step ``after_step`` or later.
+
+        The reference's step (:attr:`step`) moves on when the hip passes the plan's
+        landing position, whether or not the swing foot has landed; NaN if it never gets
+        there (a walk that falls in its first step).
+        """
         rows = self.step >= after_step
         return float(self.tracking_error[rows].max()) if rows.any() else math.nan
 
@@ -811,7 +816,8 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
 
     Warns:
         UserWarning: a push that was not applied because the walk ended on its feet
-            before its time (a walk that fell ends there: its later pushes do not count).
+            before its time, or a ground step beyond the farthest footprint's toe (a walk
+            that fell ends there: what it did not reach does not count).
     """
     _check_inputs(sol, steps, dt)
     start = _time.perf_counter()
@@ -828,10 +834,15 @@ def simulate(sol, steps: int = 20, dt: float = 1e-3, controller="qp",
             walk.fell_reason = reason
             break
     if not walk.fell_reason:
+        walked = f"the walk of {steps} step{'' if steps == 1 else 's'}"
         for push in world.pushes:  # (a push later than a walk that ended on its feet)
-            warnings.warn(f"{push} was not applied: the walk of {steps} step"
-                          f"{'' if steps == 1 else 's'} ended at {walk.t:.3f} s (ask for "
-                          "more steps, or push earlier)", UserWarning, stacklevel=2)
+            warnings.warn(f"{push} was not applied: {walked} ended at {walk.t:.3f} s (ask "
+                          "for more steps, or push earlier)", UserWarning, stacklevel=2)
+        reach = max(walk.tracker.origins) + sol.robot.foot.toe  # (the farthest toe stood on)
+        for ground in (g for g in world.steps if g.x > reach):
+            warnings.warn(f"{ground} was not reached: {walked} stood on the ground up to x "
+                          f"= {reach:.3f} m (ask for more steps, or move it nearer)",
+                          UserWarning, stacklevel=2)
     return _result(sol, walk, steps, _time.perf_counter() - start)
 
 

@@ -29,6 +29,21 @@ def _forbidden(*args, **kwargs):
     raise AssertionError("a finished row was computed again")
 
 
+def _rerun_computes_nothing(study, script: str, path: Path, rows: list[dict], compute: str,
+                            monkeypatch) -> None:
+    """``study.main()`` over a CSV of ``rows`` that holds every row: ``compute`` is not
+    called and the file is left as it was."""
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=study.FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    before = path.read_text()
+    monkeypatch.setattr(study, compute, _forbidden)
+    monkeypatch.setattr(sys, "argv", [script, "--out", str(path.parent)])
+    study.main()
+    assert path.read_text() == before
+
+
 def test_walk_map_reads_finished_rows_back(tmp_path, monkeypatch):
     study = _module("make_walk_map")
     atlas = bipedopt.optimize.atlas.Atlas.builtin()
@@ -37,16 +52,8 @@ def test_walk_map_reads_finished_rows_back(tmp_path, monkeypatch):
             for g, e in atlas.entries.items() for i in range(len(e))
             if e.header(i).status == "optimal"
             and bipedopt.optimize.atlas.on_grid(e.header(i).speed, 0.05)]
-    path = tmp_path / "walk_map.csv"
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=study.FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    before = path.read_text()
-    monkeypatch.setattr(study, "walk", _forbidden)
-    monkeypatch.setattr(sys, "argv", ["make_walk_map.py", "--out", str(tmp_path)])
-    study.main()
-    assert path.read_text() == before
+    _rerun_computes_nothing(study, "make_walk_map.py", tmp_path / "walk_map.csv", rows,
+                            "walk", monkeypatch)
 
 
 def test_walk_map_row_is_the_simulation_of_the_atlas_entry():
@@ -59,21 +66,11 @@ def test_walk_map_row_is_the_simulation_of_the_atlas_entry():
 
 def test_margin_study_reads_finished_rows_back(tmp_path, monkeypatch):
     study = _module("make_margin_study")
-    path = tmp_path / "margin_study.csv"
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=study.FIELDS)
-        writer.writeheader()
-        for gait, speeds in study.SPEEDS.items():
-            for v in speeds:
-                for margin in ("1", "0.9"):
-                    writer.writerow({"gait": gait, "speed": f"{v:.3f}", "margin": margin,
-                                     "status": "infeasible", "cost": "1.0",
-                                     "limit_scale": "1.1"})
-    before = path.read_text()
-    monkeypatch.setattr(study, "row_of", _forbidden)
-    monkeypatch.setattr(sys, "argv", ["make_margin_study.py", "--out", str(tmp_path)])
-    study.main()
-    assert path.read_text() == before
+    rows = [{"gait": gait, "speed": f"{v:.3f}", "margin": margin, "status": "infeasible",
+             "cost": "1.0", "limit_scale": "1.1"}
+            for gait, speeds in study.SPEEDS.items() for v in speeds for margin in ("1", "0.9")]
+    _rerun_computes_nothing(study, "make_margin_study.py", tmp_path / "margin_study.csv",
+                            rows, "row_of", monkeypatch)
 
 
 def test_a_margin_of_one_is_the_atlas_plan_and_a_margin_scales_the_torques_only():
